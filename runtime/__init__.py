@@ -1,0 +1,1 @@
+"""The live loop, the command line, sinks, file formats and the shared frame types."""

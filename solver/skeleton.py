@@ -1,0 +1,112 @@
+"""The skeleton and motion types every module shares.
+
+A `Skeleton` is a tree of joints in topological order (a parent before its children) with
+rest offsets in metres; in the rest pose every local rotation is the identity. A `Motion` is a
+skeleton plus per-frame local rotations and local translations in the world convention of
+`solver.conventions` (Y up, metres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """A joint tree.
+
+    names : tuple of str, length J
+    parents : (J,) int, ``-1`` for the root (joint 0), ``parents[j] < j`` otherwise
+    offsets_m : (J, 3) float, a joint's rest position in its parent's frame, metres (the
+        root's offset is its rest position in the world)
+    end_sites_m : (J, 3) float, the offset of a joint's end site (BVH ``End Site``, the tip of
+        a leaf bone) in the joint's frame, metres; NaN where the joint has none
+    """
+
+    names: tuple[str, ...]
+    parents: np.ndarray
+    offsets_m: np.ndarray
+    end_sites_m: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self):
+        n = len(self.names)
+        parents = np.asarray(self.parents, dtype=np.int64)
+        offsets = np.asarray(self.offsets_m, dtype=float)
+        ends = (np.full((n, 3), np.nan) if self.end_sites_m is None
+                else np.asarray(self.end_sites_m, dtype=float))
+        if parents.shape != (n,) or offsets.shape != (n, 3) or ends.shape != (n, 3):
+            raise ValueError("names, parents, offsets_m and end_sites_m disagree on joint count")
+        if n == 0 or parents[0] != -1 or np.any(parents[1:] < 0) or np.any(
+                parents[1:] >= np.arange(1, n)):
+            raise ValueError("joints must be in topological order with the root first")
+        if len(set(self.names)) != n:
+            raise ValueError("joint names must be unique")
+        for name, value in (("parents", parents), ("offsets_m", offsets), ("end_sites_m", ends)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "names", tuple(self.names))
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """Index of a joint by name; KeyError names the joint and lists the known ones."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown joint {name!r}; this skeleton has: "
+                           f"{', '.join(self.names)}") from None
+
+    def children(self, joint: int) -> list[int]:
+        return [int(c) for c in np.flatnonzero(self.parents == joint)]
+
+    def scaled(self, factor: float) -> "Skeleton":
+        return Skeleton(self.names, self.parents, self.offsets_m * factor,
+                        self.end_sites_m * factor)
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """A skeleton's motion over T frames.
+
+    rot_local : (T, J, 3, 3) rotation of each joint relative to its parent (the root: to the
+        world)
+    pos_local_m : (T, J, 3) translation of each joint in its parent's frame, metres; the
+        root's is its world position; for other joints it equals the skeleton offset unless
+        the file animates it (BVH position channels on a non-root joint replace the offset)
+    fps : frames per second
+    """
+
+    skeleton: Skeleton
+    rot_local: np.ndarray
+    pos_local_m: np.ndarray
+    fps: float
+
+    def __post_init__(self):
+        j = self.skeleton.num_joints
+        rot = np.asarray(self.rot_local, dtype=float)
+        pos = np.asarray(self.pos_local_m, dtype=float)
+        if rot.ndim != 4 or rot.shape[1:] != (j, 3, 3):
+            raise ValueError(f"rot_local must be (T, {j}, 3, 3), got {rot.shape}")
+        if pos.shape != rot.shape[:2] + (3,):
+            raise ValueError(f"pos_local_m must be (T, {j}, 3), got {pos.shape}")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        object.__setattr__(self, "rot_local", rot)
+        object.__setattr__(self, "pos_local_m", pos)
+        object.__setattr__(self, "fps", float(self.fps))
+
+    @property
+    def num_frames(self) -> int:
+        return self.rot_local.shape[0]
+
+    @property
+    def duration_s(self) -> float:
+        return self.num_frames / self.fps
+
+    def frames(self, start: int, stop: int) -> "Motion":
+        return Motion(self.skeleton, self.rot_local[start:stop], self.pos_local_m[start:stop],
+                      self.fps)
