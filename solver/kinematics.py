@@ -29,3 +29,55 @@ def forward_kinematics(parents: np.ndarray, rot_local: np.ndarray, pos_local: np
             pos_world[..., j, :] = pos_world[..., p, :] + np.einsum(
                 "...ab,...b->...a", rot_world[..., p, :, :], pos_local[..., j, :])
     return rot_world, pos_world
+
+
+def ancestor_mask(parents: np.ndarray) -> np.ndarray:
+    """(J, J) bool: ``mask[i, j]`` is True when joint j is joint i or one of its ancestors."""
+    n = len(parents)
+    mask = np.zeros((n, n), dtype=bool)
+    for i, p in enumerate(parents):
+        if p >= 0:
+            mask[i] = mask[p]
+        mask[i, i] = True
+    return mask
+
+
+def points_world(rot_world: np.ndarray, pos_world: np.ndarray, joints: np.ndarray,
+                 offsets_local: np.ndarray) -> np.ndarray:
+    """World positions of points fixed on bones.
+
+    rot_world : (..., J, 3, 3), pos_world : (..., J, 3) from `forward_kinematics`
+    joints : (P,) int, the joint each point rides on
+    offsets_local : (P, 3), each point in its joint's frame (same length unit as pos_world)
+    Returns (..., P, 3).
+    """
+    joints = np.asarray(joints, dtype=np.int64)
+    return pos_world[..., joints, :] + np.einsum(
+        "...pab,pb->...pa", rot_world[..., joints, :, :], np.asarray(offsets_local, float))
+
+
+def point_jacobian(rot_world: np.ndarray, pos_world: np.ndarray, ancestors: np.ndarray,
+                   joints: np.ndarray, points: np.ndarray,
+                   rot_tangent: np.ndarray | None = None) -> np.ndarray:
+    """Jacobian of points on bones with respect to every joint's rotation parameters.
+
+    Each joint's local rotation is parameterised as ``rot_local[j] = ref[j] @ exp(w[j])``
+    (any fixed ``ref[j]``). Perturbing ``w[j]`` turns everything below joint j about its origin
+    ``o_j``: ``d p / d w[j] = -skew(p - o_j) @ rot_world[j] @ right_jacobian(w[j])`` for the
+    joints j on the point's chain, zero elsewhere. The derivative with respect to the root
+    translation is the identity and is not included here.
+
+    rot_world, pos_world : (..., J, 3, 3), (..., J, 3)
+    ancestors : (J, J) bool from `ancestor_mask`
+    joints : (P,) int; points : (..., P, 3) world positions (from `points_world`)
+    rot_tangent : (..., J, 3, 3) ``right_jacobian(w)`` per joint; None means identity, the
+        derivative at ``w = 0`` (a local perturbation ``rot_local[j] @ exp(dw)``)
+    Returns (..., P, 3, J, 3): ``out[..., p, a, j, b] = d points[p, a] / d w[j, b]``.
+    """
+    frame_of_joint = rot_world if rot_tangent is None else rot_world @ rot_tangent
+    lever = points[..., :, None, :] - pos_world[..., None, :, :]          # (..., P, J, 3)
+    # -skew(d) @ M  ==  column-wise cross(M[:, b], d)
+    cols = np.swapaxes(frame_of_joint, -1, -2)[..., None, :, :, :]       # (..., 1, J, 3b, 3a)
+    jac = np.cross(cols, lever[..., :, :, None, :])                      # (..., P, J, 3b, 3a)
+    jac = jac * ancestors[np.asarray(joints)][..., :, :, None, None]
+    return np.moveaxis(jac, -1, -3)                                      # (..., P, 3a, J, 3b)

@@ -1,0 +1,110 @@
+"""The pose representation: round trip, invariance to ground position and heading, static
+joints, and the pose Jacobian against finite differences."""
+
+import numpy as np
+
+from solver.kinematics import forward_kinematics
+from solver.pose import (NUM_GLOBAL, features_from_motion, layout_from_motions,
+                         motion_from_features, pose_forward, pose_point_jacobian)
+from solver.rotations import geodesic_angle, matrix_from_rotvec, yaw_matrix
+from solver.skeleton import Motion, Skeleton
+
+RNG = np.random.default_rng(11)
+
+
+def random_motion(static_top=False, frames=40):
+    """A 6-joint body (optionally under a static identity joint, like Bandai's joint_Root)
+    whose joint 3 never moves."""
+    names = ["Top", "Hips", "Spine", "Fixed", "Arm", "Hand"]
+    parents = [-1, 0, 1, 2, 1, 4]
+    if not static_top:
+        names, parents = names[1:], [-1, 0, 1, 0, 3]
+    j = len(names)
+    skeleton = Skeleton(tuple(names), np.array(parents), RNG.normal(size=(j, 3)) * 0.2)
+    t = np.linspace(0, 2, frames)[:, None, None]
+    w = np.sin(t * RNG.uniform(1, 3, size=(1, j, 3)) + RNG.uniform(0, 6, size=(1, j, 3)))
+    rot = matrix_from_rotvec(0.8 * w)
+    fixed = j - 3
+    rot[:, fixed] = matrix_from_rotvec(np.array([0.1, 0.2, 0.3]))
+    pos = np.broadcast_to(skeleton.offsets_m, (frames, j, 3)).copy()
+    root = 1 if static_top else 0
+    pos[:, root] = np.cumsum(RNG.normal(size=(frames, 3)) * 0.02, axis=0) + [0, 1, 0]
+    heading = np.linspace(0, 5.0, frames)            # more than one full turn: must unwrap
+    rot[:, root] = yaw_matrix(heading) @ matrix_from_rotvec(
+        np.stack([0.2 * np.sin(t[:, 0, 0]), 0 * t[:, 0, 0], 0.1 * np.cos(t[:, 0, 0])], 1))
+    if static_top:
+        rot[:, 0] = np.eye(3)
+    return Motion(skeleton, rot, pos, 30.0), root, fixed, heading
+
+
+def test_round_trip_and_static_joints():
+    motion, root, fixed, heading = random_motion()
+    layout = layout_from_motions([motion])
+    assert layout.body_root == root
+    assert not layout.modelled[fixed] and not layout.modelled[root]
+    assert layout.num_features == 2 + 3 * 3
+    feats = features_from_motion(layout, motion)
+    np.testing.assert_allclose(feats.heading_rad, heading, atol=1e-9)   # continuous, unwrapped
+    back = motion_from_features(layout, feats, motion.fps)
+    np.testing.assert_allclose(geodesic_angle(back.rot_local, motion.rot_local), 0.0, atol=1e-6)
+    np.testing.assert_allclose(back.pos_local_m, motion.pos_local_m, atol=1e-12)
+
+
+def test_static_joint_above_body_root():
+    motion, root, fixed, _ = random_motion(static_top=True)
+    layout = layout_from_motions([motion])
+    assert layout.body_root == 1
+    back = motion_from_features(layout, features_from_motion(layout, motion), 30.0)
+    _, p0 = forward_kinematics(motion.skeleton.parents, motion.rot_local, motion.pos_local_m)
+    _, p1 = forward_kinematics(back.skeleton.parents, back.rot_local, back.pos_local_m)
+    np.testing.assert_allclose(p1, p0, atol=1e-9)
+
+
+def test_features_ignore_ground_position_and_heading():
+    motion, root, _, _ = random_motion()
+    layout = layout_from_motions([motion])
+    turn = yaw_matrix(1.3)
+    rot = motion.rot_local.copy()
+    pos = motion.pos_local_m.copy()
+    rot[:, root] = turn @ rot[:, root]
+    pos[:, root] = pos[:, root] @ turn.T + [3.0, 0.0, -7.0]
+    moved = Motion(motion.skeleton, rot, pos, motion.fps)
+    a = features_from_motion(layout, motion)
+    b = features_from_motion(layout, moved)
+    np.testing.assert_allclose(b.y, a.y, atol=1e-9)
+    np.testing.assert_allclose(np.unwrap(b.heading_rad - a.heading_rad), 1.3, atol=1e-9)
+
+
+def test_pose_jacobian_matches_finite_differences():
+    motion, _, _, _ = random_motion()
+    layout = layout_from_motions([motion])
+    feats = features_from_motion(layout, motion)
+    k = 17
+    q = np.concatenate([feats.root_pos_world_m[k], [feats.heading_rad[k]], feats.y[k]])
+    joints = np.array([4, 2, 0, 3])
+    offsets = RNG.normal(size=(4, 3)) * 0.1
+
+    def points(q):
+        _, p = pose_forward(layout, q[:3], q[3], q[NUM_GLOBAL:])
+        rw, pw = pose_forward(layout, q[:3], q[3], q[NUM_GLOBAL:])
+        return pw[joints] + np.einsum("pab,pb->pa", rw[joints], offsets)
+
+    p, jac = pose_point_jacobian(layout, q[:3], q[3], q[NUM_GLOBAL:], joints, offsets)
+    np.testing.assert_allclose(p, points(q), atol=1e-12)
+    eps = 1e-6
+    numeric = np.stack([(points(q + eps * e) - points(q - eps * e)) / (2 * eps)
+                        for e in np.eye(len(q))], axis=-1)
+    np.testing.assert_allclose(jac, numeric, atol=1e-7)
+
+
+def test_pose_jacobian_batched_over_frames():
+    motion, _, _, _ = random_motion()
+    layout = layout_from_motions([motion])
+    f = features_from_motion(layout, motion)
+    joints, offsets = np.array([4]), np.zeros((1, 3))
+    p, jac = pose_point_jacobian(layout, f.root_pos_world_m, f.heading_rad, f.y, joints, offsets)
+    p5, jac5 = pose_point_jacobian(layout, f.root_pos_world_m[5], f.heading_rad[5], f.y[5],
+                                   joints, offsets)
+    assert jac.shape == (motion.num_frames, 1, 3, NUM_GLOBAL + layout.num_features)
+    np.testing.assert_allclose(jac[5], jac5, atol=1e-14)
+    np.testing.assert_allclose(p[5], p5, atol=1e-14)
