@@ -1,0 +1,220 @@
+"""The statistical dynamic model (paper §3–4, §5.2): PCA, m-order linear dynamics, a control
+basis and Gaussian-mixture priors, learned from pose feature sequences.
+
+    y_n = C x_n + D                                  (Eq. 1)   PCA of the pose features
+    x_n - mu = sum_i A_i (x_{n-i} - mu) + B u_n      (Eq. 4)   dynamics about the clip mean mu
+    p(u_n) = GMM,  p(x_n) = GMM                      (Eq. 13-14)
+
+The dynamics are fitted on *per-clip-centred* states (each clip's mean state ``mu`` removed):
+the prior then describes how a motion moves about its own mean, and a solver anchors ``mu``
+(for example at the mean of the user's key frames) instead of being pulled to the training
+subjects' average pose (DESIGN §2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver.gmm import GaussianMixture, fit_gaussian_mixture
+from solver.pose import PoseLayout
+
+#: PCA keeps the fewest components whose variance reaches this fraction of the total.
+DEFAULT_VARIANCE_KEPT = 0.9995
+#: The control basis keeps the fewest singular vectors of Z whose energy (sum of squared
+#: singular values) reaches this fraction of the total.
+DEFAULT_CONTROL_ENERGY = 0.80
+DEFAULT_ORDER = 3
+DEFAULT_COMPONENTS = 4
+#: What `train_model` reports to its progress callback, in order.
+TRAINING_STAGES = ("PCA and dynamics", "control prior (EM)", "initial-state prior (EM)")
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """Validated once at the command line.
+
+    order : m, the number of past frames the dynamics see (>= 1)
+    num_controls : du, or None to choose it by ``control_energy``
+    num_states : dx, or None to choose it by ``variance_kept``
+    num_components : K, Gaussians in each mixture prior
+    """
+
+    fps: float = 30.0
+    order: int = DEFAULT_ORDER
+    num_controls: int | None = None
+    num_states: int | None = None
+    num_components: int = DEFAULT_COMPONENTS
+    variance_kept: float = DEFAULT_VARIANCE_KEPT
+    control_energy: float = DEFAULT_CONTROL_ENERGY
+    seed: int = 0
+
+    def __post_init__(self):
+        if not (self.fps > 0):
+            raise ValueError(f"--fps must be positive, got {self.fps}")
+        if self.order < 1:
+            raise ValueError(f"--order must be at least 1, got {self.order}")
+        if self.num_controls is not None and self.num_controls < 0:
+            raise ValueError(f"--controls must be >= 0, got {self.num_controls}")
+        if self.num_states is not None and self.num_states < 1:
+            raise ValueError(f"--states must be >= 1, got {self.num_states}")
+        if self.num_components < 1:
+            raise ValueError(f"--components must be >= 1, got {self.num_components}")
+        if not (0 < self.variance_kept <= 1 and 0 < self.control_energy <= 1):
+            raise ValueError("variance and energy fractions must lie in (0, 1]")
+
+
+@dataclass(frozen=True, eq=False)
+class Pca:
+    """basis C (dy, dx) with orthonormal columns, mean D (dy,), and the variance of every
+    principal direction (dy,) for reporting and for choosing dx."""
+
+    basis: np.ndarray
+    mean: np.ndarray
+    variances: np.ndarray
+
+    def states_from_features(self, y: np.ndarray) -> np.ndarray:
+        return (np.asarray(y) - self.mean) @ self.basis
+
+    def features_from_states(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x) @ self.basis.T + self.mean
+
+
+@dataclass(frozen=True, eq=False)
+class LinearDynamics:
+    """transition (m, dx, dx) with ``transition[i-1] = A_i``; control_basis B (dx, du),
+    orthonormal columns; control_singular_values (dx,) of the residual matrix Z (Eq. 8);
+    residual_variance_perp: the per-dimension variance of the residual left outside B's span
+    (sigma_perp^2, for a solver that integrates u out)."""
+
+    transition: np.ndarray
+    control_basis: np.ndarray
+    control_singular_values: np.ndarray
+    residual_variance_perp: float
+
+    @property
+    def order(self) -> int:
+        return self.transition.shape[0]
+
+    def predict(self, history: np.ndarray) -> np.ndarray:
+        """``sum_i A_i x_{n-i}`` from centred states history[..., -i, :] (..., >=m, dx)."""
+        m = self.order
+        return sum(history[..., -i, :] @ self.transition[i - 1].T for i in range(1, m + 1))
+
+
+@dataclass(frozen=True, eq=False)
+class StatisticalModel:
+    """Everything `pantomap train` learns; `solver.model_file` stores it."""
+
+    layout: PoseLayout
+    fps: float
+    pca: Pca
+    dynamics: LinearDynamics
+    control_prior: GaussianMixture
+    initial_state_prior: GaussianMixture
+    training: dict = field(default_factory=dict)
+
+    @property
+    def num_states(self) -> int:
+        return self.pca.basis.shape[1]
+
+    @property
+    def num_controls(self) -> int:
+        return self.dynamics.control_basis.shape[1]
+
+
+def fit_pca(features: np.ndarray, num_states: int | None, variance_kept: float) -> Pca:
+    """PCA of stacked feature vectors (N, dy); dx = num_states, or the fewest components
+    whose variance reaches ``variance_kept`` of the total."""
+    mean = features.mean(axis=0)
+    _, s, vt = np.linalg.svd(features - mean, full_matrices=False)
+    variances = s * s / max(len(features) - 1, 1)
+    if num_states is None:
+        share = np.cumsum(variances) / np.sum(variances)
+        num_states = int(np.searchsorted(share, variance_kept - 1e-12) + 1)
+    num_states = min(num_states, len(variances))
+    return Pca(vt[:num_states].T.copy(), mean, variances)
+
+
+def lagged(states: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Regression rows of one clip: targets x_n (N-m, dx) and [x_{n-1} .. x_{n-m}]
+    (N-m, m*dx)."""
+    n = len(states)
+    past = np.concatenate([states[order - i:n - i] for i in range(1, order + 1)], axis=1)
+    return states[order:], past
+
+
+def fit_transition(clip_states: list[np.ndarray], order: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """A_1..A_m by least squares over all clips (Eq. 6), each clip centred on its own mean.
+
+    Returns transition (m, dx, dx) and the residuals Z (N, dx) (Eq. 7), stacked over clips.
+    """
+    rows = [lagged(x - x.mean(axis=0), order) for x in clip_states if len(x) > order]
+    if not rows:
+        raise ValueError(f"no clip is longer than the dynamic order {order}")
+    target = np.concatenate([r[0] for r in rows])
+    past = np.concatenate([r[1] for r in rows])
+    if len(target) < past.shape[1]:
+        raise ValueError(f"{len(target)} frames are too few to fit order-{order} dynamics in "
+                         f"{clip_states[0].shape[1]} dimensions")
+    coef, *_ = np.linalg.lstsq(past, target, rcond=None)                 # (m*dx, dx)
+    dx = target.shape[1]
+    transition = coef.reshape(order, dx, dx).transpose(0, 2, 1).copy()
+    return transition, target - past @ coef
+
+
+def control_basis_from_residuals(residuals: np.ndarray, num_controls: int | None,
+                                 control_energy: float) -> tuple[np.ndarray, np.ndarray]:
+    """SVD ``Z = W S V^T`` (Eq. 8): B = W[:, :du]. Returns all of W (dx, dx) and S (dx,),
+    and du, chosen by ``control_energy`` when num_controls is None."""
+    w, s, _ = np.linalg.svd(residuals.T, full_matrices=False)
+    if num_controls is None:
+        share = np.cumsum(s * s) / np.sum(s * s)
+        num_controls = int(np.searchsorted(share, control_energy - 1e-12) + 1)
+    return w, s, min(num_controls, len(s))
+
+
+def perpendicular_variance(residuals: np.ndarray, basis: np.ndarray) -> float:
+    """Mean squared residual per dimension outside span(B)."""
+    dx, du = basis.shape
+    if du >= dx:
+        return 0.0
+    outside = residuals - (residuals @ basis) @ basis.T
+    return float(np.sum(outside * outside) / (len(residuals) * (dx - du)))
+
+
+def fit_linear_system(clip_features: list[np.ndarray], settings: TrainingSettings
+                      ) -> tuple[Pca, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
+    """The linear part of the model: PCA, transition, full control SVD (W, S) and du.
+
+    Returns pca, transition, W, S, du and the residuals Z.
+    """
+    pca = fit_pca(np.concatenate(clip_features), settings.num_states, settings.variance_kept)
+    clip_states = [pca.states_from_features(y) for y in clip_features]
+    transition, residuals = fit_transition(clip_states, settings.order)
+    w, s, du = control_basis_from_residuals(residuals, settings.num_controls,
+                                            settings.control_energy)
+    return pca, transition, w, s, du, residuals
+
+
+def train_model(layout: PoseLayout, clip_features: list[np.ndarray], settings: TrainingSettings,
+                training_info: dict | None = None, progress=None) -> StatisticalModel:
+    """Learn the whole model from per-clip feature sequences (each (T_c, dy) at settings.fps).
+
+    progress : optional callable(str) told as each of the `TRAINING_STAGES` ends.
+    """
+    done = progress or (lambda _stage: None)
+    pca, transition, w, s, du, residuals = fit_linear_system(clip_features, settings)
+    basis = w[:, :du].copy()
+    dynamics = LinearDynamics(transition, basis, s, perpendicular_variance(residuals, basis))
+    done(TRAINING_STAGES[0])
+    control_prior = fit_gaussian_mixture(residuals @ basis, settings.num_components,
+                                         settings.seed)
+    done(TRAINING_STAGES[1])
+    states = np.concatenate([pca.states_from_features(y) for y in clip_features])
+    initial_prior = fit_gaussian_mixture(states, settings.num_components, settings.seed)
+    done(TRAINING_STAGES[2])
+    return StatisticalModel(layout, settings.fps, pca, dynamics, control_prior, initial_prior,
+                            dict(training_info or {}))

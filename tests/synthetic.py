@@ -1,0 +1,33 @@
+"""Synthetic motions for tests: small skeletons whose motion is known in closed form."""
+
+import numpy as np
+
+from solver.rotations import matrix_from_rotvec, yaw_matrix
+from solver.skeleton import Motion, Skeleton
+
+RNG = np.random.default_rng(11)
+
+
+def random_motion(static_top=False, frames=40):
+    """A 6-joint body (optionally under a static identity joint, like Bandai's joint_Root)
+    whose joint 3 never moves."""
+    names = ["Top", "Hips", "Spine", "Fixed", "Arm", "Hand"]
+    parents = [-1, 0, 1, 2, 1, 4]
+    if not static_top:
+        names, parents = names[1:], [-1, 0, 1, 0, 3]
+    j = len(names)
+    skeleton = Skeleton(tuple(names), np.array(parents), RNG.normal(size=(j, 3)) * 0.2)
+    t = np.linspace(0, 2, frames)[:, None, None]
+    w = np.sin(t * RNG.uniform(1, 3, size=(1, j, 3)) + RNG.uniform(0, 6, size=(1, j, 3)))
+    rot = matrix_from_rotvec(0.8 * w)
+    fixed = j - 3
+    rot[:, fixed] = matrix_from_rotvec(np.array([0.1, 0.2, 0.3]))
+    pos = np.broadcast_to(skeleton.offsets_m, (frames, j, 3)).copy()
+    root = 1 if static_top else 0
+    pos[:, root] = np.cumsum(RNG.normal(size=(frames, 3)) * 0.02, axis=0) + [0, 1, 0]
+    heading = np.linspace(0, 5.0, frames)            # more than one full turn: must unwrap
+    rot[:, root] = yaw_matrix(heading) @ matrix_from_rotvec(
+        np.stack([0.2 * np.sin(t[:, 0, 0]), 0 * t[:, 0, 0], 0.1 * np.cos(t[:, 0, 0])], 1))
+    if static_top:
+        rot[:, 0] = np.eye(3)
+    return Motion(skeleton, rot, pos, 30.0), root, fixed, heading
