@@ -26,6 +26,8 @@ DEFAULT_VARIANCE_KEPT = 0.9995
 #: singular values) reaches this fraction of the total.
 DEFAULT_CONTROL_ENERGY = 0.80
 DEFAULT_ORDER = 3
+#: Relative Tikhonov weight of the dynamics fit (`fit_transition`).
+DEFAULT_RIDGE = 0.0
 DEFAULT_COMPONENTS = 4
 #: What `train_model` reports to its progress callback, in order.
 TRAINING_STAGES = ("PCA and dynamics", "control prior (EM)", "initial-state prior (EM)")
@@ -48,6 +50,7 @@ class TrainingSettings:
     num_components: int = DEFAULT_COMPONENTS
     variance_kept: float = DEFAULT_VARIANCE_KEPT
     control_energy: float = DEFAULT_CONTROL_ENERGY
+    ridge: float = DEFAULT_RIDGE
     seed: int = 0
 
     def __post_init__(self):
@@ -61,6 +64,8 @@ class TrainingSettings:
             raise ValueError(f"--states must be >= 1, got {self.num_states}")
         if self.num_components < 1:
             raise ValueError(f"--components must be >= 1, got {self.num_components}")
+        if self.ridge < 0:
+            raise ValueError(f"--ridge must be >= 0, got {self.ridge}")
         if not (0 < self.variance_kept <= 1 and 0 < self.control_energy <= 1):
             raise ValueError("variance and energy fractions must lie in (0, 1]")
 
@@ -145,10 +150,26 @@ def lagged(states: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     return states[order:], past
 
 
-def fit_transition(clip_states: list[np.ndarray], order: int
+def smooth_motion_transition(order: int, dim: int) -> np.ndarray:
+    """The dynamics of motion that keeps its velocity, ``x_n = 2 x_{n-1} - x_{n-2}`` (for
+    m = 1: ``x_n = x_{n-1}``), as (m, dx, dx): what the fit shrinks towards."""
+    transition = np.zeros((order, dim, dim))
+    if order == 1:
+        transition[0] = np.eye(dim)
+    else:
+        transition[0] = 2.0 * np.eye(dim)
+        transition[1] = -np.eye(dim)
+    return transition
+
+
+def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0
                    ) -> tuple[np.ndarray, np.ndarray]:
     """A_1..A_m by least squares over all clips (Eq. 6), each clip centred on its own mean.
 
+    ridge : Tikhonov weight, relative to the mean diagonal of the normal matrix, pulling the
+        fit towards `smooth_motion_transition`; 0 is the paper's plain least squares. With
+        little data per dimension (m * dx unknowns per output) plain least squares overfits
+        the training subjects; see BENCHMARKS.md for the measured effect on held-out subjects.
     Returns transition (m, dx, dx) and the residuals Z (N, dx) (Eq. 7), stacked over clips.
     """
     rows = [lagged(x - x.mean(axis=0), order) for x in clip_states if len(x) > order]
@@ -156,11 +177,18 @@ def fit_transition(clip_states: list[np.ndarray], order: int
         raise ValueError(f"no clip is longer than the dynamic order {order}")
     target = np.concatenate([r[0] for r in rows])
     past = np.concatenate([r[1] for r in rows])
-    if len(target) < past.shape[1]:
-        raise ValueError(f"{len(target)} frames are too few to fit order-{order} dynamics in "
-                         f"{clip_states[0].shape[1]} dimensions")
-    coef, *_ = np.linalg.lstsq(past, target, rcond=None)                 # (m*dx, dx)
     dx = target.shape[1]
+    if len(target) < past.shape[1] and ridge <= 0:
+        raise ValueError(f"{len(target)} frames are too few to fit order-{order} dynamics in "
+                         f"{dx} dimensions")
+    if ridge > 0:
+        normal = past.T @ past
+        weight = ridge * np.trace(normal) / len(normal)
+        prior = smooth_motion_transition(order, dx).transpose(0, 2, 1).reshape(order * dx, dx)
+        coef = np.linalg.solve(normal + weight * np.eye(len(normal)),
+                               past.T @ target + weight * prior)
+    else:
+        coef, *_ = np.linalg.lstsq(past, target, rcond=None)             # (m*dx, dx)
     transition = coef.reshape(order, dx, dx).transpose(0, 2, 1).copy()
     return transition, target - past @ coef
 
@@ -193,7 +221,7 @@ def fit_linear_system(clip_features: list[np.ndarray], settings: TrainingSetting
     """
     pca = fit_pca(np.concatenate(clip_features), settings.num_states, settings.variance_kept)
     clip_states = [pca.states_from_features(y) for y in clip_features]
-    transition, residuals = fit_transition(clip_states, settings.order)
+    transition, residuals = fit_transition(clip_states, settings.order, settings.ridge)
     w, s, du = control_basis_from_residuals(residuals, settings.num_controls,
                                             settings.control_energy)
     return pca, transition, w, s, du, residuals

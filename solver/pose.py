@@ -13,8 +13,10 @@ feature vector ``y`` (dy,) — invariant to where the performer stands and which
     about Y), as the X and Z parts of a rotation vector, radians;
     ``y[2:]`` — for each *modelled* joint in skeleton order, its local rotation relative to a
     per-joint reference (the training set's mean rotation): ``R_j = ref_j @ exp(w_j)``, the
-    rotation vector ``w_j`` in radians. Relative to the mean the angles stay far from pi, so
-    the vector is continuous where Euler angles wrap.
+    rotation vector ``w_j`` in radians, kept continuous over each clip: where a joint turns
+    through pi from its mean (a wrist bent back, a hip in a deep squat) the angle runs on past
+    pi instead of flipping the axis (`solver.rotations.continuous_rotvecs`), so the vector has
+    no jumps where Euler angles and principal rotation vectors wrap.
 
 Joints that are not modelled keep a fixed rotation: joints that never move in the training
 data (in the CMU skeleton: the hip joints, clavicles, index fingers), and any static joints
@@ -29,8 +31,9 @@ import numpy as np
 
 from solver.conventions import UP_AXIS_INDEX, WORLD_UP
 from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
-from solver.rotations import (chordal_mean, geodesic_angle, heading_tilt_from_matrix,
-                              matrix_from_rotvec, relative_rotvec, right_jacobian, yaw_matrix)
+from solver.rotations import (ROTATION_JUMP_RAD, chordal_mean, continuous_rotvecs, geodesic_angle,
+                              heading_tilt_from_matrix, matrix_from_rotvec, right_jacobian,
+                              yaw_matrix)
 from solver.skeleton import Motion, Skeleton
 
 #: A joint whose rotation stays within this angle (radians) of its mean over all training
@@ -86,6 +89,18 @@ class PoseFeatures:
     root_pos_world_m: np.ndarray
     heading_rad: np.ndarray
     y: np.ndarray
+
+
+def continuous_spans(motion: Motion, max_step_rad: float = ROTATION_JUMP_RAD
+                     ) -> list[tuple[int, int]]:
+    """Frame ranges ``[start, stop)`` of a motion between rotation glitches: frames where some
+    joint's local rotation changes by more than ``max_step_rad`` since the previous frame
+    (HDM05 has 180-degree hip flips in a few takes), which no real motion does at a capture
+    rate. Each span is continuous and can be fitted or compared on its own."""
+    step = geodesic_angle(motion.rot_local[1:], motion.rot_local[:-1])     # (T-1, J)
+    cuts = np.flatnonzero(np.max(step, axis=1, initial=0.0) > max_step_rad) + 1
+    bounds = np.concatenate([[0], cuts, [motion.num_frames]])
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 def find_body_root(motions: list[Motion]) -> int:
@@ -144,7 +159,8 @@ def features_from_motion(layout: PoseLayout, motion: Motion) -> PoseFeatures:
     heading, tilt = heading_tilt_from_matrix(motion.rot_local[:, r])
     heading = np.unwrap(heading)
     joints = layout.modelled_joints
-    w = relative_rotvec(layout.reference_rot[joints][None], motion.rot_local[:, joints])
+    relative = np.swapaxes(layout.reference_rot[joints], -1, -2)[None] @ motion.rot_local[:, joints]
+    w = continuous_rotvecs(relative)
     y = np.concatenate([tilt[:, TILT_AXES], w.reshape(motion.num_frames, -1)], axis=1)
     root_pos = motion.pos_local_m[:, r] + _root_offset_above(layout)
     return PoseFeatures(root_pos, heading, y)

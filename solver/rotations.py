@@ -14,6 +14,10 @@ from solver.conventions import UP_AXIS_INDEX
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 _SMALL_ANGLE = 1e-6
+#: A change of rotation between two frames larger than this is a jump, not motion
+#: (`continuous_rotvecs`).
+ROTATION_JUMP_RAD = np.pi / 2
+_JUMP_COS = np.cos(ROTATION_JUMP_RAD / 2)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -188,3 +192,28 @@ def chordal_mean(matrices: np.ndarray, axis: int = 0) -> np.ndarray:
     d = np.ones(mean.shape[:-1])
     d[..., -1] = det
     return (u * d[..., None, :]) @ vt
+
+
+def continuous_rotvecs(matrices: np.ndarray) -> np.ndarray:
+    """Rotation vectors of a sequence of rotations, continuous along axis 0.
+
+    `rotvec_from_matrix` keeps angles in [0, pi], so a rotation passing smoothly through pi
+    flips its axis and jumps by up to 2 pi. Here each frame's quaternion takes the sign that
+    agrees with the previous frame's, and the angle ``2 atan2(|v|, w)`` then runs on through
+    pi (up to 2 pi). Where the rotation itself jumps by more than `ROTATION_JUMP_RAD` in one
+    frame (a glitch in the data, which no representation can make continuous), the sequence
+    restarts from the principal vector, so it never stays on the far branch for good.
+    matrices: (T, ..., 3, 3) -> (T, ..., 3); frame 0 has its angle in [0, pi].
+    """
+    q = quat_from_matrix(matrices)
+    for t in range(1, len(q)):
+        dot = np.sum(q[t] * q[t - 1], axis=-1)
+        jump = np.abs(dot) < _JUMP_COS
+        q[t] *= np.where((dot < 0) & ~jump, -1.0, 1.0)[..., None]
+    v = q[..., 1:]
+    norm = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(norm, q[..., 0])
+    small = norm < 1e-12
+    scale = np.where(small, 2.0 / np.where(q[..., 0] == 0, 1.0, q[..., 0]),
+                     angle / np.where(small, 1.0, norm))
+    return v * scale[..., None]

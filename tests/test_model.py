@@ -72,17 +72,22 @@ def test_pca_dimension_by_variance():
                                atol=1e-9)
 
 
-def test_reconstruction_exact_with_all_controls_and_free_without():
+def test_reconstruction_exact_with_all_controls_and_one_step_without():
     transition, basis = stable_system()
     x = simulate(transition, basis, 100, 1)[0]
     w, _, _ = control_basis_from_residuals(fit_transition([x], 2)[1], None, 0.9)
-    recon = reconstruct_states(transition, control_projectors(w, np.array([0, 6])), x)
-    np.testing.assert_allclose(recon[1], x, atol=1e-12)
-    # du = 0: the free system from the initial states, x_n = A1 x_{n-1} + A2 x_{n-2}.
-    free = x[:2].tolist()
+    recon = reconstruct_states(transition, control_projectors(w, np.array([0, 2, 6])), x)
+    np.testing.assert_allclose(recon[2], x, atol=1e-12)
+    # du = 0: each frame is the free system's step from the true history,
+    # xhat_n = A1 x_{n-1} + A2 x_{n-2}; the first m frames are given.
+    np.testing.assert_array_equal(recon[0, :2], x[:2])
     for n in range(2, 100):
-        free.append(transition[0] @ free[-1] + transition[1] @ free[-2])
-    np.testing.assert_allclose(recon[0], np.array(free), atol=1e-12)
+        np.testing.assert_allclose(recon[0, n], transition[0] @ x[n - 1] + transition[1] @ x[n - 2],
+                                   atol=1e-12)
+    # du = 2: the innovation's part in span(W[:, :2]) is restored.
+    z = x[50] - recon[0, 50]
+    np.testing.assert_allclose(recon[1, 50], recon[0, 50] + w[:, :2] @ (w[:, :2].T @ z),
+                               atol=1e-12)
 
 
 def test_gmm_density_matches_scipy():

@@ -89,3 +89,32 @@ def test_chordal_mean_of_symmetric_set_is_centre():
     ms = np.concatenate([centre @ rotations.matrix_from_rotvec(d),
                          centre @ rotations.matrix_from_rotvec(-d)])
     np.testing.assert_allclose(rotations.chordal_mean(ms), centre, atol=1e-12)
+
+
+def test_continuous_rotvecs_run_through_pi():
+    # A joint turning steadily about X from 0 to 1.8 pi: principal rotation vectors flip
+    # sign at pi; the continuous ones keep growing.
+    angles = np.linspace(0.0, 1.8 * np.pi, 50)
+    axis = np.array([0.6, 0.0, 0.8])
+    mats = rotations.matrix_from_rotvec(angles[:, None] * axis)
+    w = rotations.continuous_rotvecs(mats[:, None])[:, 0]
+    np.testing.assert_allclose(w, angles[:, None] * axis, atol=1e-9)
+    np.testing.assert_allclose(rotations.matrix_from_rotvec(w), mats, atol=1e-12)
+    principal = rotations.rotvec_from_matrix(mats)
+    assert np.max(np.abs(np.diff(principal, axis=0))) > 3.0
+
+
+def test_continuous_rotvecs_are_principal_when_small():
+    w = random_rotvecs(30, max_angle=0.5).reshape(10, 3, 3)
+    mats = rotations.matrix_from_rotvec(w)
+    np.testing.assert_allclose(rotations.continuous_rotvecs(mats)[0], w[0], atol=1e-12)
+
+
+def test_continuous_rotvecs_restart_after_a_jump():
+    # Smoothly past pi, then a glitch of ~pi in one frame: afterwards principal again.
+    angles = np.concatenate([np.linspace(2.5, 3.6, 12), [0.3, 0.35]])
+    axis = np.array([0.0, 0.0, 1.0])
+    mats = rotations.matrix_from_rotvec(angles[:, None] * axis)
+    w = rotations.continuous_rotvecs(mats)
+    np.testing.assert_allclose(w[:12], angles[:12, None] * axis, atol=1e-9)
+    np.testing.assert_allclose(w[12:], angles[12:, None] * axis, atol=1e-9)

@@ -1,0 +1,136 @@
+"""The `pantomap` command line. Each subcommand validates its arguments here, once, and hands
+typed settings to the module that does the work. Bad input ends in one line on stderr and
+exit status 2, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from solver.errors import InputError
+from solver.model import DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, TrainingSettings
+
+EXIT_BAD_INPUT = 2
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _orders(text: str) -> list[int]:
+    """``1-5`` or ``1,3,5``."""
+    if "-" in text:
+        lo, hi = (int(v) for v in text.split("-", 1))
+        values = list(range(lo, hi + 1))
+    else:
+        values = [int(v) for v in text.split(",")]
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"orders must be >= 1, got {text!r}")
+    return values
+
+
+def _add_training_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", nargs="+", help="BVH or AMC files, or folders of them")
+    p.add_argument("--asf", type=Path, help="ASF skeleton for AMC files (default: the "
+                   "subject's .asf beside each AMC)")
+    p.add_argument("--fps", type=float, default=30.0, help="model frame rate (default 30)")
+    p.add_argument("--order", type=_positive_int, default=DEFAULT_ORDER,
+                   help=f"dynamic order m (default {DEFAULT_ORDER})")
+    p.add_argument("--controls", type=_positive_int, default=None,
+                   help="control dimensions du (default: by singular-value energy)")
+    p.add_argument("--states", type=_positive_int, default=None,
+                   help="PCA dimensions dx (default: by retained variance)")
+    p.add_argument("--components", type=_positive_int, default=DEFAULT_COMPONENTS,
+                   help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
+    p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
+                   help="relative weight pulling the dynamics fit towards constant velocity "
+                   f"(default {DEFAULT_RIDGE}: plain least squares)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _settings(args) -> TrainingSettings:
+    try:
+        return TrainingSettings(fps=args.fps, order=args.order, num_controls=args.controls,
+                                num_states=args.states, num_components=args.components,
+                                ridge=args.ridge)
+    except ValueError as exc:
+        raise InputError("command line", str(exc)) from None
+
+
+def cmd_train(args) -> int:
+    from runtime.training import run_train
+    run_train(args.data, args.out, _settings(args), args.asf, args.quiet)
+    return 0
+
+
+def cmd_crossval(args) -> int:
+    from runtime.training import run_crossval
+    run_crossval(args.data, _settings(args), args.orders, args.json, args.plot, args.asf,
+                 args.quiet)
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from runtime.convert import convert_to_bvh
+    convert_to_bvh(args.input, args.out, args.asf)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from runtime.demo import run_demo
+    return run_demo(args.out_dir, quiet=args.quiet)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pantomap", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="learn a statistical dynamic model from motion capture")
+    _add_training_options(p)
+    p.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
+    p.set_defaults(run=cmd_train)
+
+    p = sub.add_parser("crossval", help="leave-one-subject-out reconstruction error by "
+                       "order and control dimension (paper Fig. 2)")
+    _add_training_options(p)
+    p.add_argument("--json", type=Path, required=True, help="results to write (.json)")
+    p.add_argument("--plot", type=Path, help="plot to write (.png)")
+    p.add_argument("--orders", type=_orders, default=[1, 2, 3, 4, 5],
+                   help="orders to evaluate, e.g. 1-5 or 1,3 (default 1-5)")
+    p.set_defaults(run=cmd_crossval)
+
+    p = sub.add_parser("convert", help="convert ASF/AMC motion to BVH")
+    p.add_argument("input", type=Path, help="AMC file")
+    p.add_argument("--asf", type=Path, help="ASF skeleton (default: the subject's .asf "
+                   "beside the AMC)")
+    p.add_argument("--out", type=Path, required=True, help="BVH file to write")
+    p.set_defaults(run=cmd_convert)
+
+    p = sub.add_parser("demo", help="the bundled default: train the default model and "
+                       "report its cross-validation")
+    p.add_argument("--out-dir", type=Path, default=Path("out"),
+                   help="where to write the model, JSON and plot (default ./out)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except InputError as exc:
+        print(f"pantomap: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("pantomap: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

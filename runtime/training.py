@@ -1,0 +1,137 @@
+"""`pantomap train` and `pantomap crossval`: load clips, learn, report."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from runtime.dataset import (Clip, check_same_joint_tree, collect_motion_files,
+                             load_clips_of_file,
+                             mean_skeleton, training_digest)
+from solver.crossval import crossvalidate
+from solver.files import atomic_write, atomic_write_text
+from solver.model import TRAINING_STAGES, StatisticalModel, TrainingSettings, train_model
+from solver.model_file import save_model
+from solver.pose import features_from_motion, layout_from_motions
+
+
+def _ticker(bar: tqdm):
+    """A progress callback that advances a bar by one step and shows what just finished."""
+    def tick(what: str) -> None:
+        bar.set_postfix_str(what)
+        bar.update(1)
+    return tick
+
+
+def load_clips(data: Sequence[str | Path], fps: float, asf: Path | None = None,
+               quiet: bool = False) -> list[Clip]:
+    files = collect_motion_files(data)
+    clips = [clip for path in tqdm(files, desc="loading", unit="file", disable=quiet)
+             for clip in load_clips_of_file(path, fps, asf)]
+    check_same_joint_tree(clips)
+    return clips
+
+
+def train_from_clips(clips: Sequence[Clip], settings: TrainingSettings,
+                     quiet: bool = False) -> StatisticalModel:
+    motions = [c.motion for c in clips]
+    layout = layout_from_motions(motions)
+    layout = replace(layout, skeleton=mean_skeleton(clips))
+    features = [features_from_motion(layout, m).y for m in motions]
+    info = {
+        "files": sorted({c.path.name for c in clips}),
+        "clips": len(clips),
+        "digest_sha256": training_digest(sorted({c.path for c in clips})),
+        "frames": int(sum(m.num_frames for m in motions)),
+        "subjects": sorted({c.subject for c in clips}),
+        "settings": settings.__dict__,
+    }
+    with tqdm(total=len(TRAINING_STAGES), desc="training", unit="stage", disable=quiet) as bar:
+        return train_model(layout, features, settings, info, progress=_ticker(bar))
+
+
+def model_summary(model: StatisticalModel) -> str:
+    pca = model.pca
+    kept = float(np.sum(pca.variances[:model.num_states]) / np.sum(pca.variances))
+    t = model.training
+    return (f"model: {t.get('frames', '?')} frames at {model.fps:g} fps from "
+            f"{len(t.get('files', []))} files, subjects {', '.join(t.get('subjects', []))}\n"
+            f"  pose features dy={pca.basis.shape[0]}, states dx={model.num_states} "
+            f"({100 * kept:.2f}% variance), order m={model.dynamics.order}, "
+            f"controls du={model.num_controls}, mixture components K="
+            f"{model.control_prior.num_components}")
+
+
+def run_train(data, out: Path, settings: TrainingSettings, asf: Path | None = None,
+              quiet: bool = False) -> StatisticalModel:
+    start = time.perf_counter()
+    clips = load_clips(data, settings.fps, asf, quiet)
+    model = train_from_clips(clips, settings, quiet)
+    save_model(out, model)
+    print(model_summary(model))
+    print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+    return model
+
+
+def crossval_table(report: dict, orders: Sequence[int]) -> str:
+    """The Figure 2 numbers as text: one row per order, columns for a few du values."""
+    results = report["results"]
+    dx = report["dx"]
+    shown = sorted({0, 1, 2, 4, 8, 16, dx} & set(range(dx + 1)))
+    lines = [f"leave-one-subject-out reconstruction error (deg/joint/frame | cm), dx={dx}",
+             "order " + "".join(f"{'du=' + str(d):>16}" for d in shown)]
+    for m in orders:
+        cells = {r["controls"]: r for r in results if r["order"] == m}
+        lines.append(f"{m:>5} " + "".join(
+            f"{cells[d]['error_deg']:>8.2f}|{cells[d]['error_cm']:<7.2f}" for d in shown))
+    return "\n".join(lines)
+
+
+def plot_crossval(report: dict, orders: Sequence[int], path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for m in orders:
+        rows = sorted((r for r in report["results"] if r["order"] == m),
+                      key=lambda r: r["controls"])
+        du = [r["controls"] for r in rows]
+        axes[0].plot(du, [r["error_deg"] for r in rows], marker=".", label=f"m={m}")
+        axes[1].plot(du, [r["error_cm"] for r in rows], marker=".", label=f"m={m}")
+    for ax, unit in zip(axes, ("degrees / joint / frame", "cm / joint / frame")):
+        ax.set_xlabel("control dimensions du")
+        ax.set_ylabel(unit)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"{title} (dx={report['dx']})")
+    fig.tight_layout()
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    plt.close(fig)
+
+
+def run_crossval(data, settings: TrainingSettings, orders: Sequence[int], json_out: Path,
+                 plot: Path | None = None, asf: Path | None = None, quiet: bool = False
+                 ) -> dict:
+    clips = load_clips(data, settings.fps, asf, quiet)
+    subjects = [c.subject for c in clips]
+    folds = len(set(subjects)) * len(orders)
+    with tqdm(total=folds, desc="cross-validation", unit="fold", disable=quiet) as bar:
+        report = crossvalidate([c.motion for c in clips], subjects, orders, settings,
+                               _ticker(bar))
+    report["subjects"] = sorted(set(subjects))
+    report["frames"] = int(sum(c.motion.num_frames for c in clips))
+    atomic_write_text(json_out, json.dumps(report, indent=1) + "\n")
+    if plot is not None:
+        plot_crossval(report, orders, plot, f"{len(clips)} clips, "
+                      f"{len(set(subjects))} subjects")
+    print(crossval_table(report, orders))
+    return report
