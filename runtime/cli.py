@@ -47,8 +47,8 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--components", type=_positive_int, default=DEFAULT_COMPONENTS,
                    help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
     p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
-                   help="relative weight pulling the dynamics fit towards constant velocity "
-                   f"(default {DEFAULT_RIDGE}: plain least squares)")
+                   help="pull of the dynamics fit towards constant velocity, worth this many "
+                   f"frames of data (default {DEFAULT_RIDGE:g}; 0: plain least squares)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 

@@ -28,23 +28,25 @@ class CrossvalResult:
     error_cm: float
 
 
-def _fold_errors(motion: Motion, layout, pca, transition, w, control_dims: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean angle (deg) and position (cm) errors of one test clip for each du."""
+def reconstruction_errors(layout, pca, transition: np.ndarray, motion: Motion,
+                          projectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Errors of reconstructing one clip (`solver.reconstruction`) with each control
+    projector ``B B^T`` in projectors (V, dx, dx): mean angle error in degrees over the
+    layout's modelled joints and mean joint-position error in cm, each (V,). The clip's own
+    skeleton is used for the positions."""
     clip_layout = replace(layout, skeleton=motion.skeleton)
     feats = features_from_motion(clip_layout, motion)
     states = pca.states_from_features(feats.y)
     mu = states.mean(axis=0)
     parents = motion.skeleton.parents
-    rot_true = local_rotations(clip_layout, feats.heading_rad, feats.y)
-    _, pos_true = forward_kinematics(parents, rot_true,
-                                     local_translations(clip_layout, feats.root_pos_world_m))
-    joints = np.flatnonzero(clip_layout.modelled)
     translations = local_translations(clip_layout, feats.root_pos_world_m)
+    rot_true = local_rotations(clip_layout, feats.heading_rad, feats.y)
+    _, pos_true = forward_kinematics(parents, rot_true, translations)
+    joints = np.flatnonzero(clip_layout.modelled)
     deg, cm = [], []
-    for start in range(0, len(control_dims), _BATCH):
-        dims = control_dims[start:start + _BATCH]
-        x_hat = reconstruct_states(transition, control_projectors(w, dims), states - mu) + mu
+    for start in range(0, len(projectors), _BATCH):
+        x_hat = reconstruct_states(transition, projectors[start:start + _BATCH],
+                                   states - mu) + mu
         for xh in x_hat:
             rot = local_rotations(clip_layout, feats.heading_rad, pca.features_from_states(xh))
             _, pos = forward_kinematics(parents, rot, translations)
@@ -87,8 +89,9 @@ def crossvalidate(motions: Sequence[Motion], subjects: Sequence[str], orders: Se
         for k, order in enumerate(orders):
             fold = replace(settings, order=order, num_states=dx, num_controls=None)
             pca, transition, w, _, _, _ = fit_linear_system(train_feats, fold)
+            projectors = control_projectors(w, control_dims)
             for motion in test:
-                deg, cm = _fold_errors(motion, layout, pca, transition, w, control_dims)
+                deg, cm = reconstruction_errors(layout, pca, transition, motion, projectors)
                 sum_deg[k] += deg * motion.num_frames
                 sum_cm[k] += cm * motion.num_frames
             done(f"held out {held_out}, order {order}")

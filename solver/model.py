@@ -26,8 +26,8 @@ DEFAULT_VARIANCE_KEPT = 0.9995
 #: singular values) reaches this fraction of the total.
 DEFAULT_CONTROL_ENERGY = 0.80
 DEFAULT_ORDER = 3
-#: Relative Tikhonov weight of the dynamics fit (`fit_transition`).
-DEFAULT_RIDGE = 0.0
+#: Strength of the dynamics fit's pull towards constant velocity, in frames (`fit_transition`).
+DEFAULT_RIDGE = 300.0
 DEFAULT_COMPONENTS = 4
 #: What `train_model` reports to its progress callback, in order.
 TRAINING_STAGES = ("PCA and dynamics", "control prior (EM)", "initial-state prior (EM)")
@@ -166,10 +166,12 @@ def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0
                    ) -> tuple[np.ndarray, np.ndarray]:
     """A_1..A_m by least squares over all clips (Eq. 6), each clip centred on its own mean.
 
-    ridge : Tikhonov weight, relative to the mean diagonal of the normal matrix, pulling the
-        fit towards `smooth_motion_transition`; 0 is the paper's plain least squares. With
-        little data per dimension (m * dx unknowns per output) plain least squares overfits
-        the training subjects; see BENCHMARKS.md for the measured effect on held-out subjects.
+    ridge : strength of a Tikhonov prior pulling the fit towards `smooth_motion_transition`,
+        counted in frames: the prior weighs as much as ``ridge`` typical frames of data (its
+        weight is ``ridge`` times the normal matrix's mean diagonal per frame), so it matters
+        on small training sets and fades on large ones. 0 is the paper's plain least squares.
+        With few frames per unknown (m * dx per output) plain least squares overfits the
+        training subjects; BENCHMARKS.md has the measured effect on held-out subjects.
     Returns transition (m, dx, dx) and the residuals Z (N, dx) (Eq. 7), stacked over clips.
     """
     rows = [lagged(x - x.mean(axis=0), order) for x in clip_states if len(x) > order]
@@ -183,7 +185,7 @@ def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0
                          f"{dx} dimensions")
     if ridge > 0:
         normal = past.T @ past
-        weight = ridge * np.trace(normal) / len(normal)
+        weight = ridge * np.trace(normal) / (len(normal) * len(target))
         prior = smooth_motion_transition(order, dx).transpose(0, 2, 1).reshape(order * dx, dx)
         coef = np.linalg.solve(normal + weight * np.eye(len(normal)),
                                past.T @ target + weight * prior)

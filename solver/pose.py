@@ -104,17 +104,17 @@ def continuous_spans(motion: Motion, max_step_rad: float = ROTATION_JUMP_RAD
 
 
 def find_body_root(motions: list[Motion]) -> int:
-    """The first joint, walking down from joint 0 through static single-child joints, that
-    moves; joints above it must stay at the identity rotation (they become fixed)."""
+    """The first joint, walking down from joint 0 through single-child joints that never
+    rotate, whose rotation moves. The joints above it keep the identity rotation; their
+    translations, animated or not (three Bandai takes move ``joint_Root``), are folded into
+    the body root's world position."""
     skeleton = motions[0].skeleton
     joint = 0
     while True:
         rot = np.concatenate([m.rot_local[:, joint] for m in motions])
-        pos = np.concatenate([m.pos_local_m[:, joint] for m in motions])
-        moves = (np.max(geodesic_angle(rot, np.eye(3))) > STATIC_JOINT_TOLERANCE_RAD
-                 or np.ptp(pos, axis=0).max() > 1e-9)
+        rotates = np.max(geodesic_angle(rot, np.eye(3))) > STATIC_JOINT_TOLERANCE_RAD
         children = skeleton.children(joint)
-        if moves or len(children) != 1:
+        if rotates or len(children) != 1:
             return joint
         joint = children[0]
 
@@ -162,7 +162,10 @@ def features_from_motion(layout: PoseLayout, motion: Motion) -> PoseFeatures:
     relative = np.swapaxes(layout.reference_rot[joints], -1, -2)[None] @ motion.rot_local[:, joints]
     w = continuous_rotvecs(relative)
     y = np.concatenate([tilt[:, TILT_AXES], w.reshape(motion.num_frames, -1)], axis=1)
-    root_pos = motion.pos_local_m[:, r] + _root_offset_above(layout)
+    chain = [r]
+    while layout.skeleton.parents[chain[-1]] >= 0:
+        chain.append(layout.skeleton.parents[chain[-1]])
+    root_pos = np.sum(motion.pos_local_m[:, chain], axis=1)   # joints above do not rotate
     return PoseFeatures(root_pos, heading, y)
 
 

@@ -8,6 +8,8 @@ import csv
 import os
 
 import numpy as np
+
+import solver.files
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -215,7 +217,7 @@ def test_write_bvh_is_atomic(tmp_path, monkeypatch):
     def failing_replace(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(bvh_module.os, "replace", failing_replace)
+    monkeypatch.setattr(solver.files.os, "replace", failing_replace)
     with pytest.raises(OSError, match="disk full"):
         write_bvh(path, BvhFile(bvh.joints, 1.0, bvh.frames[:1]))
     assert path.read_bytes() == before

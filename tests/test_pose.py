@@ -28,12 +28,19 @@ def test_round_trip_and_static_joints():
 
 def test_static_joint_above_body_root():
     motion, root, fixed, _ = random_motion(static_top=True)
+    # Like three Bandai takes: the non-rotating top joint carries some of the travel.
+    pos = motion.pos_local_m.copy()
+    pos[:, 0] += np.linspace(0, 2, motion.num_frames)[:, None] * [0, 0, 1]
+    motion = Motion(motion.skeleton, motion.rot_local, pos, motion.fps)
     layout = layout_from_motions([motion])
     assert layout.body_root == 1
     back = motion_from_features(layout, features_from_motion(layout, motion), 30.0)
     _, p0 = forward_kinematics(motion.skeleton.parents, motion.rot_local, motion.pos_local_m)
     _, p1 = forward_kinematics(back.skeleton.parents, back.rot_local, back.pos_local_m)
-    np.testing.assert_allclose(p1, p0, atol=1e-9)
+    # The body and everything below it are where they were; the top joint is at rest.
+    np.testing.assert_allclose(p1[:, 1:], p0[:, 1:], atol=1e-9)
+    np.testing.assert_allclose(p1[:, 0], np.broadcast_to(motion.skeleton.offsets_m[0],
+                                                         p1[:, 0].shape), atol=1e-12)
 
 
 def test_features_ignore_ground_position_and_heading():

@@ -18,9 +18,7 @@ CRs, keywords in any case) and strict about content: every malformed input raise
 
 from __future__ import annotations
 
-import os
 import re
-import secrets
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +29,7 @@ import numpy as np
 from solver.conventions import (METRES_PER_CM, METRES_PER_CMU_ASF_UNIT, METRES_PER_INCH,
                                 METRES_PER_MM, UP_AXIS_INDEX)
 from solver.errors import InputError
+from solver.files import atomic_write_bytes
 from solver.kinematics import forward_kinematics
 from solver.rotations import euler_from_matrix, matrix_from_euler
 from solver.skeleton import Motion, Skeleton
@@ -47,6 +46,8 @@ CANDIDATE_UNITS_M = {"metre": 1.0, "centimetre": METRES_PER_CM, "millimetre": ME
                      "inch": METRES_PER_INCH, "CMU ASF unit": METRES_PER_CMU_ASF_UNIT}
 #: Rest height of an adult in metres, which `infer_unit_m` matches the skeleton against.
 TYPICAL_HEIGHT_M = 1.7
+#: Relative distance to a whole number of Hz within which `frame_rate` snaps to it.
+_RATE_SNAP = 1e-5
 #: Frames of the motion that `infer_unit_m` looks at, at most.
 _HEIGHT_SAMPLE_FRAMES = 200
 
@@ -611,24 +612,9 @@ def format_bvh(bvh: BvhFile) -> str:
 
 
 def write_bvh(path, bvh: BvhFile) -> None:
-    """Write a BVH file atomically (UTF-8, LF line endings).
-
-    The text goes to a temporary file in the same folder, which then replaces ``path`` in one
-    step (`os.replace`), so ``path`` never holds a half-written file.
-    """
-    path = Path(path)
-    data = format_bvh(bvh).encode("utf-8")
-    temp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+    """Write a BVH file atomically (UTF-8, LF line endings): ``path`` never holds a
+    half-written file (`solver.files.atomic_write_bytes`)."""
+    atomic_write_bytes(path, format_bvh(bvh).encode("utf-8"))
 
 
 # --- conversion to and from Motion ---------------------------------------------------------
@@ -687,6 +673,15 @@ def _check_unit(unit_m: float) -> float:
     return unit_m
 
 
+def frame_rate(frame_time_s: float) -> float:
+    """Frames per second of a BVH ``Frame Time``. Files round the frame time (0.0083333 for
+    120 Hz gives 120.0005 Hz), so a rate within `_RATE_SNAP` (relative) of a whole number is
+    taken as that whole number."""
+    fps = 1.0 / frame_time_s
+    whole = round(fps)
+    return float(whole) if whole > 0 and abs(fps - whole) <= _RATE_SNAP * fps else fps
+
+
 def skeleton_from_bvh(bvh: BvhFile, unit_m: float) -> Skeleton:
     """The rest skeleton: ``offsets_m = OFFSET * unit_m``, ``end_sites_m = End Site * unit_m``
     (NaN rows for joints without one). unit_m: metres per file unit."""
@@ -712,7 +707,7 @@ def motion_from_bvh(bvh: BvhFile, unit_m: float | None = None) -> Motion:
         ``rot_local`` (T, J, 3, 3): each joint's rotation channels multiplied in file order
         (identity for a joint without any). ``pos_local_m`` (T, J, 3): the joint's OFFSET with
         the coordinates that have a position channel replaced by that channel's value, times
-        ``unit_m`` (for the root this is its world position). ``fps = 1 / frame_time_s``.
+        ``unit_m`` (for the root this is its world position). fps: `frame_rate`.
     """
     unit_m = infer_unit_m(bvh) if unit_m is None else _check_unit(unit_m)
     skeleton = skeleton_from_bvh(bvh, unit_m)
@@ -724,7 +719,7 @@ def motion_from_bvh(bvh: BvhFile, unit_m: float | None = None) -> Motion:
         rot[:, j] = matrix_from_euler(angles[:, cols.rot_cols], cols.rot_order)
         pos[:, j] = joint.offset
         pos[:, j, cols.pos_axes] = bvh.frames[:, cols.pos_cols]
-    return Motion(skeleton, rot, pos * unit_m, 1.0 / bvh.frame_time_s)
+    return Motion(skeleton, rot, pos * unit_m, frame_rate(bvh.frame_time_s))
 
 
 def bvh_from_motion(motion: Motion, template: BvhFile, unit_m: float) -> BvhFile:
@@ -771,7 +766,7 @@ def bvh_from_motion(motion: Motion, template: BvhFile, unit_m: float) -> BvhFile
                 angles = euler_from_matrix(motion.rot_local[:, j], cols.rot_order)
             frames[:, cols.rot_cols] = np.degrees(angles)
         frames[:, cols.pos_cols] = motion.pos_local_m[:, j, cols.pos_axes] / unit_m
-    same_rate = motion.fps == 1.0 / template.frame_time_s
+    same_rate = motion.fps == frame_rate(template.frame_time_s)
     return BvhFile(template.joints, template.frame_time_s if same_rate else 1.0 / motion.fps,
                    frames)
 
