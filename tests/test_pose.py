@@ -91,3 +91,31 @@ def test_pose_jacobian_batched_over_frames():
     assert jac.shape == (motion.num_frames, 1, 3, NUM_GLOBAL + layout.num_features)
     np.testing.assert_allclose(jac[5], jac5, atol=1e-14)
     np.testing.assert_allclose(p[5], p5, atol=1e-14)
+
+
+def _pose_bvh_round_trip(path):
+    from runtime.formats.bvh import bvh_from_motion, format_bvh, load_bvh_motion, \
+        motion_from_bvh, parse_bvh
+    motion, bvh, unit = load_bvh_motion(path)
+    layout = layout_from_motions([motion])
+    feats = features_from_motion(layout, motion)
+    rebuilt = motion_from_features(layout, feats, motion.fps)
+    back = motion_from_bvh(parse_bvh(format_bvh(bvh_from_motion(rebuilt, bvh, unit))), unit)
+    modelled_or_root = layout.modelled.copy()
+    modelled_or_root[layout.body_root] = True
+    angle = geodesic_angle(back.rot_local, motion.rot_local)
+    np.testing.assert_array_less(angle[:, modelled_or_root], 1e-6)
+    # Joints the layout holds fixed (never moving in this clip) stay within the static
+    # tolerance of their fixed rotation.
+    from solver.pose import STATIC_JOINT_TOLERANCE_RAD
+    np.testing.assert_array_less(angle, STATIC_JOINT_TOLERANCE_RAD + 1e-6)
+
+
+def test_pose_bvh_round_trip_bundled():
+    from conftest import REPO_ROOT
+    _pose_bvh_round_trip(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")
+
+
+def test_pose_bvh_round_trip_bandai(mocap_dir):
+    path = sorted((mocap_dir / "body" / "bandai22" / "walk").glob("*.bvh"))[0]
+    _pose_bvh_round_trip(path)

@@ -42,6 +42,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import ezc3d
 import numpy as np
 
 from runtime.markers import MarkerTrack
@@ -137,8 +138,6 @@ def _read_c3d(source: str, up: str | None) -> tuple[MarkerTrack, C3dInfo]:
     except OSError as exc:
         raise InputError(source, f"cannot read file: {exc.strerror or exc}") from None
     _check_structure(source, raw)
-
-    import ezc3d  # deferred: importing the extension costs ~0.1 s and is not needed elsewhere
 
     try:
         c3d = ezc3d.c3d(source)
@@ -568,8 +567,6 @@ def write_c3d(path: str | os.PathLike, track: MarkerTrack, units: str = "mm",
     (0, 0, 0) with residual -1; observed ones with residual 0. Written to a temporary file in
     the same folder, then moved into place. ValueError for a bad ``units`` or ``up``.
     """
-    import ezc3d
-
     units_key = str(units).strip().lower()
     if units_key not in METRES_PER_C3D_UNIT:
         raise ValueError(f"units must be one of {sorted(METRES_PER_C3D_UNIT)}, got {units!r}")
