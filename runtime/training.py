@@ -108,7 +108,7 @@ def plot_crossval(report: dict, orders: Sequence[int], path: Path, title: str) -
     for ax, unit in zip(axes, ("degrees / joint / frame", "cm / joint / frame")):
         ax.set_xlabel("control dimensions du")
         ax.set_ylabel(unit)
-        ax.set_yscale("log")
+        ax.set_ylim(bottom=0)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
     fig.suptitle(f"{title} (dx={report['dx']})")
