@@ -255,7 +255,9 @@ MALFORMED = [
     ("blender decimal comma", _B_HEAD + "\n1;1;2,5;3;\n", 2, "'2,5'"),
     ("blender frame gap", _B_HEAD + "\n1;1;2;3;\n2;1;2;3;\n4;1;2;3;\n", 4,
      "must increase by 1"),
-    ("blender frame missing", _B_HEAD + "\n1;1;2;3;\nNA;1;2;3;\n", 3, "frame number is missing"),
+    ("blender frame missing", _B_HEAD + "\n1;1;2;3;\nNA;1;2;3;\n", 3,
+     "frame number is missing"),
+    ("blender frame huge", _B_HEAD + "\n1e20;1;2;3;\n1e20;1;2;3;\n", 2, "at most"),
     ("blender unknown column", "Frame;P_x;P_y;P_z;Subject\n1;1;2;3;4\n", 1, "'Subject'"),
     ("blender duplicate marker", "Frame;P_x;P_y;P_z;P_x\n1;1;2;3;4\n", 1,
      "duplicate marker 'P'"),
@@ -271,7 +273,7 @@ def test_malformed_track_raises_input_error_with_line(tmp_path, text, line, frag
     path = _write(tmp_path, "bad.csv", text)
     with pytest.raises(InputError) as info:
         read_marker_csv(path, fps=30.0, unit_m=0.1)
-    assert info.value.line == line, str(info.value)
+    np.testing.assert_equal(info.value.line, line, err_msg=str(info.value))
     assert fragment in info.value.reason
     assert info.value.source == str(path)
     assert f":line {line}:" in str(info.value)
@@ -294,7 +296,7 @@ def test_malformed_track_raises_input_error_with_line(tmp_path, text, line, frag
 def test_malformed_scaling_table(tmp_path, text, line, fragment):
     with pytest.raises(InputError) as info:
         read_blender_scaling(_write(tmp_path, "s.csv", text))
-    assert info.value.line == line, str(info.value)
+    np.testing.assert_equal(info.value.line, line, err_msg=str(info.value))
     assert fragment in info.value.reason
 
 
@@ -335,8 +337,8 @@ def test_real_animface(mocap_dir, name):
     assert track.observed().all()
     mean = np.nanmean(track.positions_world_m, axis=0)
     spread = _pairwise(mean)
-    assert 0.01 < spread.min() < 0.03 and 0.15 < spread.max() < 0.25, (spread.min(),
-                                                                        spread.max())
+    np.testing.assert_array_less([0.01, spread.min(), 0.15, spread.max()],
+                                 [spread.min(), 0.03, spread.max(), 0.25])
     # Y up, face looking along +z, the subject's left at +x (module docstring).
     at = {label: mean[track.index(label)] for label in track.labels}
     assert at["ForeHead_M"][1] - at["Chin"][1] > 0.15
@@ -345,7 +347,7 @@ def test_real_animface(mocap_dir, name):
     assert at["Mouth_Lend"][0] > at["Mouth_Rend"][0]
     # Markers move by centimetres, not metres.
     motion = np.ptp(track.positions_world_m, axis=0).max()
-    assert 0.005 < motion < 0.05, motion
+    np.testing.assert_array_less([0.005, motion], [motion, 0.05])
 
 
 def test_real_animface_files_share_the_marker_set(mocap_dir):
@@ -383,8 +385,8 @@ def test_real_blenderface(mocap_dir, name):
     np.testing.assert_array_equal(observed[first - 1:last], True)
     mean = np.nanmean(track.positions_world_m, axis=0)
     spread = _pairwise(mean)
-    assert 0.01 < spread.min() < 0.04 and 0.08 < spread.max() < 0.2, (spread.min(),
-                                                                       spread.max())
+    np.testing.assert_array_less([0.01, spread.min(), 0.08, spread.max()],
+                                 [spread.min(), 0.04, spread.max(), 0.2])
     at = {label: mean[track.index(label)] for label in track.labels}
     # Camera frame, not Blender's Z-up scene: brow above chin in y, midline in front in z,
     # the B-R markers at +x (the viewer's right, the subject's left).

@@ -9,7 +9,7 @@ AnimFace (``animface_*.csv``)
     comes from ``time_s``. What the three files in ``shared/mocap/face`` hold (checked):
     41 markers (``Chin``, ``ForeHead_M``, ``Leye_Outside``, ``NoseTop`` ...), cm, 902 to 1499
     frames, no empty cells, ``time_s`` written with 5 decimals (steps 0.01666 / 0.01667), so
-    the median step alone gives 59.988 Hz; the span gives 60.000 Hz, which is what is used
+    the median step alone gives 59.988 Hz; the span gives 60 Hz (to 2e-7), which is what is used
     (`read_animface_csv`).
     Axes: Maya's Y-up, right-handed frame, and the data agree: ``ForeHead_M`` is 19 cm above
     ``Chin`` in y, the nose tip (``NoseHead``) has the largest z (the face looks along +z) and
@@ -20,22 +20,23 @@ blenderFace (``blenderface_Subject_0*.csv``)
     ``Frame;<Marker>_x;<Marker>_y;<Marker>_z;...;Stimulustype``, semicolon-separated, ``NA``
     where a marker is not tracked, coordinates in Blender units (BU), no frame rate and no
     unit in the file. Exported by the blenderFace method (Zinkernagel et al. 2018, R package
-    ``axzinker/blenderFace``) from Blender's camera tracking of painted glue dots. The two
-    files hold 16 markers (``A7``, ``A8`` on the midline; ``BL2`` ... ``DR2`` left/right), 1714
+    ``axzinker/blenderFace``) from Blender's camera tracking of glue-dot markers on the face.
+    The two files hold 16 markers (``A7``, ``A8`` on the midline; ``BL2`` ... ``DR2`` left/right), 1714
     and 1692 frames numbered from 1, of which only a middle stretch is tracked (frames 800-1650
     and 700-1600; every other row is all ``NA``; a marker is never half-tracked). The text
     column ``Stimulustype`` labels tracked frames ``posed_neutral``/``happy``/``fear``/
     ``disgust``; `read_blenderface_stimuli` returns it.
-    Axes: Blender scenes are Z-up, but these coordinates are **not**: they are in the tracking
-    camera's frame. y is vertical (the brow markers ``*2`` sit at y = +0.27..+0.37 BU, the chin
-    marker ``A8`` at -0.29..-0.32), z is depth toward the camera (the midline markers have the
-    largest z, the outer ``DL2``/``DR2`` the smallest) and x is horizontal, +x to the viewer's
-    right (``BR4`` is "right of the nose when looking at the participant's face" in the
-    upstream vignette, and has x > 0), which is the subject's left. The upstream package also
-    treats x/y as the face plane ("a movement upwards is 90 degrees") and z as depth. Rotating
-    by the Z-up map (`runtime.formats.c3d.WORLD_FROM_ZUP_FILE`) would lay the face on its back, so
-    `WORLD_FROM_BLENDERFACE_FILE` is the identity too. Both layouts end up with the face looking
-    along world +z, its left at +x.
+    Axes: Blender scenes are Z-up, but these coordinates are **not**; the data show a Y-up
+    frame with z toward the camera (presumably the tracking camera's). y is vertical (the brow
+    markers ``*2`` sit at y = +0.27..+0.37 BU, the chin marker ``A8`` at -0.29..-0.32), z is
+    depth toward the camera (the midline markers have the largest z, the outer ``DL2``/``DR2``
+    the smallest) and x is horizontal, +x to the viewer's right (``BR4`` is "right of the nose
+    when looking at the participant's face" in the upstream vignette, and has x > 0), which is
+    the subject's left. The upstream package also treats x/y as the face plane ("a movement
+    upwards is 90 degrees") and z as depth. Rotating by the Z-up map
+    (`runtime.formats.c3d.WORLD_FROM_ZUP_FILE`) would lay the face on its back, so
+    `WORLD_FROM_BLENDERFACE_FILE` is the identity too. Both layouts end up with the face
+    looking along world +z, its left at +x.
     Unit: the caller gives ``unit_m`` (metres per BU). `blender_unit_from_scaling` derives it
     from the scaling table: the glue dots of the sample videos are 8 mm across (blenderFace
     vignette and ``bu2mm(rwMeasure = 8)``), measured in Blender as 0.04328 BU (subject 1) and
@@ -100,9 +101,11 @@ _BLENDERFACE_TEXT_COLUMNS = ("Stimulustype",)
 _ANIMFACE_COLUMN = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])_(?P<unit>[a-z]+)$", re.IGNORECASE)
 _ANIMFACE_UNITLESS = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])$", re.IGNORECASE)
 _BLENDER_COLUMN = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])$", re.IGNORECASE)
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
 _MISSING = frozenset({"", "na", "nan"})
 _AXES = "xyz"
+#: Frame numbers above this are refused (beyond it float64 cannot tell n from n + 1).
+_MAX_FRAME = 1e15
 
 #: Scaling-table columns (all distances in Blender units) -> `BlenderScaling` fields.
 _SCALING_COLUMNS = {
@@ -221,7 +224,7 @@ def blender_unit_from_scaling(path, subject: int,
                                      f"metres, got {glue_dot_diameter_m!r}")
         table = _scaling(source, _lines(source, _read_text(source)))
         key = subject
-        if isinstance(subject, str) and subject.strip().isdigit():
+        if isinstance(subject, str) and re.fullmatch(r"[0-9]+", subject.strip()):
             key = int(subject.strip())
         if isinstance(key, bool) or not isinstance(key, (int, np.integer)) or key not in table:
             raise InputError(source, f"blenderFace scaling table has no subject {subject!r}; "
@@ -362,9 +365,9 @@ def _frame_numbers(source: str, layout: str, column: np.ndarray, line_numbers: l
         if math.isnan(value):
             raise InputError(source, f"{layout} CSV: the frame number is missing",
                              line=line_numbers[k])
-        if value != math.floor(value):
-            raise InputError(source, f"{layout} CSV: frame number {value:g} is not an integer",
-                             line=line_numbers[k])
+        if value != math.floor(value) or abs(value) > _MAX_FRAME:
+            raise InputError(source, f"{layout} CSV: frame number {value:g} is not an integer "
+                                     f"of at most {_MAX_FRAME:.0e}", line=line_numbers[k])
         if k and step_one and value != column[k - 1] + 1:
             raise InputError(source, f"{layout} CSV: frame {value:g} follows frame "
                                      f"{column[k - 1]:g}; frame numbers must increase by 1",
@@ -617,7 +620,7 @@ def _scaling(source: str, lines: _Lines) -> dict[int, BlenderScaling]:
             raise InputError(source, f"{what}: {len(row)} fields, the header has {len(cells)}",
                              line=line_no)
         subject_cell = row[where["subject"]]
-        if not re.fullmatch(r"\d+", subject_cell) or int(subject_cell) < 1:
+        if not re.fullmatch(r"[0-9]+", subject_cell) or int(subject_cell) < 1:
             raise InputError(source, f"{what}: subject {subject_cell[:40]!r} is not a positive "
                                      "integer", line=line_no)
         subject = int(subject_cell)
