@@ -485,9 +485,9 @@ def test_malformed_amc(tmp_path, text, line, message):
 
 
 def test_unreadable_paths_are_input_errors(tmp_path):
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="missing.asf: no such file"):
         read_asf(tmp_path / "missing.asf")
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="is a directory"):
         read_amc(tmp_path, read_asf(_write(tmp_path, "tiny.asf", TINY_ASF)))
 
 

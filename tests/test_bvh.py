@@ -443,9 +443,9 @@ def test_valid_base_of_the_malformed_cases_parses():
 
 def test_read_bvh_errors_and_encodings(tmp_path):
     missing = tmp_path / "nope.bvh"
-    with pytest.raises(InputError, match="nope.bvh: cannot read"):
+    with pytest.raises(InputError, match="nope.bvh: no such file"):
         read_bvh(missing)
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="is a directory, not a BVH file"):
         read_bvh(tmp_path)  # a folder
     with pytest.raises(InputError, match="cannot read"):
         read_bvh("bad\x00name.bvh")

@@ -28,6 +28,7 @@ import numpy as np
 
 from solver.conventions import (METRES_PER_CM, METRES_PER_CMU_ASF_UNIT, METRES_PER_INCH,
                                 METRES_PER_MM, UP_AXIS_INDEX)
+from runtime.formats.source import decode_text, read_source_bytes
 from solver.errors import InputError
 from solver.files import atomic_write_bytes
 from solver.kinematics import forward_kinematics
@@ -533,14 +534,6 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
     return BvhFile(tuple(joints), frame_time, frames)
 
 
-def _decode(data: bytes) -> str:
-    """UTF-8 (with or without a BOM) if the bytes are valid UTF-8, else latin-1."""
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
-
-
 def read_bvh(path) -> BvhFile:
     """Read and parse a BVH file.
 
@@ -553,12 +546,8 @@ def read_bvh(path) -> BvhFile:
     solver.errors.InputError
         If the file cannot be read or is malformed (see `parse_bvh`).
     """
-    try:
-        data = Path(path).read_bytes()
-    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        raise InputError(path, f"cannot read the file: {getattr(exc, 'strerror', None) or exc}"
-                         ) from None
-    return parse_bvh(_decode(data), str(path))
+    data = read_source_bytes(path, "BVH file")
+    return parse_bvh(decode_text(data), str(path))
 
 
 # --- writing --------------------------------------------------------------------------------

@@ -47,6 +47,7 @@ import numpy as np
 
 from runtime.markers import MarkerTrack
 from solver.conventions import METRES_PER_CM, METRES_PER_MM
+from runtime.formats.source import read_source_bytes
 from solver.errors import InputError
 
 #: world = WORLD_FROM_ZUP_FILE @ file for Z-up files: world (x, y, z) = file (y, z, x). A cyclic
@@ -128,15 +129,7 @@ def read_c3d(path: str | os.PathLike, up: str | None = None) -> tuple[MarkerTrac
 
 def _read_c3d(source: str, up: str | None) -> tuple[MarkerTrack, C3dInfo]:
     up_arg = _normalise_up(source, up)
-    try:
-        with open(source, "rb") as f:
-            raw = f.read()
-    except FileNotFoundError:
-        raise InputError(source, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(source, "is a directory, not a C3D file") from None
-    except OSError as exc:
-        raise InputError(source, f"cannot read file: {exc.strerror or exc}") from None
+    raw = read_source_bytes(source, "C3D file")
     _check_structure(source, raw)
 
     try:

@@ -71,6 +71,7 @@ import numpy as np
 from runtime.formats.c3d import WORLD_FROM_YUP_FILE
 from runtime.markers import MarkerTrack
 from solver.conventions import METRES_PER_CM, METRES_PER_MM
+from runtime.formats.source import decode_text, read_source_bytes
 from solver.errors import InputError
 
 __all__ = ["read_marker_csv", "read_animface_csv", "read_blenderface_csv",
@@ -257,20 +258,7 @@ def _guard(source: str, what: str, run):
 
 
 def _read_text(source: str) -> str:
-    try:
-        with open(source, "rb") as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise InputError(source, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(source, "is a directory, not a CSV file") from None
-    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        raise InputError(source, f"cannot read file: {getattr(exc, 'strerror', None) or exc}"
-                         ) from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
+    return decode_text(read_source_bytes(source, "CSV file"))
 
 
 @dataclass(frozen=True)
