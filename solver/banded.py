@@ -11,7 +11,6 @@ never a dense ``T n x T n`` matrix.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded
@@ -50,11 +49,11 @@ class NormalEquations:
         self.cost += groups.cost
         k = frames.shape[1]
         valid = frames >= 0
-        # J^T r per touched frame
-        jtr = np.einsum("grkn,gr->gkn", jac, r)
+        jac_t = np.swapaxes(jac, 1, 2)                                   # (G, k, r, n)
+        jtr = np.einsum("gkrn,gr->gkn", jac_t, r)
         for a in range(k):
             ok = valid[:, a]
-            np.add.at(self.gradient, frames[ok, a], jtr[ok, a])
+            _scatter_add(self.gradient, frames[ok, a], jtr[ok, a])
         for a in range(k):
             for b in range(k):
                 ok = valid[:, a] & valid[:, b]
@@ -64,34 +63,38 @@ class NormalEquations:
                     continue
                 if np.any(lag[ok] > self.bandwidth):
                     raise ValueError("a residual group spans more frames than the bandwidth")
-                block = np.einsum("grn,grm->gnm", jac[ok, :, a], jac[ok, :, b])
-                np.add.at(self.blocks, (frames[ok, b], lag[ok]), block)
+                block = np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b]    # (G', n, n)
+                _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block)
 
     def solve(self, damping: float) -> np.ndarray:
         """Solve ``(J^T J + damping * diag(J^T J) + eps I) delta = -J^T r`` (Marquardt's
         scaling). Returns delta (T, n)."""
+        factor = cholesky_banded(self._band(damping), lower=True)
+        return cho_solve_banded((factor, True), -self.gradient.reshape(-1)).reshape(
+            self.num_frames, self.frame_size)
+
+    def _band(self, damping: float) -> np.ndarray:
+        """LAPACK lower band storage ``band[i - j, j] = A[i, j]``. Column ``j = s n + b`` of
+        A below the diagonal is column b of frame s's block panel
+        ``[blocks[s, 0]; blocks[s, 1]; ...]`` from row b down."""
         t, n, w = self.num_frames, self.frame_size, self.bandwidth
-        src, dst, rows = _band_layout(t, n, w)
-        band = np.zeros((rows, t * n))
-        band.flat[dst] = self.blocks.reshape(-1)[src]
+        rows = (w + 1) * n
+        panel = np.zeros((t, rows + n, n))
+        panel[:, :rows] = self.blocks.reshape(t, rows, n)
+        band = np.empty((rows, t * n))
+        for b in range(n):
+            band[:, b::n] = panel[:, b:b + rows, b].T
         diag = band[0].copy()
         band[0] += damping * diag + 1e-9 * (1.0 + np.max(diag, initial=0.0))
-        factor = cholesky_banded(band, lower=True)
-        return cho_solve_banded((factor, True), -self.gradient.reshape(-1)).reshape(t, n)
+        return band
 
 
-@lru_cache(maxsize=16)
-def _band_layout(t: int, n: int, w: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Where each entry of ``blocks`` (T, w+1, n, n) goes in LAPACK's lower band storage
-    ``band[i - j, j] = A[i, j]``, with ``A[(s+k) n + a, s n + b] = blocks[s, k, a, b]``.
-    Returns flat source indices, flat destination indices and the number of band rows."""
-    s, k, a, b = np.meshgrid(np.arange(t), np.arange(w + 1), np.arange(n), np.arange(n),
-                             indexing="ij")
-    keep = (s + k < t) & ((k > 0) | (a >= b))
-    row = (s + k) * n + a
-    col = s * n + b
-    diag = row - col
-    rows = (w + 1) * n
-    src = np.ravel_multi_index((s[keep], k[keep], a[keep], b[keep]), (t, w + 1, n, n))
-    dst = np.ravel_multi_index((diag[keep], col[keep]), (rows, t * n))
-    return src, dst, rows
+def _scatter_add(target: np.ndarray, index, values: np.ndarray) -> None:
+    """``target[index] += values`` that also sums repeated indices (fast when there are
+    none, the usual case: one group per frame)."""
+    flat = np.ravel_multi_index(index, target.shape[:len(index)]) if isinstance(index, tuple) \
+        else np.asarray(index)
+    if len(np.unique(flat)) == len(flat):
+        target[index] += values
+    else:
+        np.add.at(target, index, values)

@@ -81,3 +81,21 @@ def point_jacobian(rot_world: np.ndarray, pos_world: np.ndarray, ancestors: np.n
     jac = np.cross(cols, lever[..., :, :, None, :])                      # (..., P, J, 3b, 3a)
     jac = jac * ancestors[np.asarray(joints)][..., :, :, None, None]
     return np.moveaxis(jac, -1, -3)                                      # (..., P, 3a, J, 3b)
+
+
+def orientation_jacobian(rot_world: np.ndarray, ancestors: np.ndarray, joints: np.ndarray,
+                         rot_tangent: np.ndarray | None = None) -> np.ndarray:
+    """Jacobian of joint frames' world rotations with respect to every joint's rotation
+    parameters (``rot_local[k] = ref[k] @ exp(w[k])``), as world angular velocity:
+    ``rot_world[j](w + dw) ~= exp(skew(omega)) @ rot_world[j]`` with
+    ``omega = sum_k out[..., p, :, k, :] @ dw[k]`` and columns
+    ``rot_world[k] @ right_jacobian(w[k])`` for the joints k on joint j's chain.
+
+    rot_world : (..., J, 3, 3); ancestors : (J, J) from `ancestor_mask`; joints : (P,)
+    rot_tangent : (..., J, 3, 3) or None (identity) as in `point_jacobian`
+    Returns (..., P, 3, J, 3).
+    """
+    frame_of_joint = rot_world if rot_tangent is None else rot_world @ rot_tangent
+    mask = ancestors[np.asarray(joints)][..., :, :, None, None]          # (P, J, 1, 1)
+    jac = frame_of_joint[..., None, :, :, :] * mask                      # (..., P, J, 3, 3)
+    return np.swapaxes(jac, -3, -2)                                      # (..., P, 3, J, 3)

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.conventions import UP_AXIS_INDEX, WORLD_UP
-from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
+from solver.kinematics import (ancestor_mask, forward_kinematics, orientation_jacobian,
+                               point_jacobian, points_world)
 from solver.rotations import (ROTATION_JUMP_RAD, chordal_mean, continuous_rotvecs, geodesic_angle,
                               heading_tilt_from_matrix, matrix_from_rotvec, right_jacobian,
                               yaw_matrix)
@@ -223,14 +224,8 @@ def pose_point_jacobian(layout: PoseLayout, root_pos_world_m: np.ndarray,
                                               local_translations(layout, root_pos_world_m))
     points = points_world(rot_world, pos_world, joints, offsets_local_m)
     r = layout.body_root
-    modelled = layout.modelled_joints
-    chain = np.concatenate([[r], modelled])
+    chain, tangent = _chain_tangents(layout, y)
     ancestors = ancestor_mask(layout.skeleton.parents)[:, chain]
-    tangent = np.empty(lead + (len(chain), 3, 3))
-    tilt = np.zeros(lead + (3,))
-    tilt[..., TILT_AXES] = y[..., :NUM_TILT]
-    tangent[..., 0, :, :] = right_jacobian(tilt)
-    tangent[..., 1:, :, :] = right_jacobian(y[..., NUM_TILT:].reshape(lead + (len(modelled), 3)))
     jac_rot = point_jacobian(rot_world[..., chain, :, :], pos_world[..., chain, :], ancestors,
                              joints, points, tangent)                   # (..., P, 3, K, 3)
     num_points = len(np.atleast_1d(joints))
@@ -243,3 +238,41 @@ def pose_point_jacobian(layout: PoseLayout, root_pos_world_m: np.ndarray,
     jac[..., 4 + NUM_TILT:] = jac_rot[..., 1:, :].reshape(lead + (num_points, 3, -1))
     return points, jac
 
+
+
+def _chain_tangents(layout: PoseLayout, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The body root and modelled joints (the pose's rotation parameters) and each one's
+    right Jacobian at the current features: chain (K,), tangents (..., K, 3, 3)."""
+    lead = y.shape[:-1]
+    modelled = layout.modelled_joints
+    chain = np.concatenate([[layout.body_root], modelled])
+    tilt = np.zeros(lead + (3,))
+    tilt[..., TILT_AXES] = y[..., :NUM_TILT]
+    tangent = np.empty(lead + (len(chain), 3, 3))
+    tangent[..., 0, :, :] = right_jacobian(tilt)
+    tangent[..., 1:, :, :] = right_jacobian(y[..., NUM_TILT:].reshape(lead + (len(modelled), 3)))
+    return chain, tangent
+
+
+def pose_orientation_jacobian(layout: PoseLayout, root_pos_world_m: np.ndarray,
+                              heading_rad: np.ndarray, y: np.ndarray, joints: np.ndarray
+                              ) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations of joints and their Jacobian with respect to the pose
+    ``q = [root_pos_world_m (3), heading_rad (1), y (dy)]`` as world angular velocity
+    (see `solver.kinematics.orientation_jacobian`).
+
+    Returns rot_world (..., P, 3, 3) and jacobian (..., P, 3, 4 + dy).
+    """
+    y = np.asarray(y, dtype=float)
+    lead = y.shape[:-1]
+    joints = np.atleast_1d(np.asarray(joints, dtype=np.int64))
+    rot_world, _ = pose_forward(layout, root_pos_world_m, heading_rad, y)
+    chain, tangent = _chain_tangents(layout, y)
+    ancestors = ancestor_mask(layout.skeleton.parents)[:, chain]
+    jac_rot = orientation_jacobian(rot_world[..., chain, :, :], ancestors, joints, tangent)
+    jac = np.zeros(lead + (len(joints), 3, NUM_GLOBAL + layout.num_features))
+    below_root = ancestors[joints, 0].astype(float)
+    jac[..., 3] = WORLD_UP * below_root[:, None]
+    jac[..., 4:4 + NUM_TILT] = jac_rot[..., 0, TILT_AXES]
+    jac[..., 4 + NUM_TILT:] = jac_rot[..., 1:, :].reshape(lead + (len(joints), 3, -1))
+    return rot_world[..., joints, :, :], jac

@@ -217,3 +217,17 @@ def continuous_rotvecs(matrices: np.ndarray) -> np.ndarray:
     scale = np.where(small, 2.0 / np.where(q[..., 0] == 0, 1.0, q[..., 0]),
                      angle / np.where(small, 1.0, norm))
     return v * scale[..., None]
+
+
+def inverse_right_jacobian(rotvec: np.ndarray) -> np.ndarray:
+    """Inverse of `right_jacobian`: ``log(exp(w) @ exp(d)) ~= w + inverse_right_jacobian(w) @ d``
+    for small d. rotvec: (..., 3) with angle < 2 pi -> (..., 3, 3)."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    theta = np.linalg.norm(rotvec, axis=-1)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    c = np.where(small, 1.0 / 12.0 + t * 0.0 + theta**2 / 720.0,
+                 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    k = skew(rotvec)
+    eye = np.broadcast_to(np.eye(3), k.shape)
+    return eye + 0.5 * k + c[..., None, None] * (k @ k)

@@ -119,3 +119,25 @@ def test_pose_bvh_round_trip_bundled():
 def test_pose_bvh_round_trip_bandai(mocap_dir):
     path = sorted((mocap_dir / "body" / "bandai22" / "walk").glob("*.bvh"))[0]
     _pose_bvh_round_trip(path)
+
+
+def test_pose_orientation_jacobian_matches_finite_differences():
+    from solver.pose import pose_orientation_jacobian
+    from solver.rotations import rotvec_from_matrix
+    motion, _, _, _ = random_motion()
+    layout = layout_from_motions([motion])
+    feats = features_from_motion(layout, motion)
+    k = 9
+    q = np.concatenate([feats.root_pos_world_m[k], [feats.heading_rad[k]], feats.y[k]])
+    joints = np.array([4, 2, 0])
+
+    def rots(q):
+        rw, _ = pose_forward(layout, q[:3], q[3], q[NUM_GLOBAL:])
+        return rw[joints]
+
+    rot, jac = pose_orientation_jacobian(layout, q[:3], q[3], q[NUM_GLOBAL:], joints)
+    np.testing.assert_allclose(rot, rots(q), atol=1e-12)
+    eps = 1e-6
+    numeric = np.stack([rotvec_from_matrix(rots(q + eps * e) @ np.swapaxes(rots(q - eps * e), -1, -2))
+                        / (2 * eps) for e in np.eye(len(q))], axis=-1)
+    np.testing.assert_allclose(jac, numeric, atol=1e-7)

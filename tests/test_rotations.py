@@ -118,3 +118,12 @@ def test_continuous_rotvecs_restart_after_a_jump():
     w = rotations.continuous_rotvecs(mats)
     np.testing.assert_allclose(w[:12], angles[:12, None] * axis, atol=1e-9)
     np.testing.assert_allclose(w[12:], angles[12:, None] * axis, atol=1e-9)
+
+
+def test_inverse_right_jacobian():
+    w = random_rotvecs(30, max_angle=2.8)
+    np.testing.assert_allclose(rotations.inverse_right_jacobian(w) @ rotations.right_jacobian(w),
+                               np.broadcast_to(np.eye(3), (30, 3, 3)), atol=1e-9)
+    tiny = np.array([[1e-6, 0.0, 2e-6]])
+    np.testing.assert_allclose(rotations.inverse_right_jacobian(tiny)
+                               @ rotations.right_jacobian(tiny), np.eye(3)[None], atol=1e-12)

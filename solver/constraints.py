@@ -1,0 +1,187 @@
+"""What the user asks of a motion (paper §5.1), as plain validated data in world units.
+
+Every constraint names its frames as indices into the motion being synthesised
+(0 .. num_frames-1), joints by index into the skeleton, lengths in metres, angles in radians
+and rotations as 3x3 matrices. `runtime.constraint_file` builds these from the TOML file; the
+objective (`solver.objective`) turns each into residuals with analytic Jacobians.
+
+Weights are the ``beta`` of paper Eq. 9: each residual is multiplied by ``sqrt(weight)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Default weights, per unit of each residual (1/m^2 for positions, 1/rad^2 for angles,
+#: 1/pixel^2 for projections). Large enough that the constraints are met closely against a
+#: prior whose residuals are of order one.
+DEFAULT_WEIGHTS = {
+    "keyframe": 1e4,
+    "pose": 1e4,
+    "position": 1e4,
+    "orientation": 1e3,
+    "joint_angle": 1e3,
+    "distance": 1e4,
+    "projection": 1.0,
+    "contact": 1e4,
+    "retarget": 1.0,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class KeyFrames:
+    """Full poses at some frames: frames (K,), rot_local (K, J, 3, 3), root_pos_world_m
+    (K, 3) (the world position of the skeleton's root joint)."""
+
+    frames: np.ndarray
+    rot_local: np.ndarray
+    root_pos_world_m: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["keyframe"]
+
+
+@dataclass(frozen=True, eq=False)
+class PartialPose:
+    """Local rotations of some joints at some frames: frames (K,), joints (P,) int,
+    rot_local (K, P, 3, 3)."""
+
+    frames: np.ndarray
+    joints: np.ndarray
+    rot_local: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["pose"]
+
+
+@dataclass(frozen=True, eq=False)
+class PointPosition:
+    """A point fixed on a bone (joint, offset_m (3,) in the joint's frame) at target world
+    positions: frames (N,), targets_world_m (N, 3), NaN rows = no target that frame (an
+    occluded marker). ``robust`` selects a robust loss (measured markers)."""
+
+    joint: int
+    offset_m: np.ndarray
+    frames: np.ndarray
+    targets_world_m: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["position"]
+    robust: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class BoneOrientation:
+    """A joint's world rotation at frames (N,): rot_world (N, 3, 3)."""
+
+    joint: int
+    frames: np.ndarray
+    rot_world: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["orientation"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointAngle:
+    """A joint's local rotation (relative to its parent) at frames (N,): rot_local (N, 3, 3)."""
+
+    joint: int
+    frames: np.ndarray
+    rot_local: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["joint_angle"]
+
+
+@dataclass(frozen=True, eq=False)
+class Distance:
+    """The distance between two body points at frames (N,): distances_m (N,)."""
+
+    joint_a: int
+    offset_a_m: np.ndarray
+    joint_b: int
+    offset_b_m: np.ndarray
+    frames: np.ndarray
+    distances_m: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["distance"]
+
+
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """``pixel = dehomogenise(K @ (world2cam_rot @ p_world + world2cam_t_m))``.
+
+    intrinsics K (3, 3) in pixels; world2cam_rot (3, 3); world2cam_t_m (3,) metres. The camera
+    looks along its +Z axis (OpenCV convention)."""
+
+    intrinsics: np.ndarray
+    world2cam_rot: np.ndarray
+    world2cam_t_m: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Projection:
+    """A body point's image position under a pinhole camera at frames (N,): pixels (N, 2)."""
+
+    joint: int
+    offset_m: np.ndarray
+    camera: PinholeCamera
+    frames: np.ndarray
+    pixels: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["projection"]
+
+
+@dataclass(frozen=True, eq=False)
+class Contact:
+    """A body point that stays put over frames start..end (inclusive), optionally at a given
+    ground height (world Y, metres)."""
+
+    joint: int
+    offset_m: np.ndarray
+    start: int
+    end: int
+    ground_height_m: float | None = None
+    weight: float = DEFAULT_WEIGHTS["contact"]
+
+
+@dataclass(frozen=True, eq=False)
+class Retarget:
+    """Paper Eq. 16: stay close to a source motion's pose features frame by frame:
+    rot_local (T, J, 3, 3) of the source, on the same joint tree."""
+
+    rot_local: np.ndarray
+    weight: float = DEFAULT_WEIGHTS["retarget"]
+
+
+@dataclass(frozen=True, eq=False)
+class ConstraintSet:
+    """Everything a solve must satisfy, for a motion of num_frames frames at fps."""
+
+    num_frames: int
+    fps: float
+    keyframes: KeyFrames | None = None
+    poses: tuple[PartialPose, ...] = ()
+    positions: tuple[PointPosition, ...] = ()
+    orientations: tuple[BoneOrientation, ...] = ()
+    joint_angles: tuple[JointAngle, ...] = ()
+    distances: tuple[Distance, ...] = ()
+    projections: tuple[Projection, ...] = ()
+    contacts: tuple[Contact, ...] = ()
+    retarget: Retarget | None = None
+
+    def __post_init__(self):
+        if self.num_frames < 1:
+            raise ValueError(f"frames must be at least 1, got {self.num_frames}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        n = self.num_frames
+        for kind, frames in self._all_frames():
+            outside = frames[(frames < 0) | (frames >= n)]
+            if len(outside):
+                raise ValueError(f"a {kind} constraint names frame {int(outside[0])}, outside "
+                                 f"0..{n - 1}")
+        if self.retarget is not None and len(self.retarget.rot_local) != n:
+            raise ValueError(f"the retargeting source has {len(self.retarget.rot_local)} frames, "
+                             f"the motion {n}")
+
+    def _all_frames(self):
+        if self.keyframes is not None:
+            yield "keyframes", self.keyframes.frames
+        for kind in ("poses", "positions", "orientations", "joint_angles", "distances",
+                     "projections"):
+            for c in getattr(self, kind):
+                yield kind[:-1], c.frames
+        for c in self.contacts:
+            yield "contact", np.array([c.start, c.end])

@@ -1,0 +1,271 @@
+"""Offline MAP motion synthesis (paper §5.3): set up the problem from the constraints, start
+from the linear interpolation of the key frames, and minimise the objective of
+`solver.objective` with Levenberg-Marquardt on the block-banded normal equations."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from solver.banded import NormalEquations, ResidualGroups
+from solver.constraints import ConstraintSet, KeyFrames
+from solver.model import StatisticalModel
+from solver.objective import (FRAME_HEADING, FRAME_POS, Majoriser, PriorWeights,
+                              SynthesisSetup, contact_residuals, distance_residuals,
+                              dynamics_residuals, feature_residuals, features, frame_states,
+                              initial_state_residuals, joint_feature_dims, majoriser_at,
+                              orientation_residuals, point_cache, point_requests,
+                              position_residuals, projection_residuals, robust_weights,
+                              root_pose_residuals, root_residuals, state_residuals)
+from solver.pose import (NUM_GLOBAL, PoseFeatures, PoseLayout, features_from_motion,
+                         motion_from_features)
+from solver.rotations import relative_rotvec, slerp
+from solver.skeleton import Motion, Skeleton
+
+#: Scale of the robust (Cauchy) loss on measured markers, metres.
+ROBUST_SCALE_M = 0.05
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    max_iterations: int = 30
+    #: Stop when an accepted step lowers the objective by less than this fraction.
+    tolerance: float = 1e-5
+    initial_damping: float = 1e-4
+    prior: PriorWeights = field(default_factory=PriorWeights)
+
+
+@dataclass(frozen=True, eq=False)
+class SolveResult:
+    """The synthesised motion, its frame variables (T, n), and the objective per iteration
+    (index 0: the initial guess)."""
+
+    motion: Motion
+    variables: np.ndarray
+    objective: list[float]
+    iterations: int
+    seconds: float
+    converged: bool
+
+
+def output_layout(model: StatisticalModel, skeleton: Skeleton) -> PoseLayout:
+    """The model's pose layout on the user's skeleton (same joint tree, own bone lengths)."""
+    model_skel = model.layout.skeleton
+    if skeleton.names != model_skel.names or not np.array_equal(skeleton.parents,
+                                                                 model_skel.parents):
+        raise ValueError("the skeleton's joints differ from the model's: expected "
+                         f"{', '.join(model_skel.names)}")
+    return replace(model.layout, skeleton=skeleton)
+
+
+def interpolate_keys(layout: PoseLayout, keys: KeyFrames, num_frames: int, fps: float
+                     ) -> Motion:
+    """Linear interpolation of key frames (the paper's first baseline): each joint's local
+    rotation by slerp, the root position linearly; held constant before the first key and
+    after the last."""
+    order = np.argsort(keys.frames)
+    frames = keys.frames[order]
+    rot, root = keys.rot_local[order], keys.root_pos_world_m[order]
+    t = np.arange(num_frames)
+    upper = np.clip(np.searchsorted(frames, t, side="right"), 1, max(len(frames) - 1, 1))
+    lower = upper - 1
+    if len(frames) == 1:
+        lower = upper = np.zeros(num_frames, dtype=int)
+        weight = np.zeros(num_frames)
+    else:
+        span = frames[upper] - frames[lower]
+        weight = np.clip((t - frames[lower]) / span, 0.0, 1.0)
+    rot_t = slerp(rot[lower], rot[upper], np.broadcast_to(weight[:, None], rot[lower].shape[:2]))
+    root_t = root[lower] + weight[:, None] * (root[upper] - root[lower])
+    pos = np.broadcast_to(layout.skeleton.offsets_m, (num_frames,) + layout.skeleton.offsets_m.shape).copy()
+    pos[:, 0] = root_t
+    return Motion(layout.skeleton, rot_t, pos, fps)
+
+
+def _interpolate_rows(frames: np.ndarray, rows: np.ndarray, num_frames: int) -> np.ndarray:
+    """Per-column linear interpolation of rows (K, d) given at frames (K,), held constant
+    outside."""
+    order = np.argsort(frames)
+    return np.stack([np.interp(np.arange(num_frames), frames[order], rows[order, d])
+                     for d in range(rows.shape[1])], axis=1)
+
+
+def build_setup(model: StatisticalModel, skeleton: Skeleton, constraints: ConstraintSet,
+                prior: PriorWeights) -> tuple[SynthesisSetup, np.ndarray]:
+    """The fixed parts of the problem and the initial guess v0 (T, n)."""
+    layout = output_layout(model, skeleton)
+    pca = model.pca
+    t_count, dx, dy = constraints.num_frames, model.num_states, layout.num_features
+    keys = constraints.keyframes
+    v0 = np.zeros((t_count, NUM_GLOBAL + dx))
+    offsets = np.zeros((t_count, dy))
+    history = None
+    key_targets = None
+    if keys is not None and len(keys.frames):
+        # The interpolation passes through every key, and its features are continuous over
+        # the whole motion: take the keys' targets from it so they share its branches
+        # (heading unwrapped, rotation vectors past pi).
+        init = features_from_motion(layout, interpolate_keys(layout, keys, t_count,
+                                                             constraints.fps))
+        key_y = init.y[keys.frames]
+        key_states = pca.states_from_features(key_y)
+        key_targets = (init.root_pos_world_m[keys.frames], init.heading_rad[keys.frames],
+                       key_states)
+        offsets = _interpolate_rows(keys.frames, key_y - pca.features_from_states(key_states),
+                                    t_count)
+        v0[:, FRAME_POS] = init.root_pos_world_m
+        v0[:, FRAME_HEADING] = init.heading_rad
+        v0[:, frame_states(dx)] = pca.states_from_features(init.y - offsets)
+        anchor = key_states.mean(axis=0)
+        first = key_states[np.argmin(keys.frames)]
+        history = np.repeat(first[None], model.dynamics.order, axis=0)
+    else:
+        anchor = np.zeros(dx)
+        root_tracks = [c for c in constraints.positions
+                       if c.joint == layout.body_root and not np.any(c.offset_m)]
+        for c in root_tracks:
+            seen = ~np.any(np.isnan(c.targets_world_m), axis=1)
+            if seen.sum():
+                v0[:, FRAME_POS] = _interpolate_rows(c.frames[seen], c.targets_world_m[seen],
+                                                     t_count)
+    retarget_states = None
+    if constraints.retarget is not None:
+        rot = constraints.retarget.rot_local
+        source = Motion(layout.skeleton, rot, np.broadcast_to(
+            layout.skeleton.offsets_m, rot.shape[:2] + (3,)), constraints.fps)
+        retarget_states = pca.states_from_features(features_from_motion(layout, source).y
+                                                   - offsets)
+    root = v0[:, :NUM_GLOBAL]
+    velocity = root[1:] - root[:-1]
+    setup = SynthesisSetup(model, layout, constraints, anchor, history, offsets, velocity,
+                           prior, key_targets, retarget_states)
+    return setup, v0
+
+
+def residual_groups(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
+                    jacobians: bool = True, robust: dict | None = None
+                    ) -> list[tuple[str, ResidualGroups]]:
+    """Every term of the objective at v, named."""
+    cs = setup.constraints
+    layout = setup.layout
+    out: list[tuple[str, ResidualGroups]] = [("dynamics", dynamics_residuals(setup, v, major))]
+    if setup.history_states is None:
+        out.append(("initial_state", initial_state_residuals(setup, v, major)))
+    out += [("root", g) for g in root_residuals(setup, v)]
+    if setup.key_targets is not None:
+        k = cs.keyframes
+        root_pos, heading, states = setup.key_targets
+        out.append(("keyframes", root_pose_residuals(setup, v, k.frames, root_pos, heading,
+                                                     k.weight)))
+        out.append(("keyframes", state_residuals(setup, v, k.frames, states, k.weight)))
+    for c in cs.poses:
+        dims = np.concatenate([joint_feature_dims(layout, j) for j in c.joints])
+        targets = relative_rotvec(layout.reference_rot[c.joints][None], c.rot_local)
+        out.append(("pose", feature_residuals(setup, v, c.frames, dims,
+                                              targets.reshape(len(c.frames), -1), c.weight)))
+    for c in cs.joint_angles:
+        dims = joint_feature_dims(layout, c.joint)
+        targets = relative_rotvec(layout.reference_rot[c.joint][None], c.rot_local)
+        out.append(("joint_angle", feature_residuals(setup, v, c.frames, dims, targets,
+                                                     c.weight)))
+    for c in cs.orientations:
+        out.append(("orientation", orientation_residuals(setup, v, c.joint, c.frames,
+                                                         c.rot_world, c.weight, jacobians)))
+    requests = point_requests(cs)
+    if requests:
+        cache = point_cache(setup, v, requests, jacobians)
+        for i, c in enumerate(cs.positions):
+            scale = None if robust is None else robust.get(i)
+            out.append(("position", position_residuals(setup, cache, c, scale)))
+        for c in cs.distances:
+            out.append(("distance", distance_residuals(setup, cache, c)))
+        for c in cs.projections:
+            out.append(("projection", projection_residuals(setup, cache, c)))
+        for c in cs.contacts:
+            out += [("contact", g) for g in contact_residuals(setup, cache, c)]
+    if setup.retarget_states is not None:
+        out.append(("retarget", state_residuals(setup, v, np.arange(cs.num_frames),
+                                                setup.retarget_states, cs.retarget.weight)))
+    return out
+
+
+def _robust_scales(setup: SynthesisSetup, v: np.ndarray) -> dict | None:
+    """IRLS weights of robust position constraints at v."""
+    robust = {i: c for i, c in enumerate(setup.constraints.positions) if c.robust}
+    if not robust:
+        return None
+    cache = point_cache(setup, v, point_requests(setup.constraints), jacobians=False)
+    scales = {}
+    for i, c in robust.items():
+        k = cache.index(c.joint, c.offset_m)
+        err = np.linalg.norm(cache.points[c.frames, k] - c.targets_world_m, axis=1)
+        scales[i] = robust_weights(np.nan_to_num(err), ROBUST_SCALE_M)
+    return scales
+
+
+def total_cost(groups) -> float:
+    return float(sum(g.cost for _, g in groups))
+
+
+def minimise(setup: SynthesisSetup, v0: np.ndarray, settings: SolverSettings,
+             on_iteration=None) -> tuple[np.ndarray, list[float], int, bool]:
+    """Levenberg-Marquardt with Marquardt scaling; a step is taken only when the objective
+    (majorised with the iteration's responsibilities and robust weights) falls."""
+    v = v0.copy()
+    damping = settings.initial_damping
+    major = majoriser_at(setup, v)
+    robust = _robust_scales(setup, v)
+    groups = residual_groups(setup, v, major, True, robust)
+    cost = total_cost(groups)
+    history = [cost]
+    converged = False
+    iterations = 0
+    for iterations in range(1, settings.max_iterations + 1):
+        eq = NormalEquations(setup.num_frames, setup.frame_size, setup.bandwidth)
+        for _, g in groups:
+            eq.add(g)
+        accepted = False
+        for _ in range(12):
+            step = eq.solve(damping)
+            trial = v + step
+            trial_cost = total_cost(residual_groups(setup, trial, major, False, robust))
+            if trial_cost < cost:
+                accepted = True
+                break
+            damping *= 10.0
+        if not accepted:
+            converged = True
+            break
+        damping = max(damping / 3.0, 1e-9)
+        v = trial
+        major = majoriser_at(setup, v)
+        robust = _robust_scales(setup, v)
+        groups = residual_groups(setup, v, major, True, robust)
+        new_cost = total_cost(groups)
+        history.append(new_cost)
+        if on_iteration is not None:
+            on_iteration(iterations, new_cost)
+        decrease = (cost - trial_cost) / max(cost, 1e-300)
+        cost = new_cost
+        if decrease < settings.tolerance:
+            converged = True
+            break
+    return v, history, iterations, converged
+
+
+def motion_from_variables(setup: SynthesisSetup, v: np.ndarray) -> Motion:
+    feats = PoseFeatures(v[:, FRAME_POS].copy(), v[:, FRAME_HEADING].copy(),
+                         features(setup, v))
+    return motion_from_features(setup.layout, feats, setup.constraints.fps)
+
+
+def synthesise(model: StatisticalModel, skeleton: Skeleton, constraints: ConstraintSet,
+               settings: SolverSettings = SolverSettings(), on_iteration=None) -> SolveResult:
+    """The MAP motion for the constraints on the given skeleton."""
+    start = time.perf_counter()
+    setup, v0 = build_setup(model, skeleton, constraints, settings.prior)
+    v, history, iterations, converged = minimise(setup, v0, settings, on_iteration)
+    motion = motion_from_variables(setup, v)
+    return SolveResult(motion, v, history, iterations, time.perf_counter() - start, converged)
