@@ -105,11 +105,13 @@ class SynthesisSetup:
         return max(self.model.dynamics.order, 2)
 
 
-def features(setup: SynthesisSetup, v: np.ndarray) -> np.ndarray:
-    """Pose features y (T, dy) of frame variables v (T, n)."""
-    pca = setup.model.pca
-    return pca.features_from_states(v[:, frame_states(setup.model.num_states)]) + \
-        setup.feature_offsets
+def features(setup: SynthesisSetup, v: np.ndarray, frames: np.ndarray | None = None
+             ) -> np.ndarray:
+    """Pose features y of frame variables: v (T, n) for all frames, or v (G, n) holding the
+    given frames (G,)."""
+    offsets = setup.feature_offsets if frames is None else setup.feature_offsets[frames]
+    return setup.model.pca.features_from_states(v[:, frame_states(setup.model.num_states)]) \
+        + offsets
 
 
 # --- prior ----------------------------------------------------------------------------------
@@ -264,7 +266,7 @@ def _state_jacobian(setup: SynthesisSetup, jac_q: np.ndarray) -> np.ndarray:
 def feature_residuals(setup: SynthesisSetup, v: np.ndarray, frames: np.ndarray,
                       dims: np.ndarray, targets: np.ndarray, weight: float) -> ResidualGroups:
     """``sqrt(w) (y_t[dims] - targets)`` at frames (G,), targets (G, len(dims)): linear."""
-    y = features(setup, v[frames])
+    y = features(setup, v[frames], frames)
     w = np.sqrt(weight)
     res = w * (y[:, dims] - targets)
     jac = np.zeros((len(frames), len(dims), setup.frame_size))
@@ -407,7 +409,7 @@ def orientation_residuals(setup, v: np.ndarray, joint: int, frames: np.ndarray,
                           rot_target_world: np.ndarray, weight: float, jacobians: bool
                           ) -> ResidualGroups:
     """``sqrt(w) log(R_target^T R_joint)`` (world rotations)."""
-    y = features(setup, v[frames])
+    y = features(setup, v[frames], frames)
     rot, jac_q = pose_orientation_jacobian(setup.layout, v[frames, FRAME_POS],
                                            v[frames, FRAME_HEADING], y, np.array([joint]))
     rot, jac_q = rot[:, 0], jac_q[:, 0]

@@ -1,0 +1,1016 @@
+"""The constraint file: what the user asks of a synthesised motion, in TOML (paper §5.1).
+
+`load_constraints` reads a file, `parse_constraints` its text. The TOML is validated once, here
+at the edge, and comes out as a typed `solver.constraints.ConstraintSet`: joints as indices into
+the skeleton, frames as indices 0 .. frames-1 of the motion to synthesise, lengths in metres,
+angles in radians, rotations as 3x3 matrices, in the world frame of `solver.conventions` (Y up,
+right-handed). Every problem, in the file or in a file it refers to, is one
+`solver.errors.InputError` naming the constraint file, the TOML table (``[keyframes]``,
+``[[contact]] #2`` -- the second ``[[contact]]`` table, counting from 1) and, for a referenced
+file, that file; TOML syntax errors carry their line. Unknown keys and tables are refused
+everywhere (typo protection). No other exception escapes for any file content.
+
+Relative file paths resolve against the folder of the constraint file (``base_dir``), never the
+current directory.
+
+Keys
+----
+Top level::
+
+    frames = 120      # required: length of the motion to synthesise, in frames (1 .. 1e6)
+    fps = 30          # required: its frame rate, frames per second (0 < fps <= 10000)
+
+``[weights]`` (optional): per-kind weights overriding `solver.constraints.DEFAULT_WEIGHTS`,
+keys ``keyframe``, ``pose``, ``position``, ``orientation``, ``joint_angle``, ``distance``,
+``projection``, ``contact``, ``retarget``; positive numbers, per unit of each residual
+(1/m^2, 1/rad^2, 1/pixel^2). Every constraint table below also takes ``weight`` (a positive
+number), which overrides ``[weights]`` for that constraint alone.
+
+Selecting frames (``[[pose]]``, ``[[position]]``, ``[[orientation]]``, ``[[joint_angle]]``,
+``[[distance]]``, ``[[projection]]``): exactly one of ``frame = 10``, ``frames = [10, 20]``
+(distinct) or ``start = 10`` with ``end = 40`` (inclusive). Every frame must lie in
+0 .. frames-1.
+
+Rotations (``[[orientation]]``, ``[[joint_angle]]``, the inline form of ``[[pose]]``): exactly
+one of
+
+* ``euler_deg = [z, y, x]`` degrees, with ``order = "ZYX"`` (optional, default ``"ZYX"``; one to
+  three letters of XYZ, multiplied left to right: ``"ZYX"`` is ``Rz @ Ry @ Rx``, so
+  ``euler_deg = [0, 0, 90]`` is 90 degrees about X; ``order = "X"`` with ``euler_deg = [60]``
+  is a one-axis angle);
+* ``quat_wxyz = [w, x, y, z]`` (any non-zero length; normalised);
+* ``rotvec_deg = [x, y, z]``: axis times angle, degrees.
+
+The value is one rotation (used at every frame, or for every joint of a pose) or a list of them,
+one per frame (one per joint for ``[[pose]]``).
+
+Points on bones: ``joint = "LeftHand"`` (a joint name of the skeleton) and ``offset = [x, y,
+z]`` (optional, default ``[0, 0, 0]``): metres, in the joint's frame.
+
+``[keyframes]`` -- full key poses taken from a BVH::
+
+    bvh = "keys.bvh"             # same joint names and parents as the skeleton (any order)
+    frames = [0, 24, 48]         # motion frames of the key poses (distinct)
+    source_frames = [0, 1, 2]    # optional: the BVH frames (0-based, of the file as it is,
+                                 # not resampled) giving them; default 0 .. len(frames)-1
+    weight = 1e4                 # optional
+
+The BVH's local rotations of every joint and its root joint's world position (metres, the
+unit inferred by `runtime.formats.bvh.infer_unit_m`) at those frames are the key poses.
+
+``[[pose]]`` -- some joints' local rotations (relative to the parent) at some frames::
+
+    frames = [10]                       # or frame / start + end
+    joints = ["LeftArm", "LeftForeArm"] # distinct joint names
+    bvh = "keys.bvh"                    # either: rotations from this BVH (each listed joint
+    source_frames = [3]                 #   must have the same parent there), at these file
+                                        #   frames (default 0 .. number of frames - 1), or
+    euler_deg = [[0, 0, 30], [0, 0, 45]]  # a rotation (see above) per joint, all frames alike
+    order = "ZYX"
+
+``[[position]]`` -- a point on a bone at target world positions (metres, Y up)::
+
+    joint = "LeftHand"
+    offset = [0.0, 0.0, 0.0]      # optional
+    frame = 40                    # with any frame selection:
+    target = [0.3, 1.2, 0.5]      #   one target for every selected frame, or
+    targets = [[x, y, z], ...]    #   one row per selected frame; or, for start .. end only,
+                                  #   a track from a file, first file frame aligned with start:
+    c3d = "take.c3d"              #   a C3D marker ...
+    marker = "LFIN"               #   ... by label (prefix stripped)
+    up = "z"                      #   optional: "y" or "z", for files without POINT:Y_SCREEN
+    csv = "track.csv"             #   or a marker CSV (`runtime.formats.marker_csv`) ...
+    source_fps = 30               #   optional: frame rate and metres per unit, needed for a
+    source_unit_m = 0.18          #   blenderFace CSV (which stores neither)
+    bvh = "source.bvh"            #   or the same point (joint + offset) computed by forward
+    source_joint = "LeftHand"     #   kinematics on that BVH's own skeleton (optional: another
+                                  #   joint name there; default: joint)
+    source_start = 0              #   optional: the file frame (at the file's own rate) that
+                                  #   aligns with start; default 0
+    robust = false                # optional: robust loss (for measured markers)
+    weight = 1e4                  # optional
+
+File tracks at another frame rate are resampled to ``fps`` (`solver.resample`): linearly for
+points, by slerp for BVH rotations. The track must cover start .. end. Missing samples (NaN)
+stay missing: no target at that frame. Inline targets must be finite.
+
+``[[orientation]]`` -- a joint's world rotation::
+
+    joint = "Head"
+    frame = 30                    # or frames / start + end
+    euler_deg = [0, 90, 0]        # or quat_wxyz / rotvec_deg (see Rotations)
+    order = "ZYX"
+
+``[[joint_angle]]`` -- a joint's local rotation (relative to its parent): the same keys as
+``[[orientation]]``.
+
+``[[distance]]`` -- the distance between two body points::
+
+    a = { joint = "LeftHand", offset = [0, 0, 0] }   # offset optional
+    b = { joint = "RightHand" }
+    frames = [50]                 # or frame / start + end
+    distance = 0.4                # metres, >= 0, at every selected frame, or
+    distances = [0.4, 0.5]        # one per selected frame
+
+``[cameras.NAME]`` -- pinhole cameras (OpenCV convention: the camera looks along its +Z, x to
+the right, y down in the image), as in an Anipose ``calibration.toml``::
+
+    matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]   # intrinsics, pixels; last row 0, 0, 1
+    rotation = [rx, ry, rz]       # Rodrigues vector world -> camera, radians
+    translation = [tx, ty, tz]    # world -> camera, metres
+
+so that ``pixel = dehomogenise(matrix @ (R(rotation) @ p_world + translation))``.
+
+``[[projection]]`` -- a body point's image position under a camera::
+
+    joint = "Head"
+    offset = [0, 0, 0]            # optional
+    camera = "front"              # a [cameras.NAME] of this file
+    frame = 30                    # or frames / start + end
+    pixel = [u, v]                # pixels, at every selected frame, or
+    pixels = [[u, v], ...]        # one row per selected frame
+
+``[[contact]]`` -- a point stays put from start to end (inclusive), e.g. a planted foot::
+
+    joint = "LeftFoot"
+    offset = [0, 0, 0]            # optional
+    start = 10
+    end = 25
+    ground = 0.0                  # optional: world height (Y) of the ground, metres
+
+``[retarget]`` -- paper Eq. 16: stay close to a source motion frame by frame::
+
+    bvh = "source.bvh"            # same joint names and parents as the skeleton (any order)
+    source_start = 0              # optional: the file frame aligned with motion frame 0
+    weight = 1.0                  # optional
+
+The source is resampled to ``fps`` and must cover all ``frames`` frames.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from runtime.formats.bvh import load_bvh_motion
+from runtime.formats.c3d import read_c3d
+from runtime.formats.marker_csv import read_marker_csv
+from runtime.formats.source import read_source_bytes
+from runtime.markers import MarkerTrack
+from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
+                                Distance, JointAngle, KeyFrames, PartialPose, PinholeCamera,
+                                PointPosition, Projection, Retarget)
+from solver.errors import InputError
+from solver.kinematics import forward_kinematics, points_world
+from solver.resample import resample_motion, resample_points
+from solver.rotations import matrix_from_euler, matrix_from_quat, matrix_from_rotvec
+from solver.skeleton import Motion, Skeleton
+
+__all__ = ["load_constraints", "parse_constraints", "constraint_summary", "MAX_FRAMES",
+           "MAX_FPS"]
+
+#: Longest motion a constraint file may ask for (over 9 hours at 30 fps).
+MAX_FRAMES = 1_000_000
+#: Highest frame rate a constraint file may ask for.
+MAX_FPS = 10_000.0
+#: Shortest quaternion accepted (it is normalised).
+_MIN_QUAT_NORM = 1e-9
+#: Slack when counting how many input frames a resampled span needs.
+_COUNT_SLACK = 1e-9
+
+# --- the keys each table takes ----------------------------------------------------------------
+
+_FRAME_SELECT = ("frame", "frames", "start", "end")
+_ROTATION = ("euler_deg", "order", "quat_wxyz", "rotvec_deg")
+_TOP_KEYS = ("frames", "fps", "weights", "keyframes", "pose", "position", "orientation",
+             "joint_angle", "distance", "cameras", "projection", "contact", "retarget")
+_KEYFRAME_KEYS = ("bvh", "frames", "source_frames", "weight")
+_POSE_KEYS = _FRAME_SELECT + _ROTATION + ("joints", "bvh", "source_frames", "weight")
+_POSITION_KEYS = _FRAME_SELECT + (
+    "joint", "offset", "target", "targets", "c3d", "csv", "bvh", "marker", "up",
+    "source_start", "source_joint", "source_fps", "source_unit_m", "robust", "weight")
+_ORIENTATION_KEYS = _FRAME_SELECT + _ROTATION + ("joint", "weight")
+_DISTANCE_KEYS = _FRAME_SELECT + ("a", "b", "distance", "distances", "weight")
+_POINT_KEYS = ("joint", "offset")
+_CAMERA_KEYS = ("matrix", "rotation", "translation")
+_PROJECTION_KEYS = _FRAME_SELECT + ("joint", "offset", "camera", "pixel", "pixels", "weight")
+_CONTACT_KEYS = ("joint", "offset", "start", "end", "ground", "weight")
+_RETARGET_KEYS = ("bvh", "source_start", "weight")
+
+_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
+_TOML_END = re.compile(r"\s*\(at end of document\)\s*$")
+_LONG_DIGITS = re.compile(r"[0-9_]{4000,}")
+
+
+# --- public API -------------------------------------------------------------------------------
+
+def load_constraints(path, skeleton: Skeleton) -> ConstraintSet:
+    """Read and validate a constraint file (TOML, UTF-8) for a motion of ``skeleton``.
+
+    Relative paths inside resolve against the file's folder. Raises `InputError` naming the
+    file (and nothing else) for a missing, unreadable or invalid file.
+    """
+    data = read_source_bytes(path, "constraint file")
+    source = str(path)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputError(source, f"not UTF-8 text (a TOML file must be UTF-8): byte "
+                                 f"0x{data[exc.start]:02x}", line=line) from None
+    return parse_constraints(text, skeleton, Path(os.path.abspath(path)).parent, source)
+
+
+def parse_constraints(text: str, skeleton: Skeleton, base_dir: Path, source: str
+                      ) -> ConstraintSet:
+    """Validate the text of a constraint file (module docstring) and build its constraints.
+
+    text : the TOML
+    skeleton : the skeleton of the motion to synthesise (joint names are looked up in it)
+    base_dir : folder that relative file paths resolve against (the constraint file's)
+    source : what to call the file in messages
+    Raises `InputError` naming ``source`` for any problem, and nothing else.
+    """
+    source = str(source)
+    doc = _decode_toml(text, source)
+    return _Parser(doc, skeleton, Path(base_dir), source).run()
+
+
+def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
+    """A short human-readable line per constraint (what `pantomap solve` prints)."""
+    name = _joint_namer(skeleton)
+    lines = [f"motion: {cs.num_frames} frames at {cs.fps:g} fps "
+             f"({cs.num_frames / cs.fps:.2f} s)"]
+    if cs.keyframes is not None:
+        k = cs.keyframes
+        lines.append(f"keyframes: {len(k.frames)} key poses at {_frames_text(k.frames)}"
+                     f"{_weight_text(k.weight, 'keyframe')}")
+    for c in cs.poses:
+        joints = ", ".join(name(j) for j in c.joints)
+        lines.append(f"pose: {joints} at {_frames_text(c.frames)}{_weight_text(c.weight, 'pose')}")
+    for c in cs.positions:
+        missing = int(np.sum(np.any(np.isnan(c.targets_world_m), axis=-1)))
+        extra = f", {missing} missing" if missing else ""
+        robust = ", robust" if c.robust else ""
+        if len(c.frames) == 1 and not missing:
+            what = f"at ({_vec_text(c.targets_world_m[0])}) m"
+        else:
+            what = f"{len(c.frames)} targets{extra}"
+        lines.append(f"position: {_point_text(name, c.joint, c.offset_m)} at "
+                     f"{_frames_text(c.frames)}, {what}{robust}"
+                     f"{_weight_text(c.weight, 'position')}")
+    for c in cs.orientations:
+        lines.append(f"orientation: {name(c.joint)} (world) at {_frames_text(c.frames)}"
+                     f"{_weight_text(c.weight, 'orientation')}")
+    for c in cs.joint_angles:
+        lines.append(f"joint_angle: {name(c.joint)} (local) at {_frames_text(c.frames)}"
+                     f"{_weight_text(c.weight, 'joint_angle')}")
+    for c in cs.distances:
+        d = c.distances_m
+        value = (f"{d[0]:g} m" if np.all(d == d[0])
+                 else f"{d.min():g}..{d.max():g} m")
+        lines.append(f"distance: {_point_text(name, c.joint_a, c.offset_a_m)} to "
+                     f"{_point_text(name, c.joint_b, c.offset_b_m)} at "
+                     f"{_frames_text(c.frames)}: {value}{_weight_text(c.weight, 'distance')}")
+    for c in cs.projections:
+        cam = c.camera
+        centre = -cam.world2cam_rot.T @ cam.world2cam_t_m
+        lines.append(f"projection: {_point_text(name, c.joint, c.offset_m)} into the camera at "
+                     f"({_vec_text(centre)}) m (f = {cam.intrinsics[0, 0]:g} px) at "
+                     f"{_frames_text(c.frames)}{_weight_text(c.weight, 'projection')}")
+    for c in cs.contacts:
+        ground = "" if c.ground_height_m is None else f" on the ground at y = {c.ground_height_m:g} m"
+        lines.append(f"contact: {_point_text(name, c.joint, c.offset_m)} stays put over frames "
+                     f"{c.start}..{c.end}{ground}{_weight_text(c.weight, 'contact')}")
+    if cs.retarget is not None:
+        lines.append(f"retarget: stay close to a source motion over all "
+                     f"{len(cs.retarget.rot_local)} frames"
+                     f"{_weight_text(cs.retarget.weight, 'retarget')}")
+    return "\n".join(lines)
+
+
+# --- TOML -------------------------------------------------------------------------------------
+
+def _decode_toml(text: str, source: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        at = _TOML_POSITION.search(message)
+        if at:
+            raise InputError(source, f"invalid TOML: {message[:at.start()]} (column {at[2]})",
+                             line=int(at[1])) from None
+        end = _TOML_END.search(message)
+        if end:
+            raise InputError(source, f"invalid TOML: {message[:end.start()]} at the end of the "
+                                     "file", line=text.count("\n") + 1) from None
+        raise InputError(source, f"invalid TOML: {message}") from None
+    except RecursionError:
+        raise InputError(source, "invalid TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        long = _LONG_DIGITS.search(text)
+        line = text.count("\n", 0, long.start()) + 1 if long else None
+        reason = "a number with too many digits" if long else str(exc)[:200]
+        raise InputError(source, f"invalid TOML: {reason}", line=line) from None
+
+
+# --- messages ---------------------------------------------------------------------------------
+
+def _describe(value) -> str:
+    """A value as the user wrote it, short."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        return f"the string {shown!r}"
+    if isinstance(value, int):
+        if abs(value) >= 10**30:
+            return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        try:
+            shown = repr(value)
+        except ValueError:
+            shown = ""
+        if shown and len(shown) <= 50:
+            return shown.replace("True", "true").replace("False", "false")
+        return f"a list of {len(value)} values"
+    return f"a {type(value).__name__}"  # TOML dates and times
+
+
+def _names(names) -> str:
+    return ", ".join(names) if names else "(none)"
+
+
+# --- the parser -------------------------------------------------------------------------------
+
+class _Table:
+    """One TOML table being read: its label for messages and its values."""
+
+    def __init__(self, source: str, label: str, values: dict, allowed: tuple[str, ...]):
+        self.source = source
+        self.label = label
+        self.values = values
+        for key in values:
+            if key not in allowed:
+                close = difflib.get_close_matches(key, allowed, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                where = "at the top level" if not label else "in this table"
+                shown = key if len(key) <= 40 else key[:37] + "..."
+                raise self.error(f"unknown key {shown!r} {where}{hint}; allowed keys: "
+                                 f"{', '.join(allowed)}")
+
+    def error(self, message: str) -> InputError:
+        return InputError(self.source, f"{self.label}: {message}" if self.label else message)
+
+    def has(self, key: str) -> bool:
+        return key in self.values
+
+    def __getitem__(self, key):
+        return self.values[key]
+
+    def require(self, key: str, what: str = ""):
+        if key not in self.values:
+            raise self.error(f"{key} is required{': ' + what if what else ''}")
+        return self.values[key]
+
+    # typed getters ------------------------------------------------------------------------
+    def integer(self, key: str, value=None) -> int:
+        value = self.values[key] if value is None else value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(f"{key} must be an integer, got {_describe(value)}")
+        return value
+
+    def number(self, key: str, value=None) -> float:
+        value = self.values[key] if value is None else value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(f"{key} must be a number, got {_describe(value)}")
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise self.error(f"{key} must be a finite number, got {_describe(value)}")
+        return number
+
+    def positive(self, key: str) -> float:
+        number = self.number(key)
+        if not number > 0:
+            raise self.error(f"{key} must be positive, got {_describe(self.values[key])}")
+        return number
+
+    def string(self, key: str, value=None) -> str:
+        value = self.values[key] if value is None else value
+        if not isinstance(value, str) or not value:
+            raise self.error(f"{key} must be a non-empty string, got {_describe(value)}")
+        return value
+
+    def boolean(self, key: str) -> bool:
+        value = self.values[key]
+        if not isinstance(value, bool):
+            raise self.error(f"{key} must be true or false, got {_describe(value)}")
+        return value
+
+    def vector(self, key: str, size: int, value=None, what: str = "numbers") -> np.ndarray:
+        value = self.values[key] if value is None else value
+        if not isinstance(value, list) or len(value) != size:
+            raise self.error(f"{key} must be a list of {size} {what}, got {_describe(value)}")
+        return np.array([self.number(key, v) for v in value], dtype=float)
+
+    def rows(self, key: str, size: int, count: int | None, what: str = "numbers",
+             value=None) -> np.ndarray:
+        """A list of ``count`` rows (any number >= 1 if None) of ``size`` numbers."""
+        value = self.values[key] if value is None else value
+        if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
+            raise self.error(f"{key} must be a list of rows of {size} {what}, got "
+                             f"{_describe(value)}")
+        if count is not None and len(value) != count:
+            raise self.error(f"{key} has {len(value)} rows, expected {count}")
+        out = np.empty((len(value), size))
+        for i, row in enumerate(value):
+            if len(row) != size:
+                raise self.error(f"{key}: row {i + 1} must have {size} {what}, got "
+                                 f"{_describe(row)}")
+            out[i] = [self.number(key, v) for v in row]
+        return out
+
+    def index(self, key: str, value, low: int, high: int, what: str = "") -> int:
+        """An integer in low .. high (inclusive)."""
+        number = self.integer(key, value)
+        if not low <= number <= high:
+            range_ = f"{low}..{high}" if high >= low else "an empty range"
+            raise self.error(f"{key} {_describe(number)} is outside {range_}{what}")
+        return number
+
+
+class _Parser:
+    def __init__(self, doc: dict, skeleton: Skeleton, base_dir: Path, source: str):
+        self.doc = doc
+        self.skeleton = skeleton
+        self.base_dir = base_dir
+        self.source = source
+        self.num_frames = 0
+        self.fps = 1.0
+        self.weights = dict(DEFAULT_WEIGHTS)
+        self.cameras: dict[str, PinholeCamera] = {}
+        self._bvh_cache: dict[str, Motion] = {}
+        self._track_cache: dict[tuple, MarkerTrack] = {}
+
+    # --- top level ----------------------------------------------------------------------------
+    def run(self) -> ConstraintSet:
+        top = _Table(self.source, "", self.doc, _TOP_KEYS)
+        top.require("frames", "the length of the motion to synthesise, in frames")
+        self.num_frames = top.integer("frames")
+        if not 1 <= self.num_frames <= MAX_FRAMES:
+            raise top.error(f"frames must be 1 .. {MAX_FRAMES}, got {_describe(top['frames'])}")
+        top.require("fps", "the frame rate of the motion to synthesise")
+        self.fps = top.positive("fps")
+        if self.fps > MAX_FPS:
+            raise top.error(f"fps {self.fps:g} is above the supported {MAX_FPS:g}")
+        if top.has("weights"):
+            self._weights(self._single_table("weights", _tuple_keys(DEFAULT_WEIGHTS)))
+        if top.has("cameras"):
+            self._cameras()
+        keyframes = None
+        if top.has("keyframes"):
+            keyframes = self._keyframes(self._single_table("keyframes", _KEYFRAME_KEYS))
+        kwargs = dict(
+            poses=tuple(self._pose(t) for t in self._tables("pose", _POSE_KEYS)),
+            positions=tuple(self._position(t) for t in self._tables("position", _POSITION_KEYS)),
+            orientations=tuple(self._orientation(t, world=True) for t in
+                               self._tables("orientation", _ORIENTATION_KEYS)),
+            joint_angles=tuple(self._orientation(t, world=False) for t in
+                               self._tables("joint_angle", _ORIENTATION_KEYS)),
+            distances=tuple(self._distance(t) for t in self._tables("distance", _DISTANCE_KEYS)),
+            projections=tuple(self._projection(t) for t in
+                              self._tables("projection", _PROJECTION_KEYS)),
+            contacts=tuple(self._contact(t) for t in self._tables("contact", _CONTACT_KEYS)),
+        )
+        retarget = None
+        if top.has("retarget"):
+            retarget = self._retarget(self._single_table("retarget", _RETARGET_KEYS))
+        try:
+            return ConstraintSet(self.num_frames, self.fps, keyframes=keyframes,
+                                 retarget=retarget, **kwargs)
+        except ValueError as exc:  # checked above already; kept so nothing else escapes
+            raise InputError(self.source, str(exc)) from None
+
+    def _single_table(self, key: str, allowed) -> _Table:
+        value = self.doc[key]
+        if not isinstance(value, dict):
+            raise InputError(self.source, f"{key} must be a table [{key}], got "
+                                          f"{_describe(value)}")
+        return _Table(self.source, f"[{key}]", value, allowed)
+
+    def _tables(self, key: str, allowed) -> list[_Table]:
+        if key not in self.doc:
+            return []
+        value = self.doc[key]
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise InputError(self.source, f"{key} must be written as [[{key}]] tables (an array "
+                                          f"of tables), got {_describe(value)}")
+        return [_Table(self.source, f"[[{key}]] #{i + 1}", v, allowed)
+                for i, v in enumerate(value)]
+
+    def _weights(self, t: _Table) -> None:
+        for key in t.values:
+            self.weights[key] = t.positive(key)
+
+    def _weight(self, t: _Table, kind: str) -> float:
+        return t.positive("weight") if t.has("weight") else self.weights[kind]
+
+    # --- common pieces ------------------------------------------------------------------------
+    def _joint(self, t: _Table, key: str = "joint", value=None) -> int:
+        name = t.string(key, t.require(key) if value is None else value)
+        try:
+            return self.skeleton.index(name)
+        except KeyError as exc:
+            raise t.error(str(exc.args[0])) from None
+
+    def _offset(self, t: _Table) -> np.ndarray:
+        return t.vector("offset", 3) if t.has("offset") else np.zeros(3)
+
+    def _frame_list(self, t: _Table, key: str) -> np.ndarray:
+        """A non-empty list of distinct motion frames."""
+        value = t[key]
+        if not isinstance(value, list) or not value:
+            raise t.error(f"{key} must be a non-empty list of frame numbers, got "
+                          f"{_describe(value)}")
+        frames = [t.index("frame", v, 0, self.num_frames - 1) for v in value]
+        if len(set(frames)) != len(frames):
+            dup = next(f for f in frames if frames.count(f) > 1)
+            raise t.error(f"{key} lists frame {dup} twice")
+        return np.array(frames, dtype=np.int64)
+
+    def _range(self, t: _Table) -> tuple[int, int]:
+        for key in ("start", "end"):
+            t.require(key, "the first and last frame (inclusive)")
+        start = t.index("start", t["start"], 0, self.num_frames - 1)
+        end = t.index("end", t["end"], 0, self.num_frames - 1)
+        if end < start:
+            raise t.error(f"end {end} is before start {start}")
+        return start, end
+
+    def _select_frames(self, t: _Table) -> np.ndarray:
+        """Exactly one of frame, frames, start + end."""
+        forms = [k for k in ("frame", "frames") if t.has(k)]
+        if t.has("start") or t.has("end"):
+            forms.append("start/end")
+        if len(forms) != 1:
+            problem = "no frames" if not forms else f"both {forms[0]} and {forms[1]}"
+            raise t.error(f"{problem}: give exactly one of frame = N, frames = [...] or "
+                          "start = N with end = M")
+        if forms[0] == "frame":
+            return np.array([t.index("frame", t["frame"], 0, self.num_frames - 1)], np.int64)
+        if forms[0] == "frames":
+            return self._frame_list(t, "frames")
+        start, end = self._range(t)
+        return np.arange(start, end + 1, dtype=np.int64)
+
+    def _rotations(self, t: _Table, count: int, per: str) -> np.ndarray:
+        """(count, 3, 3) from one of euler_deg (+ order), quat_wxyz, rotvec_deg: one rotation
+        for all, or a list of ``count`` (one per ``per``)."""
+        forms = [k for k in ("euler_deg", "quat_wxyz", "rotvec_deg") if t.has(k)]
+        if len(forms) != 1:
+            problem = "no rotation" if not forms else f"both {forms[0]} and {forms[1]}"
+            raise t.error(f"{problem}: give exactly one of euler_deg (with order), quat_wxyz "
+                          "or rotvec_deg")
+        key = forms[0]
+        if t.has("order") and key != "euler_deg":
+            raise t.error(f"order applies to euler_deg only, not to {key}")
+        if key == "euler_deg":
+            order = "ZYX"
+            if t.has("order"):
+                order = t.string("order").upper()
+                if not 1 <= len(order) <= 3 or any(c not in "XYZ" for c in order):
+                    raise t.error(f"order must be one to three of the letters X, Y, Z (e.g. "
+                                  f"\"ZYX\"), got {_describe(t['order'])}")
+            size = len(order)
+        else:
+            size = 4 if key == "quat_wxyz" else 3
+        values = self._one_or_rows(t, key, size, count, per)
+        if key == "euler_deg":
+            return matrix_from_euler(np.radians(values), order)
+        if key == "rotvec_deg":
+            return matrix_from_rotvec(np.radians(values))
+        norms = np.linalg.norm(values, axis=-1)
+        if np.any(~(norms > _MIN_QUAT_NORM)) or not np.all(np.isfinite(norms)):
+            raise t.error("quat_wxyz must be a non-zero quaternion (w, x, y, z)")
+        return matrix_from_quat(values / norms[:, None])
+
+    def _one_or_rows(self, t: _Table, key: str, size: int, count: int, per: str) -> np.ndarray:
+        """(count, size): one row of ``size`` numbers for all, or ``count`` rows."""
+        value = t[key]
+        if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+            if len(value) != count:
+                raise t.error(f"{key} has {len(value)} rows but there are {count} {per}s (give "
+                              f"one row per {per}, or a single value for all)")
+            return t.rows(key, size, count)
+        if isinstance(value, list) and any(isinstance(v, list) for v in value):
+            raise t.error(f"{key} mixes numbers and lists: give {size} numbers, or one row of "
+                          f"{size} per {per}")
+        return np.broadcast_to(t.vector(key, size), (count, size)).copy()
+
+    # --- referenced files ---------------------------------------------------------------------
+    def _path(self, t: _Table, key: str) -> tuple[Path, str]:
+        written = t.string(key)
+        path = Path(written)
+        if not path.is_absolute():
+            path = self.base_dir / path
+        return path, written
+
+    def _read(self, t: _Table, key: str, written: str, path: Path, read):
+        try:
+            return read()
+        except InputError as exc:
+            raise t.error(f"{key} {written!r}: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - nothing but InputError leaves this module
+            raise t.error(f"{key} {written!r}: {path}: cannot read it ({type(exc).__name__}: "
+                          f"{exc})") from None
+
+    def _bvh(self, t: _Table, key: str = "bvh") -> tuple[Motion, str]:
+        path, written = self._path(t, key)
+        cache_key = str(path)
+        if cache_key not in self._bvh_cache:
+            self._bvh_cache[cache_key] = self._read(t, key, written, path,
+                                                    lambda: load_bvh_motion(path)[0])
+        return self._bvh_cache[cache_key], written
+
+    def _joint_permutation(self, t: _Table, motion: Motion, written: str) -> np.ndarray:
+        """For each skeleton joint, its index in the BVH; the names and parents must agree."""
+        file_names = motion.skeleton.names
+        names = self.skeleton.names
+        missing = [n for n in names if n not in file_names]
+        extra = [n for n in file_names if n not in names]
+        if missing or extra:
+            parts = []
+            if missing:
+                parts.append(f"it lacks {_short_list(missing)}")
+            if extra:
+                parts.append(f"it has joints the skeleton does not: {_short_list(extra)}")
+            raise t.error(f"bvh {written!r} does not have this skeleton's joints: "
+                          f"{'; '.join(parts)}")
+        perm = np.array([file_names.index(n) for n in names], dtype=np.int64)
+        for j in range(len(names)):
+            self._check_parent(t, motion, written, j, perm[j])
+        return perm
+
+    def _check_parent(self, t: _Table, motion: Motion, written: str, j: int, jf: int) -> None:
+        parent = self.skeleton.parents[j]
+        file_parent = motion.skeleton.parents[jf]
+        want = None if parent < 0 else self.skeleton.names[parent]
+        got = None if file_parent < 0 else motion.skeleton.names[file_parent]
+        if want != got:
+            def show(p):
+                return "the root" if p is None else repr(p)
+            raise t.error(f"bvh {written!r}: joint {self.skeleton.names[j]!r} has parent "
+                          f"{show(got)} there but {show(want)} in the skeleton")
+
+    def _source_frames(self, t: _Table, count: int, available: int, written: str
+                       ) -> np.ndarray:
+        if not t.has("source_frames"):
+            if available < count:
+                raise t.error(f"bvh {written!r} has {available} frames but {count} are needed; "
+                              "give source_frames")
+            return np.arange(count, dtype=np.int64)
+        value = t["source_frames"]
+        if not isinstance(value, list):
+            raise t.error(f"source_frames must be a list of frame numbers, got "
+                          f"{_describe(value)}")
+        if len(value) != count:
+            raise t.error(f"source_frames has {len(value)} entries but frames has {count}")
+        return np.array([t.index("source_frames", v, 0, available - 1,
+                                 f" (the frames of {written!r})") for v in value], np.int64)
+
+    def _source_start(self, t: _Table) -> int:
+        if not t.has("source_start"):
+            return 0
+        start = t.integer("source_start")
+        if start < 0:
+            raise t.error(f"source_start must be >= 0, got {start}")
+        return start
+
+    def _span_count(self, t: _Table, what: str, total: int, fps_in: float, source_start: int,
+                    count: int) -> int:
+        """How many input frames from source_start give ``count`` frames at self.fps (at most
+        all that are left); InputError when the file is too short."""
+        left = total - source_start
+        ratio = fps_in / self.fps
+        available = 0
+        if left > 0:
+            outputs = (left - 1) * self.fps / fps_in + _COUNT_SLACK
+            available = int(math.floor(outputs)) + 1 if math.isfinite(outputs) else count
+        if available < count:
+            rate = "" if fps_in == self.fps else f" (resampled from {fps_in:g} to {self.fps:g} fps)"
+            raise t.error(f"{what} has {max(available, 0)} frames from source frame "
+                          f"{source_start}{rate}, but {count} are needed")
+        needed = (count - 1) * ratio
+        if not math.isfinite(needed) or needed >= left:
+            return left
+        return min(left, int(math.floor(needed + _COUNT_SLACK)) + 2)
+
+    def _motion_span(self, t: _Table, motion: Motion, written: str, source_start: int,
+                     count: int) -> Motion:
+        """``count`` frames of the motion at self.fps, file frame source_start first."""
+        n_in = self._span_count(t, f"bvh {written!r}", motion.num_frames, motion.fps,
+                                source_start, count)
+        span = motion.frames(source_start, source_start + n_in)
+        if span.fps != self.fps:
+            span = resample_motion(span, self.fps)
+        return span.frames(0, count)
+
+    def _track_span(self, t: _Table, positions: np.ndarray, fps_in: float, what: str,
+                    source_start: int, count: int) -> np.ndarray:
+        """(count, 3) points at self.fps, file frame source_start first."""
+        n_in = self._span_count(t, what, len(positions), fps_in, source_start, count)
+        span = positions[source_start:source_start + n_in]
+        if fps_in != self.fps:
+            span = resample_points(span, fps_in, self.fps)
+        return np.array(span[:count], dtype=float)
+
+    # --- constraint tables --------------------------------------------------------------------
+    def _keyframes(self, t: _Table) -> KeyFrames:
+        t.require("bvh", "the BVH file the key poses are taken from")
+        t.require("frames", "the motion frames of the key poses")
+        frames = self._frame_list(t, "frames")
+        motion, written = self._bvh(t)
+        perm = self._joint_permutation(t, motion, written)
+        src = self._source_frames(t, len(frames), motion.num_frames, written)
+        return KeyFrames(frames=frames, rot_local=motion.rot_local[src][:, perm],
+                         root_pos_world_m=motion.pos_local_m[src, perm[0]].copy(),
+                         weight=self._weight(t, "keyframe"))
+
+    def _pose(self, t: _Table) -> PartialPose:
+        frames = self._select_frames(t)
+        value = t.require("joints", "the names of the joints whose rotations are given")
+        if not isinstance(value, list) or not value:
+            raise t.error(f"joints must be a non-empty list of joint names, got "
+                          f"{_describe(value)}")
+        joints = [self._joint(t, "joints", v) for v in value]
+        if len(set(joints)) != len(joints):
+            dup = next(j for j in joints if joints.count(j) > 1)
+            raise t.error(f"joints lists {self.skeleton.names[dup]!r} twice")
+        rotation_keys = [k for k in _ROTATION if t.has(k)]
+        if t.has("bvh"):
+            if rotation_keys:
+                raise t.error(f"give either bvh or {rotation_keys[0]}, not both")
+            motion, written = self._bvh(t)
+            file_joints = []
+            for j in joints:
+                name = self.skeleton.names[j]
+                if name not in motion.skeleton.names:
+                    raise t.error(f"bvh {written!r} has no joint {name!r}; it has: "
+                                  f"{_names(motion.skeleton.names)}")
+                jf = motion.skeleton.names.index(name)
+                self._check_parent(t, motion, written, j, jf)
+                file_joints.append(jf)
+            src = self._source_frames(t, len(frames), motion.num_frames, written)
+            rot = motion.rot_local[src][:, file_joints]
+        else:
+            if t.has("source_frames"):
+                raise t.error("source_frames applies to bvh only")
+            if not rotation_keys:
+                raise t.error("give the rotations: bvh = \"file.bvh\", or one of euler_deg "
+                              "(with order), quat_wxyz or rotvec_deg (one per joint)")
+            per_joint = self._rotations(t, len(joints), "joint")
+            rot = np.broadcast_to(per_joint, (len(frames),) + per_joint.shape).copy()
+        return PartialPose(frames=frames, joints=np.array(joints, dtype=np.int64),
+                           rot_local=np.array(rot, dtype=float), weight=self._weight(t, "pose"))
+
+    def _position(self, t: _Table) -> PointPosition:
+        joint = self._joint(t)
+        offset = self._offset(t)
+        sources = [k for k in ("target", "targets", "c3d", "csv", "bvh") if t.has(k)]
+        if len(sources) != 1:
+            problem = "no target" if not sources else f"both {sources[0]} and {sources[1]}"
+            raise t.error(f"{problem}: give exactly one of target, targets, c3d, csv or bvh")
+        kind = sources[0]
+        allowed_with = {"marker": ("c3d", "csv"), "up": ("c3d",), "source_start":
+                        ("c3d", "csv", "bvh"), "source_joint": ("bvh",),
+                        "source_fps": ("csv",), "source_unit_m": ("csv",)}
+        for key, kinds in allowed_with.items():
+            if t.has(key) and kind not in kinds:
+                raise t.error(f"{key} applies to {' or '.join(kinds)} only, not to {kind}")
+        if kind in ("target", "targets"):
+            frames = self._select_frames(t)
+            if kind == "target":
+                targets = np.broadcast_to(t.vector("target", 3), (len(frames), 3)).copy()
+            else:
+                value = t["targets"]
+                if isinstance(value, list) and len(value) != len(frames):
+                    raise t.error(f"targets has {len(value) if value else 0} rows but "
+                                  f"{len(frames)} frames are selected (one row [x, y, z] per "
+                                  "frame)")
+                targets = t.rows("targets", 3, len(frames))
+        else:
+            if t.has("frame") or t.has("frames"):
+                raise t.error(f"a {kind} track covers a range of frames: give start and end, "
+                              "not frame/frames")
+            start, end = self._range(t)
+            frames = np.arange(start, end + 1, dtype=np.int64)
+            source_start = self._source_start(t)
+            if kind == "bvh":
+                targets = self._bvh_points(t, offset, source_start, len(frames))
+            else:
+                targets = self._marker_points(t, kind, source_start, len(frames))
+        robust = t.boolean("robust") if t.has("robust") else False
+        return PointPosition(joint=joint, offset_m=offset, frames=frames,
+                             targets_world_m=targets, weight=self._weight(t, "position"),
+                             robust=robust)
+
+    def _bvh_points(self, t: _Table, offset: np.ndarray, source_start: int, count: int
+                    ) -> np.ndarray:
+        motion, written = self._bvh(t)
+        name = t.string("source_joint") if t.has("source_joint") else t.string("joint")
+        if name not in motion.skeleton.names:
+            raise t.error(f"bvh {written!r} has no joint {name!r}; it has: "
+                          f"{_names(motion.skeleton.names)}")
+        jf = motion.skeleton.names.index(name)
+        span = self._motion_span(t, motion, written, source_start, count)
+        rot_w, pos_w = forward_kinematics(span.skeleton.parents, span.rot_local,
+                                          span.pos_local_m)
+        return points_world(rot_w, pos_w, np.array([jf]), offset[None])[:, 0].copy()
+
+    def _marker_points(self, t: _Table, kind: str, source_start: int, count: int
+                       ) -> np.ndarray:
+        path, written = self._path(t, kind)
+        label = t.string("marker", t.require("marker", f"the label of the marker in the {kind}"))
+        if kind == "c3d":
+            up = None
+            if t.has("up"):
+                up = t.string("up").lower()
+                if up not in ("y", "z"):
+                    raise t.error(f"up must be \"y\" or \"z\", got {_describe(t['up'])}")
+            cache_key = ("c3d", str(path), up)
+            if cache_key not in self._track_cache:
+                self._track_cache[cache_key] = self._read(t, kind, written, path,
+                                                          lambda: read_c3d(path, up)[0])
+        else:
+            fps = t.positive("source_fps") if t.has("source_fps") else None
+            unit = t.positive("source_unit_m") if t.has("source_unit_m") else None
+            cache_key = ("csv", str(path), fps, unit)
+            if cache_key not in self._track_cache:
+                self._track_cache[cache_key] = self._read(
+                    t, kind, written, path, lambda: read_marker_csv(path, fps=fps, unit_m=unit))
+        track = self._track_cache[cache_key]
+        if label not in track.labels:
+            raise t.error(f"{kind} {written!r} has no marker {label!r}; it has: "
+                          f"{_short_list(track.labels, 40)}")
+        positions = track.positions_world_m[:, track.labels.index(label)]
+        return self._track_span(t, positions, track.fps, f"{kind} {written!r} marker {label!r}",
+                                source_start, count)
+
+    def _orientation(self, t: _Table, world: bool):
+        joint = self._joint(t)
+        frames = self._select_frames(t)
+        rot = self._rotations(t, len(frames), "frame")
+        if world:
+            return BoneOrientation(joint=joint, frames=frames, rot_world=rot,
+                                   weight=self._weight(t, "orientation"))
+        return JointAngle(joint=joint, frames=frames, rot_local=rot,
+                          weight=self._weight(t, "joint_angle"))
+
+    def _body_point(self, t: _Table, key: str) -> tuple[int, np.ndarray]:
+        value = t.require(key, "a body point { joint = \"Name\", offset = [x, y, z] }")
+        if not isinstance(value, dict):
+            raise t.error(f"{key} must be an inline table {{ joint = \"Name\", offset = [x, y, "
+                          f"z] }}, got {_describe(value)}")
+        point = _Table(self.source, f"{t.label}: {key}", value, _POINT_KEYS)
+        return self._joint(point), self._offset(point)
+
+    def _distance(self, t: _Table) -> Distance:
+        joint_a, offset_a = self._body_point(t, "a")
+        joint_b, offset_b = self._body_point(t, "b")
+        frames = self._select_frames(t)
+        forms = [k for k in ("distance", "distances") if t.has(k)]
+        if len(forms) != 1:
+            raise t.error("give exactly one of distance (metres) or distances (one per frame)")
+        if forms[0] == "distance":
+            distances = np.full(len(frames), t.number("distance"))
+        else:
+            value = t["distances"]
+            if not isinstance(value, list) or len(value) != len(frames):
+                raise t.error(f"distances must be a list of {len(frames)} numbers (one per "
+                              f"selected frame), got {_describe(value)}")
+            distances = np.array([t.number("distances", v) for v in value])
+        if np.any(distances < 0):
+            raise t.error(f"a distance must be >= 0, got {distances.min():g}")
+        return Distance(joint_a=joint_a, offset_a_m=offset_a, joint_b=joint_b,
+                        offset_b_m=offset_b, frames=frames, distances_m=distances,
+                        weight=self._weight(t, "distance"))
+
+    def _cameras(self) -> None:
+        value = self.doc["cameras"]
+        if not isinstance(value, dict):
+            raise InputError(self.source, f"cameras must be a table of [cameras.NAME] tables, "
+                                          f"got {_describe(value)}")
+        for name, cam in value.items():
+            if not isinstance(cam, dict):
+                raise InputError(self.source, f"[cameras]: {name!r} must be a camera table "
+                                              f"[cameras.{name}], got {_describe(cam)}")
+            t = _Table(self.source, f"[cameras.{name}]", cam, _CAMERA_KEYS)
+            for key in _CAMERA_KEYS:
+                t.require(key, {"matrix": "the 3x3 intrinsics [[fx,0,cx],[0,fy,cy],[0,0,1]]",
+                                "rotation": "the Rodrigues vector world -> camera, radians",
+                                "translation": "world -> camera, metres"}[key])
+            matrix = t.rows("matrix", 3, 3)
+            if not np.array_equal(matrix[2], [0.0, 0.0, 1.0]):
+                raise t.error(f"matrix must have the last row [0, 0, 1], got "
+                              f"{_describe(t['matrix'][2])}")
+            if abs(np.linalg.det(matrix)) < 1e-12:
+                raise t.error("matrix is singular (fx and fy must be non-zero)")
+            self.cameras[name] = PinholeCamera(
+                intrinsics=matrix, world2cam_rot=matrix_from_rotvec(t.vector("rotation", 3)),
+                world2cam_t_m=t.vector("translation", 3))
+
+    def _projection(self, t: _Table) -> Projection:
+        joint = self._joint(t)
+        offset = self._offset(t)
+        name = t.string("camera", t.require("camera", "the name of a [cameras.NAME] table"))
+        if name not in self.cameras:
+            raise t.error(f"unknown camera {name!r}; this file defines: "
+                          f"{_names(list(self.cameras))}")
+        frames = self._select_frames(t)
+        forms = [k for k in ("pixel", "pixels") if t.has(k)]
+        if len(forms) != 1:
+            raise t.error("give exactly one of pixel = [u, v] or pixels = [[u, v], ...]")
+        if forms[0] == "pixel":
+            pixels = np.broadcast_to(t.vector("pixel", 2), (len(frames), 2)).copy()
+        else:
+            value = t["pixels"]
+            if isinstance(value, list) and len(value) != len(frames):
+                raise t.error(f"pixels has {len(value) if value else 0} rows but "
+                              f"{len(frames)} frames are selected (one row [u, v] per frame)")
+            pixels = t.rows("pixels", 2, len(frames))
+        return Projection(joint=joint, offset_m=offset, camera=self.cameras[name],
+                          frames=frames, pixels=pixels, weight=self._weight(t, "projection"))
+
+    def _contact(self, t: _Table) -> Contact:
+        joint = self._joint(t)
+        offset = self._offset(t)
+        start, end = self._range(t)
+        ground = t.number("ground") if t.has("ground") else None
+        return Contact(joint=joint, offset_m=offset, start=start, end=end,
+                       ground_height_m=ground, weight=self._weight(t, "contact"))
+
+    def _retarget(self, t: _Table) -> Retarget:
+        t.require("bvh", "the source motion")
+        motion, written = self._bvh(t)
+        perm = self._joint_permutation(t, motion, written)
+        span = self._motion_span(t, motion, written, self._source_start(t), self.num_frames)
+        return Retarget(rot_local=span.rot_local[:, perm].copy(),
+                        weight=self._weight(t, "retarget"))
+
+
+# --- small helpers ----------------------------------------------------------------------------
+
+def _tuple_keys(d: dict) -> tuple[str, ...]:
+    return tuple(d)
+
+
+def _short_list(names, limit: int = 8) -> str:
+    names = list(names)
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _joint_namer(skeleton: Skeleton):
+    def name(j) -> str:
+        j = int(j)
+        return skeleton.names[j] if 0 <= j < skeleton.num_joints else f"joint {j}"
+    return name
+
+
+def _frames_text(frames) -> str:
+    f = np.asarray(frames, dtype=np.int64)
+    if len(f) == 1:
+        return f"frame {f[0]}"
+    if np.all(np.diff(f) == 1):
+        return f"frames {f[0]}..{f[-1]}"
+    if len(f) <= 8:
+        return "frames " + ", ".join(str(v) for v in f)
+    return f"{len(f)} frames in {f.min()}..{f.max()}"
+
+
+def _vec_text(v) -> str:
+    return ", ".join(f"{x:.3g}" for x in np.asarray(v, dtype=float))
+
+
+def _point_text(name, joint, offset) -> str:
+    if np.allclose(offset, 0.0):
+        return name(joint)
+    return f"{name(joint)} + ({_vec_text(offset)}) m"
+
+
+def _weight_text(weight: float, kind: str) -> str:
+    return "" if weight == DEFAULT_WEIGHTS[kind] else f" (weight {weight:g})"
