@@ -35,7 +35,7 @@ Rotations (``[[orientation]]``, ``[[joint_angle]]``, the inline form of ``[[pose
 one of
 
 * ``euler_deg = [z, y, x]`` degrees, with ``order = "ZYX"`` (optional, default ``"ZYX"``; one to
-  three letters of XYZ, multiplied left to right: ``"ZYX"`` is ``Rz @ Ry @ Rx``, so
+  three letters of XYZ, either case, multiplied left to right: ``"ZYX"`` is ``Rz @ Ry @ Rx``, so
   ``euler_deg = [0, 0, 90]`` is 90 degrees about X; ``order = "X"`` with ``euler_deg = [60]``
   is a one-axis angle);
 * ``quat_wxyz = [w, x, y, z]`` (any non-zero length; normalised);
@@ -285,7 +285,8 @@ def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
                      f"({_vec_text(centre)}) m (f = {cam.intrinsics[0, 0]:g} px) at "
                      f"{_frames_text(c.frames)}{_weight_text(c.weight, 'projection')}")
     for c in cs.contacts:
-        ground = "" if c.ground_height_m is None else f" on the ground at y = {c.ground_height_m:g} m"
+        ground = ("" if c.ground_height_m is None
+                  else f" on the ground at y = {c.ground_height_m:g} m")
         lines.append(f"contact: {_point_text(name, c.joint, c.offset_m)} stays put over frames "
                      f"{c.start}..{c.end}{ground}{_weight_text(c.weight, 'contact')}")
     if cs.retarget is not None:
@@ -421,27 +422,27 @@ class _Table:
             raise self.error(f"{key} must be true or false, got {_describe(value)}")
         return value
 
-    def vector(self, key: str, size: int, value=None, what: str = "numbers") -> np.ndarray:
+    def vector(self, key: str, size: int, value=None) -> np.ndarray:
         value = self.values[key] if value is None else value
         if not isinstance(value, list) or len(value) != size:
-            raise self.error(f"{key} must be a list of {size} {what}, got {_describe(value)}")
-        return np.array([self.number(key, v) for v in value], dtype=float)
+            raise self.error(f"{key} must be a list of {_n(size, 'number')}, got "
+                             f"{_describe(value)}")
+        return np.array([self.number(f"each value of {key}", v) for v in value], dtype=float)
 
-    def rows(self, key: str, size: int, count: int | None, what: str = "numbers",
-             value=None) -> np.ndarray:
+    def rows(self, key: str, size: int, count: int | None, value=None) -> np.ndarray:
         """A list of ``count`` rows (any number >= 1 if None) of ``size`` numbers."""
         value = self.values[key] if value is None else value
         if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
-            raise self.error(f"{key} must be a list of rows of {size} {what}, got "
+            raise self.error(f"{key} must be a list of rows of {_n(size, 'number')}, got "
                              f"{_describe(value)}")
         if count is not None and len(value) != count:
-            raise self.error(f"{key} has {len(value)} rows, expected {count}")
+            raise self.error(f"{key} has {_n(len(value), 'row')}, expected {count}")
         out = np.empty((len(value), size))
         for i, row in enumerate(value):
             if len(row) != size:
-                raise self.error(f"{key}: row {i + 1} must have {size} {what}, got "
+                raise self.error(f"{key}: row {i + 1} must have {_n(size, 'number')}, got "
                                  f"{_describe(row)}")
-            out[i] = [self.number(key, v) for v in row]
+            out[i] = [self.number(f"each value of {key}", v) for v in row]
         return out
 
     def index(self, key: str, value, low: int, high: int, what: str = "") -> int:
@@ -478,7 +479,7 @@ class _Parser:
         if self.fps > MAX_FPS:
             raise top.error(f"fps {self.fps:g} is above the supported {MAX_FPS:g}")
         if top.has("weights"):
-            self._weights(self._single_table("weights", _tuple_keys(DEFAULT_WEIGHTS)))
+            self._weights(self._single_table("weights", tuple(DEFAULT_WEIGHTS)))
         if top.has("cameras"):
             self._cameras()
         keyframes = None
@@ -613,8 +614,9 @@ class _Parser:
         value = t[key]
         if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
             if len(value) != count:
-                raise t.error(f"{key} has {len(value)} rows but there are {count} {per}s (give "
-                              f"one row per {per}, or a single value for all)")
+                raise t.error(f"{key} has {_n(len(value), 'row')} but there "
+                              f"{'is' if count == 1 else 'are'} {_n(count, per)} (give one "
+                              f"row per {per}, or a single value for all)")
             return t.rows(key, size, count)
         if isinstance(value, list) and any(isinstance(v, list) for v in value):
             raise t.error(f"{key} mixes numbers and lists: give {size} numbers, or one row of "
@@ -680,7 +682,8 @@ class _Parser:
                        ) -> np.ndarray:
         if not t.has("source_frames"):
             if available < count:
-                raise t.error(f"bvh {written!r} has {available} frames but {count} are needed; "
+                raise t.error(f"bvh {written!r} has {_n(available, 'frame')} but {count} are "
+                              "needed; "
                               "give source_frames")
             return np.arange(count, dtype=np.int64)
         value = t["source_frames"]
@@ -688,7 +691,8 @@ class _Parser:
             raise t.error(f"source_frames must be a list of frame numbers, got "
                           f"{_describe(value)}")
         if len(value) != count:
-            raise t.error(f"source_frames has {len(value)} entries but frames has {count}")
+            raise t.error(f"source_frames has {_n(len(value), 'entry')} but frames has "
+                          f"{count}")
         return np.array([t.index("source_frames", v, 0, available - 1,
                                  f" (the frames of {written!r})") for v in value], np.int64)
 
@@ -711,8 +715,9 @@ class _Parser:
             outputs = (left - 1) * self.fps / fps_in + _COUNT_SLACK
             available = int(math.floor(outputs)) + 1 if math.isfinite(outputs) else count
         if available < count:
-            rate = "" if fps_in == self.fps else f" (resampled from {fps_in:g} to {self.fps:g} fps)"
-            raise t.error(f"{what} has {max(available, 0)} frames from source frame "
+            rate = ("" if fps_in == self.fps
+                    else f" (resampled from {fps_in:g} to {self.fps:g} fps)")
+            raise t.error(f"{what} has {_n(max(available, 0), 'frame')} from source frame "
                           f"{source_start}{rate}, but {count} are needed")
         needed = (count - 1) * ratio
         if not math.isfinite(needed) or needed >= left:
@@ -727,6 +732,9 @@ class _Parser:
         span = motion.frames(source_start, source_start + n_in)
         if span.fps != self.fps:
             span = resample_motion(span, self.fps)
+        if span.num_frames < count:  # not expected: _span_count allows for the rounding
+            raise t.error(f"bvh {written!r} gives only {_n(span.num_frames, 'frame')} at "
+                          f"{self.fps:g} fps, {count} are needed")
         return span.frames(0, count)
 
     def _track_span(self, t: _Table, positions: np.ndarray, fps_in: float, what: str,
@@ -736,6 +744,9 @@ class _Parser:
         span = positions[source_start:source_start + n_in]
         if fps_in != self.fps:
             span = resample_points(span, fps_in, self.fps)
+        if len(span) < count:  # not expected: _span_count allows for the rounding
+            raise t.error(f"{what} gives only {_n(len(span), 'frame')} at {self.fps:g} fps, "
+                          f"{count} are needed")
         return np.array(span[:count], dtype=float)
 
     # --- constraint tables --------------------------------------------------------------------
@@ -756,7 +767,7 @@ class _Parser:
         if not isinstance(value, list) or not value:
             raise t.error(f"joints must be a non-empty list of joint names, got "
                           f"{_describe(value)}")
-        joints = [self._joint(t, "joints", v) for v in value]
+        joints = [self._joint(t, "each value of joints", v) for v in value]
         if len(set(joints)) != len(joints):
             dup = next(j for j in joints if joints.count(j) > 1)
             raise t.error(f"joints lists {self.skeleton.names[dup]!r} twice")
@@ -808,7 +819,7 @@ class _Parser:
             else:
                 value = t["targets"]
                 if isinstance(value, list) and len(value) != len(frames):
-                    raise t.error(f"targets has {len(value) if value else 0} rows but "
+                    raise t.error(f"targets has {_n(len(value), 'row')} but "
                                   f"{len(frames)} frames are selected (one row [x, y, z] per "
                                   "frame)")
                 targets = t.rows("targets", 3, len(frames))
@@ -949,7 +960,7 @@ class _Parser:
         else:
             value = t["pixels"]
             if isinstance(value, list) and len(value) != len(frames):
-                raise t.error(f"pixels has {len(value) if value else 0} rows but "
+                raise t.error(f"pixels has {_n(len(value), 'row')} but "
                               f"{len(frames)} frames are selected (one row [u, v] per frame)")
             pixels = t.rows("pixels", 2, len(frames))
         return Projection(joint=joint, offset_m=offset, camera=self.cameras[name],
@@ -974,8 +985,11 @@ class _Parser:
 
 # --- small helpers ----------------------------------------------------------------------------
 
-def _tuple_keys(d: dict) -> tuple[str, ...]:
-    return tuple(d)
+def _n(count: int, word: str) -> str:
+    """``1 frame``, ``2 frames``, ``0 entries``."""
+    if count == 1:
+        return f"1 {word}"
+    return f"{count} {word[:-1] + 'ies' if word.endswith('y') else word + 's'}"
 
 
 def _short_list(names, limit: int = 8) -> str:

@@ -23,7 +23,7 @@ from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
 from solver.skeleton import Skeleton
 
-from tests.conftest import REPO_ROOT
+from conftest import REPO_ROOT
 
 TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
 JUMP = REPO_ROOT / "recordings" / "mocap" / "jump" / "cmu_131_07.bvh"
@@ -174,7 +174,7 @@ def test_example_everything_uses_every_kind_once(skeleton):
     np.testing.assert_equal(cs.orientations[0].weight, 2000.0)       # per constraint
     np.testing.assert_equal(cs.retarget.rot_local.shape, (120, skeleton.num_joints, 3, 3))
     summary = constraint_summary(cs, skeleton)
-    np.testing.assert_equal(len(summary.splitlines()), 1 + 10)
+    np.testing.assert_equal(len(summary.splitlines()), 1 + 9)
     for word in ("keyframes", "pose", "position", "orientation", "joint_angle", "distance",
                  "projection", "contact", "retarget", "LeftHand", "Head"):
         assert word in summary
@@ -313,7 +313,7 @@ def test_position_from_bvh_forward_kinematics_resampled(tmp_path, take, skeleton
 
 
 def test_orientation_quat_rotvec_and_rows(tmp_path, skeleton):
-    s = np.sqrt(0.5)
+    s = float(np.sqrt(0.5))
     cs = _parse(HEAD + f'[[orientation]]\njoint = "Head"\nframe = 30\n'
                        f'quat_wxyz = [{s!r}, 0, {s!r}, 0]\n'
                        '[[orientation]]\njoint = "Head"\nframes = [1, 2]\n'
@@ -391,7 +391,7 @@ def test_contact_offset_ground_weight(tmp_path, skeleton):
 
 
 def test_retarget_source_start_and_resampling(tmp_path, take, skeleton):
-    cs = _parse('frames = 100\nfps = 30\n[retarget]\nbvh = "take.bvh"\nsource_start = 50\n'
+    cs = _parse('frames = 100\nfps = 30\n[retarget]\nbvh = "cmu_05_01.bvh"\nsource_start = 50\n'
                 'weight = 2\n', skeleton, Path(TAKE).parent)
     np.testing.assert_allclose(cs.retarget.rot_local, take.rot_local[50:150], atol=1e-12)
     np.testing.assert_equal(cs.retarget.weight, 2.0)
@@ -565,7 +565,7 @@ BAD = [
     ("euler a string", HEAD + ORI + 'euler_deg = "90"\n',
      ["euler_deg must be a list of 3 numbers, got the string '90'"], None),
     ("target infinite", HEAD + POS + "frame = 1\ntarget = [0, inf, 0]\n",
-     ["target must be a finite number, got inf"], None),
+     ["each value of target must be a finite number, got inf"], None),
     ("contact not array", HEAD + "contact = 5\n",
      ["contact must be written as [[contact]] tables"], None),
     ("keyframes not table", HEAD + "keyframes = [1]\n", ["keyframes must be a table"], None),
@@ -587,13 +587,13 @@ BAD = [
     ("order with quat", HEAD + ORI + 'quat_wxyz = [1, 0, 0, 0]\norder = "ZYX"\n',
      ["order applies to euler_deg only"], None),
     ("euler length vs order", HEAD + ORI + 'euler_deg = [0, 0, 60]\norder = "X"\n',
-     ["euler_deg must be a list of 1 numbers"], None),
+     ["euler_deg must be a list of 1 number, got [0, 0, 60]"], None),
     ("zero quaternion", HEAD + ORI + 'quat_wxyz = [0, 0, 0, 0]\n',
      ["quat_wxyz must be a non-zero quaternion"], None),
     ("rotation rows vs frames", HEAD + ORI + 'rotvec_deg = [[0, 0, 0], [0, 0, 1]]\n',
-     ["rotvec_deg has 2 rows but there are 1 frames"], None),
+     ["rotvec_deg has 2 rows but there is 1 frame"], None),
     ("pose rows vs joints", HEAD + '[[pose]]\nframe = 1\njoints = ["Head", "Neck"]\n'
-     'euler_deg = [[0, 0, 0]]\n', ["euler_deg has 1 rows but there are 2 joints"], None),
+     'euler_deg = [[0, 0, 0]]\n', ["euler_deg has 1 row but there are 2 joints"], None),
     ("pose joint twice", HEAD + '[[pose]]\nframe = 1\njoints = ["Head", "Head"]\n'
      'euler_deg = [0, 0, 0]\n', ["joints lists 'Head' twice"], None),
     ("pose unknown joint", HEAD + '[[pose]]\nframe = 1\njoints = ["Head", "Nek"]\n'
@@ -609,7 +609,7 @@ BAD = [
     ("camera missing translation", HEAD + CAM.replace("translation = [0, 0, 3]\n", ""),
      ["[cameras.front]: translation is required"], None),
     ("pixels rows", HEAD + CAM + '[[projection]]\njoint = "Head"\ncamera = "front"\n'
-     'frames = [1, 2]\npixels = [[0, 0]]\n', ["pixels has 1 rows but 2 frames"], None),
+     'frames = [1, 2]\npixels = [[0, 0]]\n', ["pixels has 1 row but 2 frames"], None),
     ("negative distance", HEAD + '[[distance]]\na = { joint = "Head" }\nb = { joint = "Hips" }'
      '\nframe = 1\ndistance = -0.1\n', ["a distance must be >= 0"], None),
     ("distances count", HEAD + '[[distance]]\na = { joint = "Head" }\nb = { joint = "Hips" }'
@@ -820,7 +820,7 @@ def fuzz_dir(tmp_path_factory) -> Path:
     _cut_bvh(folder / "keys.bvh", KEY_SOURCE_FRAMES)
     _cut_bvh(folder / "long.bvh", range(45))
     positions = np.tile([[[0.1, 1.0, 0.2]]], (40, 1, 1))
-    positions[7] = np.nan
+    positions[8] = np.nan
     write_c3d(folder / "track.c3d", MarkerTrack(("LFIN",), positions, 120.0, "fuzz"))
     rows = [f"{k},{k / 30!r},1,{k},3" for k in range(10)]
     _write(folder, "track.csv", "frame,time_s,M_x_cm,M_y_cm,M_z_cm\n" + "\n".join(rows) + "\n")
