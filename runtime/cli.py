@@ -80,6 +80,13 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def cmd_solve(args) -> int:
+    from runtime.solve import run_solve
+    run_solve(args.model, args.skeleton, args.constraints, args.out, args.method, args.log,
+              args.quiet)
+    return 0
+
+
 def cmd_demo(args) -> int:
     from runtime.demo import run_demo
     return run_demo(args.out_dir, quiet=args.quiet)
@@ -109,6 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
                    "beside the AMC)")
     p.add_argument("--out", type=Path, required=True, help="BVH file to write")
     p.set_defaults(run=cmd_convert)
+
+    p = sub.add_parser("solve", help="synthesise motion offline from a constraint file")
+    p.add_argument("--model", type=Path, required=True, help="model file (.npz)")
+    p.add_argument("--skeleton", type=Path, required=True,
+                   help="the output skeleton (.bvh or .asf); the output BVH uses its layout")
+    p.add_argument("--constraints", type=Path, required=True, help="constraint file (.toml)")
+    p.add_argument("--out", type=Path, required=True, help="BVH file to write")
+    p.add_argument("--method", choices=("map", "interp", "ik", "pca-ik"), default="map",
+                   help="map (default), or one of the paper's baselines")
+    p.add_argument("--log", type=Path, help="objective per iteration (.json)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=cmd_solve)
 
     p = sub.add_parser("demo", help="the bundled default: train the default model and "
                        "report its cross-validation")

@@ -138,7 +138,7 @@ def test_interpolation_baseline_passes_through_keys(model_and_truth):
     np.testing.assert_allclose(interp.rot_local[0], keys.rot_local[0], atol=1e-12)
     np.testing.assert_allclose(interp.pos_local_m[-1, 0], keys.root_pos_world_m[-1])
     # Halfway between two keys: half the angle.
-    half = geodesic_angle(keys.rot_local[0], interp.rot_local[5]) / geodesic_angle(
-        keys.rot_local[0], keys.rot_local[1])
-    np.testing.assert_allclose(half[geodesic_angle(keys.rot_local[0], keys.rot_local[1]) > 1e-3],
-                               3 / 7, atol=1e-9)
+    between = geodesic_angle(keys.rot_local[0], keys.rot_local[1])
+    moving = between > 1e-3
+    half = geodesic_angle(keys.rot_local[0], interp.rot_local[5])[moving] / between[moving]
+    np.testing.assert_allclose(half, 3 / 7, atol=1e-9)

@@ -1,0 +1,143 @@
+"""The paper's "different numbers of constraints" (§6.3): 6, 4 and 2 key frames over 4-second
+clips of held-out walking, MAP against the baselines.
+
+    .venv/bin/python bench/bench_keyframes.py [--shared ../shared/mocap] [--out bench/results/keyframes.json]
+
+Leave-subject-out: for each held-out subject with walking takes of at least 4 s (CMU 05 and
+131), a model is trained on every other subject's CMU-skeleton data (all behaviours), and
+4-second windows (stride 2 s) of the held-out walks are synthesised from evenly spaced keys.
+Errors: mean geodesic angle over the model's moving joints and mean joint-position error,
+over every frame of every window; also per body part, to see where the prior helps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from runtime.training import load_clips, train_from_clips
+from solver.constraints import ConstraintSet, Contact, KeyFrames
+from solver.kinematics import forward_kinematics
+from solver.model import TrainingSettings
+from solver.rotations import geodesic_angle
+from solver.synthesis import SolverSettings, interpolate_keys, output_layout, synthesise
+
+REPO = Path(__file__).resolve().parents[1]
+WINDOW, STRIDE, FPS = 120, 60, 30.0
+KEY_COUNTS = (6, 4, 2)
+BODY_PARTS = {
+    "legs": ("UpLeg", "Leg", "Foot", "ToeBase"),
+    "spine+head": ("LowerBack", "Spine", "Neck", "Head"),
+    "arms": ("Arm", "ForeArm"),
+    "hands": ("Hand", "Finger", "Thumb"),
+}
+
+
+def part_of(name: str) -> str:
+    for part, words in BODY_PARTS.items():
+        if any(name.endswith(w) or w in name for w in words):
+            if part == "arms" and ("Hand" in name):
+                continue
+            return part
+    return "other"
+
+
+#: A foot is in contact where it moves less than this per frame and is near its lowest.
+CONTACT_SPEED_M = 0.01
+CONTACT_HEIGHT_M = 0.05
+MIN_CONTACT_FRAMES = 4
+
+
+def foot_contacts(truth) -> tuple[Contact, ...]:
+    """Contact intervals of the toes read off the ground truth: the user's foot contacts
+    (the paper's experiments give them too)."""
+    parents = truth.skeleton.parents
+    _, pos = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
+    out = []
+    for name in ("LeftToeBase", "RightToeBase"):
+        j = truth.skeleton.index(name)
+        p = pos[:, j]
+        speed = np.r_[np.inf, np.linalg.norm(np.diff(p, axis=0), axis=1)]
+        low = p[:, 1] < p[:, 1].min() + CONTACT_HEIGHT_M
+        still = (speed < CONTACT_SPEED_M) & low
+        edges = np.flatnonzero(np.diff(np.r_[0, still.astype(int), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a >= MIN_CONTACT_FRAMES:
+                out.append(Contact(j, np.zeros(3), int(a), int(b - 1)))
+    return tuple(out)
+
+
+def errors(motion, truth, joints) -> dict:
+    angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))    # (T, J)
+    parents = truth.skeleton.parents
+    _, p0 = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)
+    _, p1 = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
+    out = {"deg": float(angle[:, joints].mean()),
+           "cm": float(100 * np.linalg.norm(p0 - p1, axis=-1).mean())}
+    names = truth.skeleton.names
+    for part in BODY_PARTS:
+        sel = [j for j in joints if part_of(names[j]) == part]
+        if sel:
+            out[f"deg_{part}"] = float(angle[:, sel].mean())
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "mocap")
+    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
+                        "keyframes.json")
+    args = parser.parse_args()
+    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
+    walks = [c for c in clips if "/walk/" in c.path.as_posix()]
+    held_out = sorted({c.subject for c in walks if c.motion.num_frames >= WINDOW})
+    rows = []
+    with threadpool_limits(limits=1):
+        for subject in held_out:
+            model = train_from_clips([c for c in clips if c.subject != subject],
+                                     TrainingSettings(), quiet=True)
+            windows = [c.motion.frames(s, s + WINDOW) for c in walks if c.subject == subject
+                       for s in range(0, c.motion.num_frames - WINDOW + 1, STRIDE)]
+            for truth in windows:
+                layout = output_layout(model, truth.skeleton)
+                joints = np.flatnonzero(layout.modelled)
+                for count in KEY_COUNTS:
+                    frames = np.linspace(0, WINDOW - 1, count).round().astype(int)
+                    keys = KeyFrames(frames, truth.rot_local[frames],
+                                     truth.pos_local_m[frames, 0])
+                    for method, contacts in (("map", ()), ("map+contacts", foot_contacts(truth))):
+                        start = time.perf_counter()
+                        result = synthesise(model, truth.skeleton,
+                                            ConstraintSet(WINDOW, FPS, keyframes=keys,
+                                                          contacts=contacts),
+                                            SolverSettings())
+                        rows.append({"subject": subject, "keys": count, "method": method,
+                                     "seconds": time.perf_counter() - start,
+                                     "iterations": result.iterations,
+                                     **errors(result.motion, truth, joints)})
+                    interp = interpolate_keys(layout, keys, WINDOW, FPS)
+                    rows.append({"subject": subject, "keys": count, "method": "interp",
+                                 **errors(interp, truth, joints)})
+            print(f"held out {subject}: {len(windows)} windows", flush=True)
+    summary = []
+    for count in KEY_COUNTS:
+        for method in ("map", "map+contacts", "interp"):
+            sel = [r for r in rows if r["keys"] == count and r["method"] == method]
+            keys = [k for k in sel[0] if k.startswith(("deg", "cm", "seconds", "iterations"))]
+            summary.append({"keys": count, "method": method, "windows": len(sel),
+                            **{k: float(np.mean([r[k] for r in sel])) for k in keys}})
+    for s in summary:
+        print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
+                       for k, v in s.items()))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+"""`pantomap solve`: offline synthesis from a constraint file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from runtime.constraint_file import constraint_summary, load_constraints
+from runtime.formats.bvh import bvh_from_motion, write_bvh
+from runtime.skeleton_file import load_skeleton
+from solver.baselines import smoothness_model
+from solver.errors import InputError
+from solver.files import atomic_write_text
+from solver.model_file import load_model
+from solver.synthesis import SolverSettings, interpolate_keys, output_layout, synthesise
+
+METHODS = ("map", "interp", "ik", "pca-ik")
+
+
+def run_solve(model_path: Path, skeleton_path: Path, constraints_path: Path, out: Path,
+              method: str = "map", log_path: Path | None = None, quiet: bool = False) -> None:
+    model = load_model(model_path)
+    skeleton, template, unit_m = load_skeleton(skeleton_path)
+    try:
+        output_layout(model, skeleton)
+    except ValueError as exc:
+        raise InputError(skeleton_path, str(exc)) from None
+    constraints = load_constraints(constraints_path, skeleton)
+    if not quiet:
+        print(constraint_summary(constraints, skeleton))
+    log = {"method": method}
+    if method == "interp":
+        if constraints.keyframes is None:
+            raise InputError(constraints_path, "--method interp needs [keyframes]")
+        motion = interpolate_keys(output_layout(model, skeleton), constraints.keyframes,
+                                  constraints.num_frames, constraints.fps)
+    else:
+        solver_model = model if method == "map" else smoothness_model(
+            model, "pose" if method == "ik" else "pca")
+        try:
+            result = synthesise(solver_model, skeleton, constraints, SolverSettings())
+        except ValueError as exc:          # e.g. a constraint on a joint the model holds fixed
+            raise InputError(constraints_path, str(exc)) from None
+        motion = result.motion
+        log.update(iterations=result.iterations, seconds=result.seconds,
+                   converged=result.converged, objective=result.objective)
+        if not quiet:
+            print(f"{method}: {result.iterations} iterations, {result.seconds:.2f} s, "
+                  f"objective {result.objective[0]:.4g} -> {result.objective[-1]:.4g}")
+    write_bvh(out, bvh_from_motion(motion, template, unit_m))
+    if log_path is not None:
+        atomic_write_text(log_path, json.dumps(log, indent=1) + "\n")
+    if not quiet:
+        print(f"wrote {out}: {motion.num_frames} frames at {motion.fps:g} fps")
