@@ -3,9 +3,11 @@ clips of held-out walking, MAP against the baselines.
 
     .venv/bin/python bench/bench_keyframes.py [--shared ../shared/mocap] [--out bench/results/keyframes.json]
 
-Leave-subject-out: for each held-out subject with walking takes of at least 4 s (CMU 05 and
-131), a model is trained on every other subject's CMU-skeleton data (all behaviours), and
-4-second windows (stride 2 s) of the held-out walks are synthesised from evenly spaced keys.
+Leave-subject-out: for each subject with walking takes, a model is trained on every other
+subject's CMU-skeleton data (all behaviours), and 4-second windows (stride 2 s) of the
+held-out walks are synthesised from evenly spaced keys; takes shorter than 4 s (the HDM05
+sneaking walks, about 2 s) are used whole. Results are reported per held-out subject too:
+CMU 131's walks are Michael-Jackson-styled, which no other subject's data resembles.
 Errors: mean geodesic angle over the model's moving joints and mean joint-position error,
 over every frame of every window; also per body part, to see where the prior helps.
 """
@@ -29,6 +31,8 @@ from solver.synthesis import SolverSettings, interpolate_keys, output_layout, sy
 
 REPO = Path(__file__).resolve().parents[1]
 WINDOW, STRIDE, FPS = 120, 60, 30.0
+#: Shorter takes are not used.
+MIN_CLIP = 50
 KEY_COUNTS = (6, 4, 2)
 BODY_PARTS = {
     "legs": ("UpLeg", "Leg", "Foot", "ToeBase"),
@@ -95,42 +99,48 @@ def main() -> None:
     args = parser.parse_args()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     walks = [c for c in clips if "/walk/" in c.path.as_posix()]
-    held_out = sorted({c.subject for c in walks if c.motion.num_frames >= WINDOW})
+    held_out = sorted({c.subject for c in walks if c.motion.num_frames >= MIN_CLIP})
     rows = []
     with threadpool_limits(limits=1):
         for subject in held_out:
             model = train_from_clips([c for c in clips if c.subject != subject],
                                      TrainingSettings(), quiet=True)
-            windows = [c.motion.frames(s, s + WINDOW) for c in walks if c.subject == subject
-                       for s in range(0, c.motion.num_frames - WINDOW + 1, STRIDE)]
+            windows = [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
+                       for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
+                       for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
             for truth in windows:
                 layout = output_layout(model, truth.skeleton)
                 joints = np.flatnonzero(layout.modelled)
                 for count in KEY_COUNTS:
-                    frames = np.linspace(0, WINDOW - 1, count).round().astype(int)
+                    length = truth.num_frames
+                    frames = np.linspace(0, length - 1, count).round().astype(int)
                     keys = KeyFrames(frames, truth.rot_local[frames],
                                      truth.pos_local_m[frames, 0])
                     for method, contacts in (("map", ()), ("map+contacts", foot_contacts(truth))):
                         start = time.perf_counter()
                         result = synthesise(model, truth.skeleton,
-                                            ConstraintSet(WINDOW, FPS, keyframes=keys,
+                                            ConstraintSet(length, FPS, keyframes=keys,
                                                           contacts=contacts),
                                             SolverSettings())
                         rows.append({"subject": subject, "keys": count, "method": method,
                                      "seconds": time.perf_counter() - start,
                                      "iterations": result.iterations,
                                      **errors(result.motion, truth, joints)})
-                    interp = interpolate_keys(layout, keys, WINDOW, FPS)
+                    interp = interpolate_keys(layout, keys, length, FPS)
                     rows.append({"subject": subject, "keys": count, "method": "interp",
                                  **errors(interp, truth, joints)})
             print(f"held out {subject}: {len(windows)} windows", flush=True)
     summary = []
-    for count in KEY_COUNTS:
-        for method in ("map", "map+contacts", "interp"):
-            sel = [r for r in rows if r["keys"] == count and r["method"] == method]
-            keys = [k for k in sel[0] if k.startswith(("deg", "cm", "seconds", "iterations"))]
-            summary.append({"keys": count, "method": method, "windows": len(sel),
-                            **{k: float(np.mean([r[k] for r in sel])) for k in keys}})
+    for group in ["all"] + held_out:
+        for count in KEY_COUNTS:
+            for method in ("map", "map+contacts", "interp"):
+                sel = [r for r in rows if r["keys"] == count and r["method"] == method
+                       and group in ("all", r["subject"])]
+                keys = [k for k in sel[0]
+                        if k.startswith(("deg", "cm", "seconds", "iterations"))]
+                summary.append({"held_out": group, "keys": count, "method": method,
+                                "windows": len(sel),
+                                **{k: float(np.mean([r[k] for r in sel])) for k in keys}})
     for s in summary:
         print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                        for k, v in s.items()))
