@@ -92,6 +92,38 @@ def _interpolate_rows(frames: np.ndarray, rows: np.ndarray, num_frames: int) -> 
                      for d in range(rows.shape[1])], axis=1)
 
 
+def heading_from_points(layout: PoseLayout, model: StatisticalModel,
+                        constraints: ConstraintSet, root_pos: np.ndarray) -> np.ndarray:
+    """An initial heading per frame for problems without key frames: the yaw that best turns
+    the mean pose's points onto their position targets about the root, in the ground plane
+    (2D Procrustes), unwrapped and interpolated over frames without enough targets; 0 where
+    no frame has any."""
+    targets = [c for c in constraints.positions if c.joint != layout.body_root]
+    t_count = constraints.num_frames
+    if not targets:
+        return np.zeros(t_count)
+    from solver.pose import pose_forward
+    from solver.kinematics import points_world
+    rest_y = model.pca.mean[None]
+    rot_w, pos_w = pose_forward(layout, np.zeros((1, 3)), np.zeros(1), rest_y)
+    cross = np.zeros(t_count)
+    dot = np.zeros(t_count)
+    ground = [i for i in range(3) if i != 1]
+    for c in targets:
+        rest = points_world(rot_w, pos_w, np.array([c.joint]), c.offset_m[None])[0, 0]
+        a = rest[ground]                                         # (x, z) of the mean pose
+        b = c.targets_world_m[:, ground] - root_pos[c.frames][:, ground]
+        ok = ~np.any(np.isnan(b), axis=1)
+        # yaw psi turns (x, z) by R_y: x' = cos x + sin z, z' = -sin x + cos z
+        dot[c.frames[ok]] += a[0] * b[ok, 0] + a[1] * b[ok, 1]
+        cross[c.frames[ok]] += a[1] * b[ok, 0] - a[0] * b[ok, 1]
+    known = np.hypot(cross, dot) > 1e-9
+    if not known.any():
+        return np.zeros(t_count)
+    heading = np.unwrap(np.arctan2(cross[known], dot[known]))
+    return np.interp(np.arange(t_count), np.flatnonzero(known), heading)
+
+
 def build_setup(model: StatisticalModel, skeleton: Skeleton, constraints: ConstraintSet,
                 prior: PriorWeights) -> tuple[SynthesisSetup, np.ndarray]:
     """The fixed parts of the problem and the initial guess v0 (T, n)."""
@@ -130,6 +162,8 @@ def build_setup(model: StatisticalModel, skeleton: Skeleton, constraints: Constr
             if seen.sum():
                 v0[:, FRAME_POS] = _interpolate_rows(c.frames[seen], c.targets_world_m[seen],
                                                      t_count)
+        v0[:, FRAME_HEADING] = heading_from_points(layout, model, constraints,
+                                                   v0[:, FRAME_POS])
     retarget_states = None
     if constraints.retarget is not None:
         rot = constraints.retarget.rot_local
