@@ -1,7 +1,7 @@
 """The paper's "different numbers of constraints" (§6.3): 6, 4 and 2 key frames over 4-second
 clips of held-out walking, MAP against the baselines.
 
-    .venv/bin/python bench/bench_keyframes.py [--shared ../shared/mocap] [--out bench/results/keyframes.json]
+    .venv/bin/python -m bench.bench_keyframes [--shared ../shared/mocap] [--out bench/results/keyframes.json]
 
 Leave-subject-out: for each subject with walking takes, a model is trained on every other
 subject's CMU-skeleton data (all behaviours), and 4-second windows (stride 2 s) of the
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from bench.common import print_summary, summarise
 from runtime.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.kinematics import forward_kinematics
@@ -130,20 +131,11 @@ def main() -> None:
                     rows.append({"subject": subject, "keys": count, "method": "interp",
                                  **errors(interp, truth, joints)})
             print(f"held out {subject}: {len(windows)} windows", flush=True)
-    summary = []
-    for group in ["all"] + held_out:
-        for count in KEY_COUNTS:
-            for method in ("map", "map+contacts", "interp"):
-                sel = [r for r in rows if r["keys"] == count and r["method"] == method
-                       and group in ("all", r["subject"])]
-                keys = [k for k in sel[0]
-                        if k.startswith(("deg", "cm", "seconds", "iterations"))]
-                summary.append({"held_out": group, "keys": count, "method": method,
-                                "windows": len(sel),
-                                **{k: float(np.mean([r[k] for r in sel])) for k in keys}})
-    for s in summary:
-        print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
-                       for k, v in s.items()))
+    metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm"))) + (
+        "seconds", "iterations")
+    summary = summarise(rows, {"subject": ["all"] + held_out, "keys": list(KEY_COUNTS),
+                               "method": ["map", "map+contacts", "interp"]}, metrics)
+    print_summary(summary)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
     print(f"wrote {args.out}")

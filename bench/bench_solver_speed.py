@@ -2,7 +2,7 @@
 `scipy.optimize.least_squares` on the same residuals and Jacobians, and its convergence from
 three initial guesses (paper Fig. 4).
 
-    .venv/bin/python bench/bench_solver_speed.py [--out bench/results/solver_speed.json] [--plot bench/results/convergence.png]
+    .venv/bin/python -m bench.bench_solver_speed [--out bench/results/solver_speed.json] [--plot bench/results/convergence.png]
 
 The model is trained on the bundled subset with one mixture component, so the objective has
 no responsibilities to update and both solvers minimise exactly the same sum of squares. The
@@ -27,8 +27,7 @@ from runtime.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.model import TrainingSettings
 from solver.objective import majoriser_at
-from solver.synthesis import (SolverSettings, build_setup, minimise, residual_groups,
-                              total_cost)
+from solver.synthesis import (SolverSettings, build_setup, minimise, residual_groups)
 
 REPO = Path(__file__).resolve().parents[1]
 FRAMES, FPS, KEYS = 120, 30.0, 6

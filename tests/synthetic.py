@@ -1,5 +1,9 @@
-"""Synthetic motions for tests: small skeletons whose motion is known in closed form."""
+"""Synthetic data for tests: small skeletons whose motion is known in closed form, and C3D
+files written by ezc3d directly."""
 
+from pathlib import Path
+
+import ezc3d
 import numpy as np
 
 from solver.rotations import matrix_from_rotvec, yaw_matrix
@@ -31,3 +35,27 @@ def random_motion(static_top=False, frames=40):
     if static_top:
         rot[:, 0] = np.eye(3)
     return Motion(skeleton, rot, pos, 30.0), root, fixed, heading
+
+
+def raw_c3d_file(path: Path, labels, xyz_file, residuals=None, *, units="mm",
+                y_screen: str | None = "+Z", rate=120.0) -> Path:
+    """A C3D written by ezc3d directly (prefixes, duplicates, odd labels that MarkerTrack
+    cannot hold). xyz_file: (T, M, 3) in file units and axes."""
+    xyz_file = np.asarray(xyz_file, dtype=float)
+    t, m, _ = xyz_file.shape
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = np.array([rate])
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
+    if units is not None:
+        c3d["parameters"]["POINT"]["UNITS"]["value"] = [units]
+    if y_screen is not None:
+        c3d.add_parameter("POINT", "X_SCREEN", "+X")
+        c3d.add_parameter("POINT", "Y_SCREEN", y_screen)
+    points = np.ones((4, m, t))
+    points[:3] = xyz_file.transpose(2, 1, 0)
+    c3d["data"]["points"] = points
+    res = np.zeros((t, m)) if residuals is None else np.asarray(residuals, dtype=float)
+    c3d["data"]["meta_points"] = {"residuals": res.T[None].copy(),
+                                  "camera_masks": np.zeros((7, m, t), dtype=bool)}
+    c3d.write(str(path))
+    return path

@@ -364,7 +364,7 @@ def _line_of(text: str, needle: str) -> int:
     """1-based line of the only line containing needle."""
     hits = [i for i, line in enumerate(text.replace("\r\n", "\n").split("\n"), 1)
             if needle in line]
-    assert len(hits) == 1, (needle, hits)
+    assert len(hits) == 1, f"{needle!r} is on lines {hits}"
     return hits[0]
 
 

@@ -14,7 +14,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from runtime.formats import bvh as bvh_module
 from runtime.formats.bvh import (BvhFile, BvhJoint, bvh_from_motion, format_bvh, infer_unit_m,
                                  load_bvh_motion, motion_from_bvh, parse_bvh, read_bvh,
                                  skeleton_from_bvh, write_bvh)

@@ -16,34 +16,11 @@ from runtime.formats.c3d import (METRES_PER_C3D_UNIT, WORLD_FROM_FILE, WORLD_FRO
                                  WORLD_FROM_ZUP_FILE, C3dInfo, read_c3d, write_c3d)
 from runtime.markers import MarkerTrack
 from solver.errors import InputError
+from synthetic import raw_c3d_file
 
 C3D_FILES = ["cmu_02_05.c3d", "cmu_dribble_shoot_basketball.c3d"]
 FEET = ["LANK", "RANK", "LHEE", "RHEE", "LTOE", "RTOE", "LMT5", "RMT5"]
 HEAD = ["LFHD", "RFHD", "LBHD", "RBHD"]
-
-
-def _ezc3d_file(path: Path, labels, xyz_file, residuals=None, *, units="mm",
-                y_screen: str | None = "+Z", rate=120.0) -> Path:
-    """A C3D written by ezc3d directly (prefixes, duplicates, odd labels that MarkerTrack
-    cannot hold). xyz_file: (T, M, 3) in file units and axes."""
-    xyz_file = np.asarray(xyz_file, dtype=float)
-    t, m, _ = xyz_file.shape
-    c3d = ezc3d.c3d()
-    c3d["parameters"]["POINT"]["RATE"]["value"] = np.array([rate])
-    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
-    if units is not None:
-        c3d["parameters"]["POINT"]["UNITS"]["value"] = [units]
-    if y_screen is not None:
-        c3d.add_parameter("POINT", "X_SCREEN", "+X")
-        c3d.add_parameter("POINT", "Y_SCREEN", y_screen)
-    points = np.ones((4, m, t))
-    points[:3] = xyz_file.transpose(2, 1, 0)
-    c3d["data"]["points"] = points
-    res = np.zeros((t, m)) if residuals is None else np.asarray(residuals, dtype=float)
-    c3d["data"]["meta_points"] = {"residuals": res.T[None].copy(),
-                                  "camera_masks": np.zeros((7, m, t), dtype=bool)}
-    c3d.write(str(path))
-    return path
 
 
 def _track(labels=("LANK", "RANK", "C7", "LFHD"), frames=7, seed=0, fps=120.0):
@@ -239,7 +216,7 @@ def test_prefixes_duplicates_and_unlabelled(tmp_path):
     labels = ["Sub:LANK", " Sub:RANK ", "Sub:LANK", "*3", "", "Sub:RBAC", "Sub:RBAC-1", "C7"]
     rng = np.random.default_rng(5)
     xyz = rng.uniform(100.0, 1500.0, size=(6, len(labels), 3))
-    path = _ezc3d_file(tmp_path / "dup.c3d", labels, xyz)
+    path = raw_c3d_file(tmp_path / "dup.c3d", labels, xyz)
     with pytest.warns(UserWarning, match="dup.c3d"):
         track, info = read_c3d(path)
     np.testing.assert_equal(track.labels, ("LANK", "RANK", "RBAC", "C7"))
@@ -251,7 +228,7 @@ def test_prefixes_duplicates_and_unlabelled(tmp_path):
 
 
 def test_no_duplicate_warning_for_clean_file(tmp_path):
-    path = _ezc3d_file(tmp_path / "clean.c3d", ["P:A", "P:B"], np.ones((3, 2, 3)))
+    path = raw_c3d_file(tmp_path / "clean.c3d", ["P:A", "P:B"], np.ones((3, 2, 3)))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         track, _ = read_c3d(path)
@@ -265,7 +242,7 @@ def test_zero_point_with_no_residual_is_missing(tmp_path):
     res = np.zeros((4, 2))
     res[2, 1] = 2.0
     xyz[3, 1, 0] = 0.0                             # one zero coordinate alone is just a value
-    track, _ = read_c3d(_ezc3d_file(tmp_path / "zero.c3d", ["A", "B"], xyz, res))
+    track, _ = read_c3d(raw_c3d_file(tmp_path / "zero.c3d", ["A", "B"], xyz, res))
     np.testing.assert_array_equal(track.observed(),
                                   [[True, True], [False, True], [True, True], [True, True]])
     np.testing.assert_array_equal(track.positions_world_m[2, 1], [0.0, 0.0, 0.0])
@@ -275,7 +252,7 @@ def test_negative_residual_is_missing_even_with_coordinates(tmp_path):
     xyz = np.full((3, 1, 3), 250.0)
     res = np.zeros((3, 1))
     res[1, 0] = -1.0
-    track, _ = read_c3d(_ezc3d_file(tmp_path / "neg.c3d", ["A"], xyz, res))
+    track, _ = read_c3d(raw_c3d_file(tmp_path / "neg.c3d", ["A"], xyz, res))
     np.testing.assert_array_equal(track.observed()[:, 0], [True, False, True])
 
 
@@ -283,7 +260,7 @@ def test_negative_residual_is_missing_even_with_coordinates(tmp_path):
                                            ("MM", 1e-3)])
 def test_units_are_honoured(tmp_path, units, factor):
     xyz = np.array([[[10.0, 20.0, 30.0]]])
-    track, info = read_c3d(_ezc3d_file(tmp_path / "u.c3d", ["A"], xyz, units=units))
+    track, info = read_c3d(raw_c3d_file(tmp_path / "u.c3d", ["A"], xyz, units=units))
     np.testing.assert_allclose(track.positions_world_m[0, 0], np.array([20.0, 30.0, 10.0])
                                * factor, rtol=1e-7)
     np.testing.assert_equal(info.units, units)
@@ -292,7 +269,7 @@ def test_units_are_honoured(tmp_path, units, factor):
 
 def test_up_from_argument_when_the_file_does_not_say(tmp_path):
     xyz = np.array([[[10.0, 20.0, 30.0]]])
-    path = _ezc3d_file(tmp_path / "noscreen.c3d", ["A"], xyz, units="m", y_screen=None)
+    path = raw_c3d_file(tmp_path / "noscreen.c3d", ["A"], xyz, units="m", y_screen=None)
     with pytest.raises(InputError, match="--up") as err:
         read_c3d(path)
     assert str(path) in str(err.value)
@@ -307,7 +284,7 @@ def test_up_from_argument_when_the_file_does_not_say(tmp_path):
 
 def test_yup_file(tmp_path):
     xyz = np.array([[[10.0, 20.0, 30.0]]])
-    track, info = read_c3d(_ezc3d_file(tmp_path / "y.c3d", ["A"], xyz, units="m",
+    track, info = read_c3d(raw_c3d_file(tmp_path / "y.c3d", ["A"], xyz, units="m",
                                        y_screen="+Y"))
     np.testing.assert_array_equal(track.positions_world_m[0, 0], [10.0, 20.0, 30.0])
     np.testing.assert_equal((info.up_axis_file, info.up_axis_used), ("y", "y"))
@@ -315,21 +292,21 @@ def test_yup_file(tmp_path):
 
 @pytest.mark.parametrize("y_screen", ["-Z", "+X", "up"])
 def test_unsupported_screen_axes(tmp_path, y_screen):
-    path = _ezc3d_file(tmp_path / "s.c3d", ["A"], np.ones((2, 1, 3)), y_screen=y_screen)
+    path = raw_c3d_file(tmp_path / "s.c3d", ["A"], np.ones((2, 1, 3)), y_screen=y_screen)
     with pytest.raises(InputError, match="Y_SCREEN"):
         read_c3d(path)
 
 
 @pytest.mark.parametrize("units", ["in", "", None])
 def test_bad_units(tmp_path, units):
-    path = _ezc3d_file(tmp_path / "badunits.c3d", ["A"], np.ones((2, 1, 3)), units=units)
+    path = raw_c3d_file(tmp_path / "badunits.c3d", ["A"], np.ones((2, 1, 3)), units=units)
     with pytest.raises(InputError, match="UNITS") as err:
         read_c3d(path)
     np.testing.assert_equal(err.value.source, str(path))
 
 
 def test_only_unlabelled_markers(tmp_path):
-    path = _ezc3d_file(tmp_path / "unl.c3d", ["*1", "*2"], np.ones((2, 2, 3)))
+    path = raw_c3d_file(tmp_path / "unl.c3d", ["*1", "*2"], np.ones((2, 2, 3)))
     with pytest.raises(InputError, match="labelled"):
         read_c3d(path)
 

@@ -71,8 +71,8 @@ def test_crossval_json_and_plot(tmp_path):
 def test_bundled_default_model_is_built_from_the_bundled_data():
     model = load_model(DEFAULT_MODEL)
     files = collect_motion_files([BUNDLED])
-    assert model.training["digest_sha256"] == training_digest(sorted(files)), (
-        "rebuild it: pantomap train recordings/mocap --out runtime/data/default_model.npz")
+    rebuild = "rebuild it: pantomap train recordings/mocap --out runtime/data/default_model.npz"
+    assert model.training["digest_sha256"] == training_digest(sorted(files)), rebuild
     assert "cmu_05" not in model.training["subjects"]     # the held-out take's subject
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import ezc3d
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -24,6 +23,7 @@ from solver.kinematics import forward_kinematics, points_world
 from solver.skeleton import Skeleton
 
 from conftest import REPO_ROOT
+from synthetic import raw_c3d_file
 
 TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
 JUMP = REPO_ROOT / "recordings" / "mocap" / "jump" / "cmu_131_07.bvh"
@@ -68,28 +68,6 @@ def _cut_bvh(path: Path, frames, frame_time_s: float | None = None) -> Path:
 def _write(folder: Path, name: str, text: str) -> Path:
     path = folder / name
     path.write_text(text, encoding="utf-8")
-    return path
-
-
-def _raw_c3d(path: Path, labels, xyz_file, residuals=None, *, rate=120.0, units="mm",
-             y_screen: str | None = "+Z") -> Path:
-    """A C3D written by ezc3d directly: xyz_file (T, M, 3) in file units and axes."""
-    xyz_file = np.asarray(xyz_file, dtype=float)
-    t, m, _ = xyz_file.shape
-    c3d = ezc3d.c3d()
-    c3d["parameters"]["POINT"]["RATE"]["value"] = np.array([rate])
-    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
-    c3d["parameters"]["POINT"]["UNITS"]["value"] = [units]
-    if y_screen is not None:
-        c3d.add_parameter("POINT", "X_SCREEN", "+X")
-        c3d.add_parameter("POINT", "Y_SCREEN", y_screen)
-    points = np.ones((4, m, t))
-    points[:3] = xyz_file.transpose(2, 1, 0)
-    c3d["data"]["points"] = points
-    res = np.zeros((t, m)) if residuals is None else np.asarray(residuals, dtype=float)
-    c3d["data"]["meta_points"] = {"residuals": res.T[None].copy(),
-                                  "camera_masks": np.zeros((7, m, t), dtype=bool)}
-    c3d.write(str(path))
     return path
 
 
@@ -256,7 +234,7 @@ def test_position_c3d_mm_z_up_lands_in_metres_y_up_resampled(tmp_path, skeleton)
     xyz = np.stack([100 + i, np.full(40, 200.0), np.full(40, 1500.0)], axis=-1)[:, None]
     residuals = np.zeros((40, 1))
     residuals[12] = -1.0
-    _raw_c3d(tmp_path / "take.c3d", ["Sub:LFIN"], xyz, residuals)
+    raw_c3d_file(tmp_path / "take.c3d", ["Sub:LFIN"], xyz, residuals)
     cs = _parse(HEAD + '[[position]]\njoint = "LeftHand"\nstart = 10\nend = 17\n'
                        'c3d = "take.c3d"\nmarker = "LFIN"\nsource_start = 8\nrobust = true\n',
                 skeleton, tmp_path)
@@ -272,7 +250,7 @@ def test_position_c3d_mm_z_up_lands_in_metres_y_up_resampled(tmp_path, skeleton)
 
 def test_position_c3d_up_key_for_files_without_screen_axes(tmp_path, skeleton):
     xyz = np.tile([[[100.0, 200.0, 1500.0]]], (8, 1, 1))
-    _raw_c3d(tmp_path / "t.c3d", ["M"], xyz, rate=30.0, y_screen=None)
+    raw_c3d_file(tmp_path / "t.c3d", ["M"], xyz, rate=30.0, y_screen=None)
     text = (HEAD + '[[position]]\njoint = "Head"\nstart = 0\nend = 7\nc3d = "t.c3d"\n'
                    'marker = "M"\nup = "{up}"\n')
     z_up = _parse(text.format(up="z"), skeleton, tmp_path).positions[0].targets_world_m
@@ -461,7 +439,7 @@ def bad_dir(tmp_path) -> Path:
     broken BVH."""
     _cut_bvh(tmp_path / "keys.bvh", KEY_SOURCE_FRAMES)
     xyz = np.tile([[[100.0, 200.0, 1500.0]]], (40, 1, 1))
-    _raw_c3d(tmp_path / "track.c3d", ["LFIN"], xyz)
+    raw_c3d_file(tmp_path / "track.c3d", ["LFIN"], xyz)
     _write(tmp_path, "broken.bvh", "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n}\n")
     return tmp_path
 

@@ -78,7 +78,8 @@ def test_every_term_jacobian_matches_finite_differences(model_and_truth, with_ke
     expected |= {"keyframes"} if with_keys else {"initial_state"}
     assert names == expected
     eps = 1e-6
-    for (name, g) in groups:
+    # residual_groups lists its groups in a fixed order: compare group gi with group gi.
+    for gi, (name, g) in enumerate(groups):
         for row in RNG.choice(len(g.frames), size=min(3, len(g.frames)), replace=False):
             for a, frame in enumerate(g.frames[row]):
                 if frame < 0:
@@ -86,16 +87,9 @@ def test_every_term_jacobian_matches_finite_differences(model_and_truth, with_ke
                 for col in RNG.choice(v.shape[1], size=6, replace=False):
                     dv = np.zeros_like(v)
                     dv[frame, col] = eps
-                    plus = dict(residual_groups(setup, v + dv, major, False, robust))
-                    minus = dict(residual_groups(setup, v - dv, major, False, robust))
-                    # groups of one name may repeat: compare the same list position
-                    idx = [i for i, (n, _) in enumerate(groups) if n == name].index(
-                        [i for i, (n, gg) in enumerate(groups) if gg is g][0])
-                    rp = [gg for n, gg in residual_groups(setup, v + dv, major, False, robust)
-                          if n == name][idx].residuals[row]
-                    rm = [gg for n, gg in residual_groups(setup, v - dv, major, False, robust)
-                          if n == name][idx].residuals[row]
-                    numeric = (rp - rm) / (2 * eps)
+                    rp = residual_groups(setup, v + dv, major, False, robust)[gi][1]
+                    rm = residual_groups(setup, v - dv, major, False, robust)[gi][1]
+                    numeric = (rp.residuals[row] - rm.residuals[row]) / (2 * eps)
                     np.testing.assert_allclose(g.jacobians[row, :, a, col], numeric,
                                                rtol=1e-4, atol=1e-5,
                                                err_msg=f"{name} frame {frame} col {col}")

@@ -21,7 +21,6 @@ from __future__ import annotations
 import re
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
