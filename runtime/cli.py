@@ -83,7 +83,7 @@ def cmd_convert(args) -> int:
 def cmd_solve(args) -> int:
     from runtime.solve import run_solve
     run_solve(args.model, args.skeleton, args.constraints, args.out, args.method, args.log,
-              args.quiet)
+              args.quiet, args.spline)
     return 0
 
 
@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("map", "interp", "ik", "pca-ik"), default="map",
                    help="map (default), or one of the paper's baselines")
     p.add_argument("--log", type=Path, help="objective per iteration (.json)")
+    p.add_argument("--spline", type=_positive_int, default=None, metavar="FRAMES",
+                   help="represent the unknowns as a cubic B-spline with a knot every FRAMES "
+                   "frames (default: one set of unknowns per frame)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_solve)
 

@@ -18,7 +18,8 @@ METHODS = ("map", "interp", "ik", "pca-ik")
 
 
 def run_solve(model_path: Path, skeleton_path: Path, constraints_path: Path, out: Path,
-              method: str = "map", log_path: Path | None = None, quiet: bool = False) -> None:
+              method: str = "map", log_path: Path | None = None, quiet: bool = False,
+              spline_spacing: int | None = None) -> None:
     model = load_model(model_path)
     skeleton, template, unit_m = load_skeleton(skeleton_path)
     try:
@@ -28,7 +29,7 @@ def run_solve(model_path: Path, skeleton_path: Path, constraints_path: Path, out
     constraints = load_constraints(constraints_path, skeleton)
     if not quiet:
         print(constraint_summary(constraints, skeleton))
-    log = {"method": method}
+    log = {"method": method, "spline_spacing": spline_spacing}
     if method == "interp":
         if constraints.keyframes is None:
             raise InputError(constraints_path, "--method interp needs [keyframes]")
@@ -38,7 +39,8 @@ def run_solve(model_path: Path, skeleton_path: Path, constraints_path: Path, out
         solver_model = model if method == "map" else smoothness_model(
             model, "pose" if method == "ik" else "pca")
         try:
-            result = synthesise(solver_model, skeleton, constraints, SolverSettings())
+            result = synthesise(solver_model, skeleton, constraints,
+                                SolverSettings(spline_spacing=spline_spacing or None))
         except ValueError as exc:          # e.g. a constraint on a joint the model holds fixed
             raise InputError(constraints_path, str(exc)) from None
         motion = result.motion

@@ -23,6 +23,7 @@ from solver.pose import (NUM_GLOBAL, PoseFeatures, PoseLayout, features_from_mot
                          motion_from_features)
 from solver.rotations import relative_rotvec, slerp
 from solver.skeleton import Motion, Skeleton
+from solver.spline import SplineBasis, spline_basis
 
 #: Scale of the robust (Cauchy) loss on measured markers, metres.
 ROBUST_SCALE_M = 0.05
@@ -35,6 +36,9 @@ class SolverSettings:
     tolerance: float = 1e-5
     initial_damping: float = 1e-4
     prior: PriorWeights = field(default_factory=PriorWeights)
+    #: Frames between the knots of a cubic B-spline over the unknowns, or None for one set
+    #: of unknowns per frame.
+    spline_spacing: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,11 +247,37 @@ def total_cost(groups) -> float:
     return float(sum(g.cost for _, g in groups))
 
 
+@dataclass(frozen=True, eq=False)
+class Unknowns:
+    """What the optimiser moves: the frames themselves, or cubic B-spline control points
+    (`solver.spline`) that the frames blend."""
+
+    count: int
+    bandwidth: int
+    spline: SplineBasis | None = None
+
+    def frames(self, p: np.ndarray) -> np.ndarray:
+        return p if self.spline is None else self.spline.frames(p)
+
+    def groups(self, groups: list[tuple[str, ResidualGroups]]) -> list[ResidualGroups]:
+        return [g if self.spline is None else self.spline.groups(g) for _, g in groups]
+
+
+def unknowns_for(setup: SynthesisSetup, settings: SolverSettings) -> Unknowns:
+    if settings.spline_spacing is None:
+        return Unknowns(setup.num_frames, setup.bandwidth)
+    basis = spline_basis(setup.num_frames, settings.spline_spacing)
+    return Unknowns(basis.count, basis.bandwidth(setup.bandwidth), basis)
+
+
 def minimise(setup: SynthesisSetup, v0: np.ndarray, settings: SolverSettings,
              on_iteration=None) -> tuple[np.ndarray, list[float], int, bool]:
     """Levenberg-Marquardt with Marquardt scaling; a step is taken only when the objective
-    (majorised with the iteration's responsibilities and robust weights) falls."""
-    v = v0.copy()
+    (majorised with the iteration's responsibilities and robust weights) falls. Returns the
+    frame variables, the objective per iteration, the iterations and whether it converged."""
+    unknowns = unknowns_for(setup, settings)
+    p = v0.copy() if unknowns.spline is None else unknowns.spline.fit(v0)
+    v = unknowns.frames(p)
     damping = settings.initial_damping
     major = majoriser_at(setup, v)
     robust = _robust_scales(setup, v)
@@ -257,14 +287,14 @@ def minimise(setup: SynthesisSetup, v0: np.ndarray, settings: SolverSettings,
     converged = False
     iterations = 0
     for iterations in range(1, settings.max_iterations + 1):
-        eq = NormalEquations(setup.num_frames, setup.frame_size, setup.bandwidth)
-        for _, g in groups:
+        eq = NormalEquations(unknowns.count, setup.frame_size, unknowns.bandwidth)
+        for g in unknowns.groups(groups):
             eq.add(g)
         accepted = False
         for _ in range(12):
-            step = eq.solve(damping)
-            trial = v + step
-            trial_cost = total_cost(residual_groups(setup, trial, major, False, robust))
+            trial = p + eq.solve(damping)
+            trial_v = unknowns.frames(trial)
+            trial_cost = total_cost(residual_groups(setup, trial_v, major, False, robust))
             if trial_cost < cost:
                 accepted = True
                 break
@@ -273,7 +303,7 @@ def minimise(setup: SynthesisSetup, v0: np.ndarray, settings: SolverSettings,
             converged = True
             break
         damping = max(damping / 3.0, 1e-9)
-        v = trial
+        p, v = trial, trial_v
         major = majoriser_at(setup, v)
         robust = _robust_scales(setup, v)
         groups = residual_groups(setup, v, major, True, robust)

@@ -136,3 +136,22 @@ def test_interpolation_baseline_passes_through_keys(model_and_truth):
     moving = between > 1e-3
     half = geodesic_angle(keys.rot_local[0], interp.rot_local[5])[moving] / between[moving]
     np.testing.assert_allclose(half, 3 / 7, atol=1e-9)
+
+
+def test_spline_unknowns_solve_the_same_problem():
+    """With a knot every 2 frames the solve still meets the keys; the motion is smooth."""
+    from conftest import REPO_ROOT
+    from runtime.formats.bvh import load_bvh_motion
+    from solver.model_file import load_model
+    model = load_model(REPO_ROOT / "runtime" / "data" / "default_model.npz")
+    truth, _, _ = load_bvh_motion(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")
+    truth = truth.frames(0, 40)
+    kf = np.array([0, 13, 26, 39])
+    cs = ConstraintSet(40, 30.0, keyframes=KeyFrames(kf, truth.rot_local[kf],
+                                                     truth.pos_local_m[kf, 0]))
+    result = synthesise(model, truth.skeleton, cs, SolverSettings(spline_spacing=2))
+    assert np.all(np.diff(result.objective) < 0)
+    layout = output_layout(model, truth.skeleton)
+    moving = np.flatnonzero(layout.modelled)
+    error = geodesic_angle(result.motion.rot_local[kf][:, moving], truth.rot_local[kf][:, moving])
+    assert np.degrees(error).max() < 2.0
