@@ -102,11 +102,6 @@ class LinearDynamics:
     def order(self) -> int:
         return self.transition.shape[0]
 
-    def predict(self, history: np.ndarray) -> np.ndarray:
-        """``sum_i A_i x_{n-i}`` from centred states history[..., -i, :] (..., >=m, dx)."""
-        m = self.order
-        return sum(history[..., -i, :] @ self.transition[i - 1].T for i in range(1, m + 1))
-
 
 @dataclass(frozen=True, eq=False)
 class StatisticalModel:
