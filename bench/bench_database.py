@@ -15,7 +15,6 @@ feet's distance to their targets, how far the toes travel during the source's to
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bench_keyframes import errors, foot_contacts
-from bench.common import print_summary, summarise
+from bench.common import bench_arguments, print_summary, summarise, write_report
 from runtime.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, KeyFrames, PointPosition, Retarget
 from solver.kinematics import forward_kinematics
@@ -108,11 +107,7 @@ def retargeting(clips) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "mocap")
-    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
-                        "database.json")
-    args = parser.parse_args()
+    args = bench_arguments(__doc__, "database")
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     with threadpool_limits(limits=1):
         rows = database_experiment(clips)
@@ -121,10 +116,8 @@ def main() -> None:
                         tuple(k for k in rows[0] if k.startswith(("deg", "cm"))))
     print_summary(summary)
     print("retargeting:", json.dumps(retarget))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"summary": summary, "rows": rows,
-                                    "retargeting": retarget}, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_report(args.out, {"summary": summary, "rows": rows,
+                                    "retargeting": retarget})
 
 
 if __name__ == "__main__":

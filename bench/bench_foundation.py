@@ -8,14 +8,13 @@ shared and noisy: compare figures from one run as ratios, and rerun before trust
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
+from bench.common import bench_arguments, write_report
 from runtime.training import load_clips, train_from_clips
 from solver.kinematics import forward_kinematics
 from solver.model import TrainingSettings
@@ -83,11 +82,7 @@ def time_kinematics(motion_clips) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "mocap")
-    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
-                        "foundation.json")
-    args = parser.parse_args()
+    args = bench_arguments(__doc__, "foundation")
     report = {}
     with threadpool_limits(limits=1):
         report["blas"] = [{k: i.get(k) for k in ("internal_api", "num_threads", "version")}
@@ -103,9 +98,7 @@ def main() -> None:
         clips = load_clips([REPO / "recordings" / "mocap" / "walk"], 30.0, quiet=True)
         report["kinematics"] = time_kinematics(clips)
         print("kinematics:", report["kinematics"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_report(args.out, report)
 
 
 if __name__ == "__main__":

@@ -14,15 +14,13 @@ over every frame of every window; also per body part, to see where the prior hel
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.common import print_summary, summarise
+from bench.common import bench_arguments, print_summary, summarise, write_report
 from runtime.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.kinematics import forward_kinematics
@@ -93,11 +91,7 @@ def errors(motion, truth, joints) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "mocap")
-    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
-                        "keyframes.json")
-    args = parser.parse_args()
+    args = bench_arguments(__doc__, "keyframes")
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     walks = [c for c in clips if "/walk/" in c.path.as_posix()]
     held_out = sorted({c.subject for c in walks if c.motion.num_frames >= MIN_CLIP})
@@ -136,9 +130,7 @@ def main() -> None:
     summary = summarise(rows, {"subject": ["all"] + held_out, "keys": list(KEY_COUNTS),
                                "method": ["map", "map+contacts", "interp"]}, metrics)
     print_summary(summary)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_report(args.out, {"summary": summary, "rows": rows})
 
 
 if __name__ == "__main__":

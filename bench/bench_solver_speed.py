@@ -12,7 +12,6 @@ One BLAS thread.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ import scipy.sparse
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
+from bench.common import bench_arguments, write_report
 from runtime.formats.bvh import load_bvh_motion
 from runtime.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames
@@ -77,12 +77,8 @@ def flat_residuals(setup, major, shape):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
-                        "solver_speed.json")
-    parser.add_argument("--plot", type=Path, default=REPO / "bench" / "results" /
-                        "convergence.png")
-    args = parser.parse_args()
+    args = bench_arguments(__doc__, "solver_speed", lambda p: p.add_argument(
+        "--plot", type=Path, default=REPO / "bench" / "results" / "convergence.png"))
     model, skel, cs = problem()
     report = {}
     with threadpool_limits(limits=1):
@@ -121,8 +117,7 @@ def main() -> None:
     print(json.dumps({k: v for k, v in report.items() if k != "convergence"}, indent=1))
     for name, hist in curves.items():
         print(f"{name}: {len(hist) - 1} iterations, {hist[0]:.4g} -> {hist[-1]:.4g}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    write_report(args.out, report)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -136,7 +131,7 @@ def main() -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(args.plot, dpi=100)
-    print(f"wrote {args.out} and {args.plot}")
+    print(f"wrote {args.plot}")
 
 
 if __name__ == "__main__":

@@ -13,15 +13,13 @@ adjusted frames, and the hands' distance to their new targets inside them.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.common import print_summary, summarise
+from bench.common import bench_arguments, print_summary, summarise, write_report
 from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, PointPosition
@@ -65,11 +63,7 @@ def score(motion, truth, joints, cs, frames) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared" / "mocap")
-    parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" /
-                        "trajectories.json")
-    args = parser.parse_args()
+    args = bench_arguments(__doc__, "trajectories")
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     jumps = [c for c in clips if c.path.parent.name in ("jump", "hop")]
     rows = []
@@ -99,9 +93,7 @@ def main() -> None:
                                "method": ["map", "ik", "pca-ik"]},
                         ("deg", "cm", "target_cm", "seconds", "iterations"))
     print_summary(summary)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_report(args.out, {"summary": summary, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -34,3 +34,28 @@ def print_summary(summary: list[dict]) -> None:
     for s in summary:
         print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                        for k, v in s.items()))
+
+
+def bench_arguments(doc: str, result_name: str, extra=None):
+    """The command line every benchmark takes: ``--shared`` (the shared motion capture) and
+    ``--out`` (its JSON, default ``bench/results/<result_name>.json``); ``extra(parser)``
+    may add more."""
+    import argparse
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    parser = argparse.ArgumentParser(description=doc.split("\n")[0])
+    parser.add_argument("--shared", type=Path, default=repo.parent / "shared" / "mocap")
+    parser.add_argument("--out", type=Path, default=repo / "bench" / "results" /
+                        f"{result_name}.json")
+    if extra is not None:
+        extra(parser)
+    return parser.parse_args()
+
+
+def write_report(path, report: dict) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {path}")
