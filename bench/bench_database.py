@@ -6,7 +6,7 @@ Database: the same walking constraints (6 keys and the toes' contacts over the h
 of bench_keyframes) solved with priors learned from walking, running, jumping (jump + hop) and
 all CMU-skeleton data, always without the held-out subject.
 
-Retargeting: the feet of a CMU 05 walk (the source) drive the skeleton of HDM05 actor bd
+Retargeting: the feet of a CMU 05 walk (the source) drive the skeleton of HDM05 actor bk
 (other bone lengths): foot trajectories scaled by the leg-length ratio, the source's root
 height scaled likewise, and the retargeting term (Eq. 16) to the source's pose; reported: the
 feet's distance to their targets, how far the toes travel during the source's toe contacts
@@ -64,8 +64,8 @@ def database_experiment(clips) -> list[dict]:
 
 def retargeting(clips) -> dict:
     source = next(c.motion for c in clips if c.subject == "cmu_05").frames(0, WINDOW)
-    target_skel = next(c.motion.skeleton for c in clips if c.subject == "hdm05_bd")
-    model = train_from_clips([c for c in clips if c.subject not in ("cmu_05", "hdm05_bd")],
+    target_skel = next(c.motion.skeleton for c in clips if c.subject == "hdm05_bk")
+    model = train_from_clips([c for c in clips if c.subject not in ("cmu_05", "hdm05_bk")],
                              TrainingSettings(), quiet=True)
     src_skel = source.skeleton
     _, pos = forward_kinematics(src_skel.parents, source.rot_local, source.pos_local_m)
