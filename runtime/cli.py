@@ -87,6 +87,18 @@ def cmd_solve(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from runtime.render import run_render
+    from viewer.context import ContextUnavailable
+    try:
+        run_render(args.bvh, args.out, frame=args.frame, frames=args.frames, size=args.size,
+                   markers_c3d=args.markers, sheet=args.sheet, quiet=args.quiet)
+    except ContextUnavailable as exc:
+        print(f"pantomap: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def cmd_demo(args) -> int:
     from runtime.demo import run_demo
     return run_demo(args.out_dir, quiet=args.quiet)
@@ -131,6 +143,23 @@ def build_parser() -> argparse.ArgumentParser:
                    "frames (default: one set of unknowns per frame)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_solve)
+
+    p = sub.add_parser("render", help="draw a BVH motion offscreen to a PNG, an MP4 or a "
+                       "contact sheet")
+    p.add_argument("bvh", type=Path, help="BVH motion file")
+    p.add_argument("--out", type=Path, required=True, help=".png (one frame, or a contact "
+                   "sheet with --sheet) or .mp4 (a range of frames)")
+    p.add_argument("--frame", type=int, help="the frame of a .png (default 0)")
+    p.add_argument("--frames", metavar="START:STOP", help="the frames of an .mp4 or a sheet, "
+                   "STOP excluded, either end optional (default all)")
+    p.add_argument("--size", default="1280x720", metavar="WxH",
+                   help="image size in pixels, each cell's for a sheet (default 1280x720)")
+    p.add_argument("--markers", type=Path, metavar="C3D", help="C3D file whose markers are "
+                   "drawn as observed markers, paired with the frames by time")
+    p.add_argument("--sheet", type=int, metavar="K", help="a .png contact sheet of K evenly "
+                   "spaced frames")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=cmd_render)
 
     p = sub.add_parser("demo", help="the bundled default: train the default model and "
                        "report its cross-validation")
