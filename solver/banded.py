@@ -29,6 +29,9 @@ class ResidualGroups:
     frames: np.ndarray
     residuals: np.ndarray
     jacobians: np.ndarray
+    #: True when every group has the same Jacobian (a linear term with constant weights, as
+    #: the dynamics with one mixture component): J^T J blocks are then formed once.
+    shared_jacobian: bool = False
 
     @property
     def cost(self) -> float:
@@ -63,7 +66,12 @@ class NormalEquations:
                     continue
                 if np.any(lag[ok] > self.bandwidth):
                     raise ValueError("a residual group spans more frames than the bandwidth")
-                block = np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b]    # (G', n, n)
+                if groups.shared_jacobian:
+                    first = np.flatnonzero(ok)[0]
+                    block = np.broadcast_to(jac_t[first, a].T @ jac_t[first, b],
+                                            (int(ok.sum()), jac.shape[3], jac.shape[3]))
+                else:
+                    block = np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b]  # (G', n, n)
                 _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block)
 
     def solve(self, damping: float) -> np.ndarray:

@@ -168,8 +168,8 @@ def majoriser_at(setup: SynthesisSetup, v: np.ndarray) -> Majoriser:
     return Majoriser(control, initial)
 
 
-def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser
-                       ) -> ResidualGroups:
+def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
+                       jacobians: bool = True) -> ResidualGroups:
     model = setup.model
     dyn = model.dynamics
     m, dx, du = dyn.order, model.num_states, model.num_controls
@@ -190,13 +190,16 @@ def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser
         whiten[:, :du, :] = np.swapaxes(chol, -1, -2) @ basis.T
         target[:, :du] = np.einsum("gba,gb->ga", chol, s_bar)       # L^T s_bar
     residuals = np.einsum("gab,gb->ga", whiten, z) - target
+    frames = np.where(idx >= 0, idx, -1)
+    if not jacobians:
+        return ResidualGroups(frames, residuals, np.zeros((g, dx, m + 1, 0)))
     jac = np.zeros((g, dx, m + 1, setup.frame_size))
     cols = frame_states(dx)
     jac[:, :, m, cols] = whiten
     for i in range(1, m + 1):
         jac[:, :, m - i, cols] = -whiten @ dyn.transition[i - 1]
-    frames = np.where(idx >= 0, idx, -1)
-    return ResidualGroups(frames, residuals, jac)
+    constant = du == 0 or model.control_prior.num_components == 1
+    return ResidualGroups(frames, residuals, jac, shared_jacobian=constant)
 
 
 def _orthonormal_complement(basis: np.ndarray) -> np.ndarray:

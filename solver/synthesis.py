@@ -188,7 +188,8 @@ def residual_groups(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
     """Every term of the objective at v, named."""
     cs = setup.constraints
     layout = setup.layout
-    out: list[tuple[str, ResidualGroups]] = [("dynamics", dynamics_residuals(setup, v, major))]
+    out: list[tuple[str, ResidualGroups]] = [
+        ("dynamics", dynamics_residuals(setup, v, major, jacobians))]
     if setup.history_states is None:
         out.append(("initial_state", initial_state_residuals(setup, v, major)))
     out += [("root", g) for g in root_residuals(setup, v)]

@@ -38,3 +38,16 @@ def test_banded_solve_matches_dense():
     h = dense_j.T @ dense_j
     damped = np.linalg.solve(h + 0.5 * np.diag(np.diag(h)), -dense_j.T @ dense_r)
     np.testing.assert_allclose(eq.solve(damping=0.5).reshape(-1), damped, atol=1e-6)
+
+
+def test_shared_jacobian_gives_the_same_normal_equations():
+    rng = np.random.default_rng(1)
+    t, n = 6, 2
+    frames = np.array([[f - 1 if f else -1, f] for f in range(t)])
+    jac = np.broadcast_to(rng.normal(size=(3, 2, n)), (t, 3, 2, n)).copy()
+    res = rng.normal(size=(t, 3))
+    plain, shared = NormalEquations(t, n, 1), NormalEquations(t, n, 1)
+    plain.add(ResidualGroups(frames, res, jac))
+    shared.add(ResidualGroups(frames, res, jac, shared_jacobian=True))
+    np.testing.assert_allclose(shared.blocks, plain.blocks, atol=1e-12)
+    np.testing.assert_allclose(shared.gradient, plain.gradient, atol=1e-12)
