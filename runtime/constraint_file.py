@@ -149,11 +149,8 @@ The source is resampled to ``fps`` and must cover all ``frames`` frames.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
-import re
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -166,6 +163,8 @@ from runtime.markers import MarkerTrack
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
                                 Distance, JointAngle, KeyFrames, PartialPose, PinholeCamera,
                                 PointPosition, Projection, Retarget)
+from runtime.toml_table import (TomlTable, decode_toml, describe, plural, point_text,
+                                 vector_text)
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
 from solver.resample import resample_motion, resample_points
@@ -203,9 +202,6 @@ _PROJECTION_KEYS = _FRAME_SELECT + ("joint", "offset", "camera", "pixel", "pixel
 _CONTACT_KEYS = ("joint", "offset", "start", "end", "ground", "weight")
 _RETARGET_KEYS = ("bvh", "source_start", "weight")
 
-_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
-_TOML_END = re.compile(r"\s*\(at end of document\)\s*$")
-_LONG_DIGITS = re.compile(r"[0-9_]{4000,}")
 
 
 # --- public API -------------------------------------------------------------------------------
@@ -238,7 +234,7 @@ def parse_constraints(text: str, skeleton: Skeleton, base_dir: Path, source: str
     Raises `InputError` naming ``source`` for any problem, and nothing else.
     """
     source = str(source)
-    doc = _decode_toml(text, source)
+    doc = decode_toml(text, source)
     return _Parser(doc, skeleton, Path(base_dir), source).run()
 
 
@@ -259,10 +255,10 @@ def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
         extra = f", {missing} missing" if missing else ""
         robust = ", robust" if c.robust else ""
         if len(c.frames) == 1 and not missing:
-            what = f"at ({_vec_text(c.targets_world_m[0])}) m"
+            what = f"at ({vector_text(c.targets_world_m[0])}) m"
         else:
             what = f"{len(c.frames)} targets{extra}"
-        lines.append(f"position: {_point_text(name, c.joint, c.offset_m)} at "
+        lines.append(f"position: {point_text(name, c.joint, c.offset_m)} at "
                      f"{_frames_text(c.frames)}, {what}{robust}"
                      f"{_weight_text(c.weight, 'position')}")
     for c in cs.orientations:
@@ -275,19 +271,19 @@ def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
         d = c.distances_m
         value = (f"{d[0]:g} m" if np.all(d == d[0])
                  else f"{d.min():g}..{d.max():g} m")
-        lines.append(f"distance: {_point_text(name, c.joint_a, c.offset_a_m)} to "
-                     f"{_point_text(name, c.joint_b, c.offset_b_m)} at "
+        lines.append(f"distance: {point_text(name, c.joint_a, c.offset_a_m)} to "
+                     f"{point_text(name, c.joint_b, c.offset_b_m)} at "
                      f"{_frames_text(c.frames)}: {value}{_weight_text(c.weight, 'distance')}")
     for c in cs.projections:
         cam = c.camera
         centre = -cam.world2cam_rot.T @ cam.world2cam_t_m
-        lines.append(f"projection: {_point_text(name, c.joint, c.offset_m)} into the camera at "
-                     f"({_vec_text(centre)}) m (f = {cam.intrinsics[0, 0]:g} px) at "
+        lines.append(f"projection: {point_text(name, c.joint, c.offset_m)} into the camera at "
+                     f"({vector_text(centre)}) m (f = {cam.intrinsics[0, 0]:g} px) at "
                      f"{_frames_text(c.frames)}{_weight_text(c.weight, 'projection')}")
     for c in cs.contacts:
         ground = ("" if c.ground_height_m is None
                   else f" on the ground at y = {c.ground_height_m:g} m")
-        lines.append(f"contact: {_point_text(name, c.joint, c.offset_m)} stays put over frames "
+        lines.append(f"contact: {point_text(name, c.joint, c.offset_m)} stays put over frames "
                      f"{c.start}..{c.end}{ground}{_weight_text(c.weight, 'contact')}")
     if cs.retarget is not None:
         lines.append(f"retarget: stay close to a source motion over all "
@@ -296,163 +292,13 @@ def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
     return "\n".join(lines)
 
 
-# --- TOML -------------------------------------------------------------------------------------
-
-def _decode_toml(text: str, source: str) -> dict:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        message = str(exc)
-        at = _TOML_POSITION.search(message)
-        if at:
-            raise InputError(source, f"invalid TOML: {message[:at.start()]} (column {at[2]})",
-                             line=int(at[1])) from None
-        end = _TOML_END.search(message)
-        if end:
-            raise InputError(source, f"invalid TOML: {message[:end.start()]} at the end of the "
-                                     "file", line=text.count("\n") + 1) from None
-        raise InputError(source, f"invalid TOML: {message}") from None
-    except RecursionError:
-        raise InputError(source, "invalid TOML: arrays or tables nested too deeply") from None
-    except ValueError as exc:  # e.g. an integer of more digits than Python converts
-        long = _LONG_DIGITS.search(text)
-        line = text.count("\n", 0, long.start()) + 1 if long else None
-        reason = "a number with too many digits" if long else str(exc)[:200]
-        raise InputError(source, f"invalid TOML: {reason}", line=line) from None
-
-
 # --- messages ---------------------------------------------------------------------------------
-
-def _describe(value) -> str:
-    """A value as the user wrote it, short."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        shown = value if len(value) <= 40 else value[:37] + "..."
-        return f"the string {shown!r}"
-    if isinstance(value, int):
-        if abs(value) >= 10**30:
-            return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        try:
-            shown = repr(value)
-        except ValueError:
-            shown = ""
-        if shown and len(shown) <= 50:
-            return shown.replace("True", "true").replace("False", "false")
-        return f"a list of {len(value)} values"
-    return f"a {type(value).__name__}"  # TOML dates and times
-
 
 def _names(names) -> str:
     return ", ".join(names) if names else "(none)"
 
 
 # --- the parser -------------------------------------------------------------------------------
-
-class _Table:
-    """One TOML table being read: its label for messages and its values."""
-
-    def __init__(self, source: str, label: str, values: dict, allowed: tuple[str, ...]):
-        self.source = source
-        self.label = label
-        self.values = values
-        for key in values:
-            if key not in allowed:
-                close = difflib.get_close_matches(key, allowed, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                where = "at the top level" if not label else "in this table"
-                shown = key if len(key) <= 40 else key[:37] + "..."
-                raise self.error(f"unknown key {shown!r} {where}{hint}; allowed keys: "
-                                 f"{', '.join(allowed)}")
-
-    def error(self, message: str) -> InputError:
-        return InputError(self.source, f"{self.label}: {message}" if self.label else message)
-
-    def has(self, key: str) -> bool:
-        return key in self.values
-
-    def __getitem__(self, key):
-        return self.values[key]
-
-    def require(self, key: str, what: str = ""):
-        if key not in self.values:
-            raise self.error(f"{key} is required{': ' + what if what else ''}")
-        return self.values[key]
-
-    # typed getters ------------------------------------------------------------------------
-    def integer(self, key: str, value=None) -> int:
-        value = self.values[key] if value is None else value
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(f"{key} must be an integer, got {_describe(value)}")
-        return value
-
-    def number(self, key: str, value=None) -> float:
-        value = self.values[key] if value is None else value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(f"{key} must be a number, got {_describe(value)}")
-        try:
-            number = float(value)
-        except OverflowError:
-            number = math.inf
-        if not math.isfinite(number):
-            raise self.error(f"{key} must be a finite number, got {_describe(value)}")
-        return number
-
-    def positive(self, key: str) -> float:
-        number = self.number(key)
-        if not number > 0:
-            raise self.error(f"{key} must be positive, got {_describe(self.values[key])}")
-        return number
-
-    def string(self, key: str, value=None) -> str:
-        value = self.values[key] if value is None else value
-        if not isinstance(value, str) or not value:
-            raise self.error(f"{key} must be a non-empty string, got {_describe(value)}")
-        return value
-
-    def boolean(self, key: str) -> bool:
-        value = self.values[key]
-        if not isinstance(value, bool):
-            raise self.error(f"{key} must be true or false, got {_describe(value)}")
-        return value
-
-    def vector(self, key: str, size: int, value=None) -> np.ndarray:
-        value = self.values[key] if value is None else value
-        if not isinstance(value, list) or len(value) != size:
-            raise self.error(f"{key} must be a list of {_n(size, 'number')}, got "
-                             f"{_describe(value)}")
-        return np.array([self.number(f"each value of {key}", v) for v in value], dtype=float)
-
-    def rows(self, key: str, size: int, count: int | None, value=None) -> np.ndarray:
-        """A list of ``count`` rows (any number >= 1 if None) of ``size`` numbers."""
-        value = self.values[key] if value is None else value
-        if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
-            raise self.error(f"{key} must be a list of rows of {_n(size, 'number')}, got "
-                             f"{_describe(value)}")
-        if count is not None and len(value) != count:
-            raise self.error(f"{key} has {_n(len(value), 'row')}, expected {count}")
-        out = np.empty((len(value), size))
-        for i, row in enumerate(value):
-            if len(row) != size:
-                raise self.error(f"{key}: row {i + 1} must have {_n(size, 'number')}, got "
-                                 f"{_describe(row)}")
-            out[i] = [self.number(f"each value of {key}", v) for v in row]
-        return out
-
-    def index(self, key: str, value, low: int, high: int, what: str = "") -> int:
-        """An integer in low .. high (inclusive)."""
-        number = self.integer(key, value)
-        if not low <= number <= high:
-            range_ = f"{low}..{high}" if high >= low else "an empty range"
-            raise self.error(f"{key} {_describe(number)} is outside {range_}{what}")
-        return number
-
 
 class _Parser:
     def __init__(self, doc: dict, skeleton: Skeleton, base_dir: Path, source: str):
@@ -469,11 +315,11 @@ class _Parser:
 
     # --- top level ----------------------------------------------------------------------------
     def run(self) -> ConstraintSet:
-        top = _Table(self.source, "", self.doc, _TOP_KEYS)
+        top = TomlTable(self.source, "", self.doc, _TOP_KEYS)
         top.require("frames", "the length of the motion to synthesise, in frames")
         self.num_frames = top.integer("frames")
         if not 1 <= self.num_frames <= MAX_FRAMES:
-            raise top.error(f"frames must be 1 .. {MAX_FRAMES}, got {_describe(top['frames'])}")
+            raise top.error(f"frames must be 1 .. {MAX_FRAMES}, got {describe(top['frames'])}")
         top.require("fps", "the frame rate of the motion to synthesise")
         self.fps = top.positive("fps")
         if self.fps > MAX_FPS:
@@ -506,54 +352,54 @@ class _Parser:
         except ValueError as exc:  # checked above already; kept so nothing else escapes
             raise InputError(self.source, str(exc)) from None
 
-    def _single_table(self, key: str, allowed) -> _Table:
+    def _single_table(self, key: str, allowed) -> TomlTable:
         value = self.doc[key]
         if not isinstance(value, dict):
             raise InputError(self.source, f"{key} must be a table [{key}], got "
-                                          f"{_describe(value)}")
-        return _Table(self.source, f"[{key}]", value, allowed)
+                                          f"{describe(value)}")
+        return TomlTable(self.source, f"[{key}]", value, allowed)
 
-    def _tables(self, key: str, allowed) -> list[_Table]:
+    def _tables(self, key: str, allowed) -> list[TomlTable]:
         if key not in self.doc:
             return []
         value = self.doc[key]
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise InputError(self.source, f"{key} must be written as [[{key}]] tables (an array "
-                                          f"of tables), got {_describe(value)}")
-        return [_Table(self.source, f"[[{key}]] #{i + 1}", v, allowed)
+                                          f"of tables), got {describe(value)}")
+        return [TomlTable(self.source, f"[[{key}]] #{i + 1}", v, allowed)
                 for i, v in enumerate(value)]
 
-    def _weights(self, t: _Table) -> None:
+    def _weights(self, t: TomlTable) -> None:
         for key in t.values:
             self.weights[key] = t.positive(key)
 
-    def _weight(self, t: _Table, kind: str) -> float:
+    def _weight(self, t: TomlTable, kind: str) -> float:
         return t.positive("weight") if t.has("weight") else self.weights[kind]
 
     # --- common pieces ------------------------------------------------------------------------
-    def _joint(self, t: _Table, key: str = "joint", value=None) -> int:
+    def _joint(self, t: TomlTable, key: str = "joint", value=None) -> int:
         name = t.string(key, t.require(key) if value is None else value)
         try:
             return self.skeleton.index(name)
         except KeyError as exc:
             raise t.error(str(exc.args[0])) from None
 
-    def _offset(self, t: _Table) -> np.ndarray:
+    def _offset(self, t: TomlTable) -> np.ndarray:
         return t.vector("offset", 3) if t.has("offset") else np.zeros(3)
 
-    def _frame_list(self, t: _Table, key: str) -> np.ndarray:
+    def _frame_list(self, t: TomlTable, key: str) -> np.ndarray:
         """A non-empty list of distinct motion frames."""
         value = t[key]
         if not isinstance(value, list) or not value:
             raise t.error(f"{key} must be a non-empty list of frame numbers, got "
-                          f"{_describe(value)}")
+                          f"{describe(value)}")
         frames = [t.index("frame", v, 0, self.num_frames - 1) for v in value]
         if len(set(frames)) != len(frames):
             dup = next(f for f in frames if frames.count(f) > 1)
             raise t.error(f"{key} lists frame {dup} twice")
         return np.array(frames, dtype=np.int64)
 
-    def _range(self, t: _Table) -> tuple[int, int]:
+    def _range(self, t: TomlTable) -> tuple[int, int]:
         for key in ("start", "end"):
             t.require(key, "the first and last frame (inclusive)")
         start = t.index("start", t["start"], 0, self.num_frames - 1)
@@ -562,7 +408,7 @@ class _Parser:
             raise t.error(f"end {end} is before start {start}")
         return start, end
 
-    def _select_frames(self, t: _Table) -> np.ndarray:
+    def _select_frames(self, t: TomlTable) -> np.ndarray:
         """Exactly one of frame, frames, start + end."""
         forms = [k for k in ("frame", "frames") if t.has(k)]
         if t.has("start") or t.has("end"):
@@ -578,7 +424,7 @@ class _Parser:
         start, end = self._range(t)
         return np.arange(start, end + 1, dtype=np.int64)
 
-    def _rotations(self, t: _Table, count: int, per: str) -> np.ndarray:
+    def _rotations(self, t: TomlTable, count: int, per: str) -> np.ndarray:
         """(count, 3, 3) from one of euler_deg (+ order), quat_wxyz, rotvec_deg: one rotation
         for all, or a list of ``count`` (one per ``per``)."""
         forms = [k for k in ("euler_deg", "quat_wxyz", "rotvec_deg") if t.has(k)]
@@ -595,7 +441,7 @@ class _Parser:
                 order = t.string("order").upper()
                 if not 1 <= len(order) <= 3 or any(c not in "XYZ" for c in order):
                     raise t.error(f"order must be one to three of the letters X, Y, Z (e.g. "
-                                  f"\"ZYX\"), got {_describe(t['order'])}")
+                                  f"\"ZYX\"), got {describe(t['order'])}")
             size = len(order)
         else:
             size = 4 if key == "quat_wxyz" else 3
@@ -609,13 +455,13 @@ class _Parser:
             raise t.error("quat_wxyz must be a non-zero quaternion (w, x, y, z)")
         return matrix_from_quat(values / norms[:, None])
 
-    def _one_or_rows(self, t: _Table, key: str, size: int, count: int, per: str) -> np.ndarray:
+    def _one_or_rows(self, t: TomlTable, key: str, size: int, count: int, per: str) -> np.ndarray:
         """(count, size): one row of ``size`` numbers for all, or ``count`` rows."""
         value = t[key]
         if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
             if len(value) != count:
-                raise t.error(f"{key} has {_n(len(value), 'row')} but there "
-                              f"{'is' if count == 1 else 'are'} {_n(count, per)} (give one "
+                raise t.error(f"{key} has {plural(len(value), 'row')} but there "
+                              f"{'is' if count == 1 else 'are'} {plural(count, per)} (give one "
                               f"row per {per}, or a single value for all)")
             return t.rows(key, size, count)
         if isinstance(value, list) and any(isinstance(v, list) for v in value):
@@ -624,14 +470,14 @@ class _Parser:
         return np.broadcast_to(t.vector(key, size), (count, size)).copy()
 
     # --- referenced files ---------------------------------------------------------------------
-    def _path(self, t: _Table, key: str) -> tuple[Path, str]:
+    def _path(self, t: TomlTable, key: str) -> tuple[Path, str]:
         written = t.string(key)
         path = Path(written)
         if not path.is_absolute():
             path = self.base_dir / path
         return path, written
 
-    def _read(self, t: _Table, key: str, written: str, path: Path, read):
+    def _read(self, t: TomlTable, key: str, written: str, path: Path, read):
         try:
             return read()
         except InputError as exc:
@@ -640,7 +486,7 @@ class _Parser:
             raise t.error(f"{key} {written!r}: {path}: cannot read it ({type(exc).__name__}: "
                           f"{exc})") from None
 
-    def _bvh(self, t: _Table, key: str = "bvh") -> tuple[Motion, str]:
+    def _bvh(self, t: TomlTable, key: str = "bvh") -> tuple[Motion, str]:
         path, written = self._path(t, key)
         cache_key = str(path)
         if cache_key not in self._bvh_cache:
@@ -648,7 +494,7 @@ class _Parser:
                                                     lambda: load_bvh_motion(path)[0])
         return self._bvh_cache[cache_key], written
 
-    def _joint_permutation(self, t: _Table, motion: Motion, written: str) -> np.ndarray:
+    def _joint_permutation(self, t: TomlTable, motion: Motion, written: str) -> np.ndarray:
         """For each skeleton joint, its index in the BVH; the names and parents must agree."""
         file_names = motion.skeleton.names
         names = self.skeleton.names
@@ -667,7 +513,7 @@ class _Parser:
             self._check_parent(t, motion, written, j, perm[j])
         return perm
 
-    def _check_parent(self, t: _Table, motion: Motion, written: str, j: int, jf: int) -> None:
+    def _check_parent(self, t: TomlTable, motion: Motion, written: str, j: int, jf: int) -> None:
         parent = self.skeleton.parents[j]
         file_parent = motion.skeleton.parents[jf]
         want = None if parent < 0 else self.skeleton.names[parent]
@@ -678,25 +524,25 @@ class _Parser:
             raise t.error(f"bvh {written!r}: joint {self.skeleton.names[j]!r} has parent "
                           f"{show(got)} there but {show(want)} in the skeleton")
 
-    def _source_frames(self, t: _Table, count: int, available: int, written: str
+    def _source_frames(self, t: TomlTable, count: int, available: int, written: str
                        ) -> np.ndarray:
         if not t.has("source_frames"):
             if available < count:
-                raise t.error(f"bvh {written!r} has {_n(available, 'frame')} but {count} are "
+                raise t.error(f"bvh {written!r} has {plural(available, 'frame')} but {count} are "
                               "needed; "
                               "give source_frames")
             return np.arange(count, dtype=np.int64)
         value = t["source_frames"]
         if not isinstance(value, list):
             raise t.error(f"source_frames must be a list of frame numbers, got "
-                          f"{_describe(value)}")
+                          f"{describe(value)}")
         if len(value) != count:
-            raise t.error(f"source_frames has {_n(len(value), 'entry')} but frames has "
+            raise t.error(f"source_frames has {plural(len(value), 'entry')} but frames has "
                           f"{count}")
         return np.array([t.index("source_frames", v, 0, available - 1,
                                  f" (the frames of {written!r})") for v in value], np.int64)
 
-    def _source_start(self, t: _Table) -> int:
+    def _source_start(self, t: TomlTable) -> int:
         if not t.has("source_start"):
             return 0
         start = t.integer("source_start")
@@ -704,7 +550,7 @@ class _Parser:
             raise t.error(f"source_start must be >= 0, got {start}")
         return start
 
-    def _span_count(self, t: _Table, what: str, total: int, fps_in: float, source_start: int,
+    def _span_count(self, t: TomlTable, what: str, total: int, fps_in: float, source_start: int,
                     count: int) -> int:
         """How many input frames from source_start give ``count`` frames at self.fps (at most
         all that are left); InputError when the file is too short."""
@@ -717,14 +563,14 @@ class _Parser:
         if available < count:
             rate = ("" if fps_in == self.fps
                     else f" (resampled from {fps_in:g} to {self.fps:g} fps)")
-            raise t.error(f"{what} has {_n(max(available, 0), 'frame')} from source frame "
+            raise t.error(f"{what} has {plural(max(available, 0), 'frame')} from source frame "
                           f"{source_start}{rate}, but {count} are needed")
         needed = (count - 1) * ratio
         if not math.isfinite(needed) or needed >= left:
             return left
         return min(left, int(math.floor(needed + _COUNT_SLACK)) + 2)
 
-    def _motion_span(self, t: _Table, motion: Motion, written: str, source_start: int,
+    def _motion_span(self, t: TomlTable, motion: Motion, written: str, source_start: int,
                      count: int) -> Motion:
         """``count`` frames of the motion at self.fps, file frame source_start first."""
         n_in = self._span_count(t, f"bvh {written!r}", motion.num_frames, motion.fps,
@@ -733,11 +579,11 @@ class _Parser:
         if span.fps != self.fps:
             span = resample_motion(span, self.fps)
         if span.num_frames < count:  # not expected: _span_count allows for the rounding
-            raise t.error(f"bvh {written!r} gives only {_n(span.num_frames, 'frame')} at "
+            raise t.error(f"bvh {written!r} gives only {plural(span.num_frames, 'frame')} at "
                           f"{self.fps:g} fps, {count} are needed")
         return span.frames(0, count)
 
-    def _track_span(self, t: _Table, positions: np.ndarray, fps_in: float, what: str,
+    def _track_span(self, t: TomlTable, positions: np.ndarray, fps_in: float, what: str,
                     source_start: int, count: int) -> np.ndarray:
         """(count, 3) points at self.fps, file frame source_start first."""
         n_in = self._span_count(t, what, len(positions), fps_in, source_start, count)
@@ -745,12 +591,12 @@ class _Parser:
         if fps_in != self.fps:
             span = resample_points(span, fps_in, self.fps)
         if len(span) < count:  # not expected: _span_count allows for the rounding
-            raise t.error(f"{what} gives only {_n(len(span), 'frame')} at {self.fps:g} fps, "
+            raise t.error(f"{what} gives only {plural(len(span), 'frame')} at {self.fps:g} fps, "
                           f"{count} are needed")
         return np.array(span[:count], dtype=float)
 
     # --- constraint tables --------------------------------------------------------------------
-    def _keyframes(self, t: _Table) -> KeyFrames:
+    def _keyframes(self, t: TomlTable) -> KeyFrames:
         t.require("bvh", "the BVH file the key poses are taken from")
         t.require("frames", "the motion frames of the key poses")
         frames = self._frame_list(t, "frames")
@@ -761,12 +607,12 @@ class _Parser:
                          root_pos_world_m=motion.pos_local_m[src, perm[0]].copy(),
                          weight=self._weight(t, "keyframe"))
 
-    def _pose(self, t: _Table) -> PartialPose:
+    def _pose(self, t: TomlTable) -> PartialPose:
         frames = self._select_frames(t)
         value = t.require("joints", "the names of the joints whose rotations are given")
         if not isinstance(value, list) or not value:
             raise t.error(f"joints must be a non-empty list of joint names, got "
-                          f"{_describe(value)}")
+                          f"{describe(value)}")
         joints = [self._joint(t, "each value of joints", v) for v in value]
         if len(set(joints)) != len(joints):
             dup = next(j for j in joints if joints.count(j) > 1)
@@ -798,7 +644,7 @@ class _Parser:
         return PartialPose(frames=frames, joints=np.array(joints, dtype=np.int64),
                            rot_local=np.array(rot, dtype=float), weight=self._weight(t, "pose"))
 
-    def _position(self, t: _Table) -> PointPosition:
+    def _position(self, t: TomlTable) -> PointPosition:
         joint = self._joint(t)
         offset = self._offset(t)
         sources = [k for k in ("target", "targets", "c3d", "csv", "bvh") if t.has(k)]
@@ -819,7 +665,7 @@ class _Parser:
             else:
                 value = t["targets"]
                 if isinstance(value, list) and len(value) != len(frames):
-                    raise t.error(f"targets has {_n(len(value), 'row')} but "
+                    raise t.error(f"targets has {plural(len(value), 'row')} but "
                                   f"{len(frames)} frames are selected (one row [x, y, z] per "
                                   "frame)")
                 targets = t.rows("targets", 3, len(frames))
@@ -839,7 +685,7 @@ class _Parser:
                              targets_world_m=targets, weight=self._weight(t, "position"),
                              robust=robust)
 
-    def _bvh_points(self, t: _Table, offset: np.ndarray, source_start: int, count: int
+    def _bvh_points(self, t: TomlTable, offset: np.ndarray, source_start: int, count: int
                     ) -> np.ndarray:
         motion, written = self._bvh(t)
         name = t.string("source_joint") if t.has("source_joint") else t.string("joint")
@@ -852,7 +698,7 @@ class _Parser:
                                           span.pos_local_m)
         return points_world(rot_w, pos_w, np.array([jf]), offset[None])[:, 0].copy()
 
-    def _marker_points(self, t: _Table, kind: str, source_start: int, count: int
+    def _marker_points(self, t: TomlTable, kind: str, source_start: int, count: int
                        ) -> np.ndarray:
         path, written = self._path(t, kind)
         label = t.string("marker", t.require("marker", f"the label of the marker in the {kind}"))
@@ -861,7 +707,7 @@ class _Parser:
             if t.has("up"):
                 up = t.string("up").lower()
                 if up not in ("y", "z"):
-                    raise t.error(f"up must be \"y\" or \"z\", got {_describe(t['up'])}")
+                    raise t.error(f"up must be \"y\" or \"z\", got {describe(t['up'])}")
             cache_key = ("c3d", str(path), up)
             if cache_key not in self._track_cache:
                 self._track_cache[cache_key] = self._read(t, kind, written, path,
@@ -881,7 +727,7 @@ class _Parser:
         return self._track_span(t, positions, track.fps, f"{kind} {written!r} marker {label!r}",
                                 source_start, count)
 
-    def _orientation(self, t: _Table, world: bool):
+    def _orientation(self, t: TomlTable, world: bool):
         joint = self._joint(t)
         frames = self._select_frames(t)
         rot = self._rotations(t, len(frames), "frame")
@@ -891,15 +737,15 @@ class _Parser:
         return JointAngle(joint=joint, frames=frames, rot_local=rot,
                           weight=self._weight(t, "joint_angle"))
 
-    def _body_point(self, t: _Table, key: str) -> tuple[int, np.ndarray]:
+    def _body_point(self, t: TomlTable, key: str) -> tuple[int, np.ndarray]:
         value = t.require(key, "a body point { joint = \"Name\", offset = [x, y, z] }")
         if not isinstance(value, dict):
             raise t.error(f"{key} must be an inline table {{ joint = \"Name\", offset = [x, y, "
-                          f"z] }}, got {_describe(value)}")
-        point = _Table(self.source, f"{t.label}: {key}", value, _POINT_KEYS)
+                          f"z] }}, got {describe(value)}")
+        point = TomlTable(self.source, f"{t.label}: {key}", value, _POINT_KEYS)
         return self._joint(point), self._offset(point)
 
-    def _distance(self, t: _Table) -> Distance:
+    def _distance(self, t: TomlTable) -> Distance:
         joint_a, offset_a = self._body_point(t, "a")
         joint_b, offset_b = self._body_point(t, "b")
         frames = self._select_frames(t)
@@ -912,7 +758,7 @@ class _Parser:
             value = t["distances"]
             if not isinstance(value, list) or len(value) != len(frames):
                 raise t.error(f"distances must be a list of {len(frames)} numbers (one per "
-                              f"selected frame), got {_describe(value)}")
+                              f"selected frame), got {describe(value)}")
             distances = np.array([t.number("distances", v) for v in value])
         if np.any(distances < 0):
             raise t.error(f"a distance must be >= 0, got {distances.min():g}")
@@ -924,12 +770,12 @@ class _Parser:
         value = self.doc["cameras"]
         if not isinstance(value, dict):
             raise InputError(self.source, f"cameras must be a table of [cameras.NAME] tables, "
-                                          f"got {_describe(value)}")
+                                          f"got {describe(value)}")
         for name, cam in value.items():
             if not isinstance(cam, dict):
                 raise InputError(self.source, f"[cameras]: {name!r} must be a camera table "
-                                              f"[cameras.{name}], got {_describe(cam)}")
-            t = _Table(self.source, f"[cameras.{name}]", cam, _CAMERA_KEYS)
+                                              f"[cameras.{name}], got {describe(cam)}")
+            t = TomlTable(self.source, f"[cameras.{name}]", cam, _CAMERA_KEYS)
             for key in _CAMERA_KEYS:
                 t.require(key, {"matrix": "the 3x3 intrinsics [[fx,0,cx],[0,fy,cy],[0,0,1]]",
                                 "rotation": "the Rodrigues vector world -> camera, radians",
@@ -937,14 +783,14 @@ class _Parser:
             matrix = t.rows("matrix", 3, 3)
             if not np.array_equal(matrix[2], [0.0, 0.0, 1.0]):
                 raise t.error(f"matrix must have the last row [0, 0, 1], got "
-                              f"{_describe(t['matrix'][2])}")
+                              f"{describe(t['matrix'][2])}")
             if abs(np.linalg.det(matrix)) < 1e-12:
                 raise t.error("matrix is singular (fx and fy must be non-zero)")
             self.cameras[name] = PinholeCamera(
                 intrinsics=matrix, world2cam_rot=matrix_from_rotvec(t.vector("rotation", 3)),
                 world2cam_t_m=t.vector("translation", 3))
 
-    def _projection(self, t: _Table) -> Projection:
+    def _projection(self, t: TomlTable) -> Projection:
         joint = self._joint(t)
         offset = self._offset(t)
         name = t.string("camera", t.require("camera", "the name of a [cameras.NAME] table"))
@@ -960,13 +806,13 @@ class _Parser:
         else:
             value = t["pixels"]
             if isinstance(value, list) and len(value) != len(frames):
-                raise t.error(f"pixels has {_n(len(value), 'row')} but "
+                raise t.error(f"pixels has {plural(len(value), 'row')} but "
                               f"{len(frames)} frames are selected (one row [u, v] per frame)")
             pixels = t.rows("pixels", 2, len(frames))
         return Projection(joint=joint, offset_m=offset, camera=self.cameras[name],
                           frames=frames, pixels=pixels, weight=self._weight(t, "projection"))
 
-    def _contact(self, t: _Table) -> Contact:
+    def _contact(self, t: TomlTable) -> Contact:
         joint = self._joint(t)
         offset = self._offset(t)
         start, end = self._range(t)
@@ -974,7 +820,7 @@ class _Parser:
         return Contact(joint=joint, offset_m=offset, start=start, end=end,
                        ground_height_m=ground, weight=self._weight(t, "contact"))
 
-    def _retarget(self, t: _Table) -> Retarget:
+    def _retarget(self, t: TomlTable) -> Retarget:
         t.require("bvh", "the source motion")
         motion, written = self._bvh(t)
         perm = self._joint_permutation(t, motion, written)
@@ -984,13 +830,6 @@ class _Parser:
 
 
 # --- small helpers ----------------------------------------------------------------------------
-
-def _n(count: int, word: str) -> str:
-    """``1 frame``, ``2 frames``, ``0 entries``."""
-    if count == 1:
-        return f"1 {word}"
-    return f"{count} {word[:-1] + 'ies' if word.endswith('y') else word + 's'}"
-
 
 def _short_list(names, limit: int = 8) -> str:
     names = list(names)
@@ -1014,16 +853,6 @@ def _frames_text(frames) -> str:
     if len(f) <= 8:
         return "frames " + ", ".join(str(v) for v in f)
     return f"{len(f)} frames in {f.min()}..{f.max()}"
-
-
-def _vec_text(v) -> str:
-    return ", ".join(f"{x:.3g}" for x in np.asarray(v, dtype=float))
-
-
-def _point_text(name, joint, offset) -> str:
-    if np.allclose(offset, 0.0):
-        return name(joint)
-    return f"{name(joint)} + ({_vec_text(offset)}) m"
 
 
 def _weight_text(weight: float, kind: str) -> str:

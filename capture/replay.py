@@ -1,0 +1,215 @@
+"""The replay source: marker frames from a recorded file, as a live source would give them.
+
+``pantomap live --source replay:FILE`` reads a C3D file (`runtime.formats.c3d`) or the
+project's track format (``.npz``, `runtime.formats.track`) and yields
+`runtime.frames.MarkerFrame` objects in the marker set's order. The whole file is read once, at
+open; iteration only slices it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from runtime.formats.c3d import read_c3d
+from runtime.formats.track import read_track_file
+from runtime.frames import MarkerFrame
+from runtime.marker_set import MarkerSet
+from solver.conventions import NS_PER_S
+from solver.errors import InputError
+
+__all__ = ["ReplaySource", "open_source", "PACES", "SOURCE_SCHEMES"]
+
+#: ``pace`` values: as fast as the consumer takes frames, or at the recording's own rate.
+PACES = ("none", "realtime")
+#: Schemes of ``--source``; only ``replay`` exists so far.
+SOURCE_SCHEMES = ("replay", "stereo", "depthai")
+_NOT_YET = {"stereo": "the stereo-camera source", "depthai": "the DepthAI camera source"}
+#: File suffixes of recordings, by reader.
+_C3D_SUFFIXES = (".c3d",)
+_TRACK_SUFFIXES = (".npz",)
+
+
+class ReplaySource:
+    """Marker frames from a recorded file, one `MarkerFrame` per recorded frame.
+
+    path : a C3D file (read with `read_c3d`: the up axis from the file's ``POINT:Y_SCREEN``,
+        else ``up``) or a track file (``.npz``: already Y up; ``up`` is not used)
+    marker_set : the frames carry its markers, in its order (``frame.labels`` is
+        ``marker_set.names``); labels are matched to the file's by name, exactly. A marker of
+        the set missing from the file is NaN throughout (listed in ``missing_labels``); file
+        labels not in the set are ignored (listed in ``unused_labels``). A file holding none of
+        the set's markers is an `InputError` (almost certainly the wrong marker set).
+    pace : ``"none"``: frames as fast as the consumer takes them (deterministic, for tests and
+        offline runs); ``"realtime"``: frame i is yielded no earlier than ``start +
+        timestamp_ns[i]`` on the monotonic clock, start being the request for the first frame
+        (for C3D that is ``start + i / fps``; a track file replays its recorded timing). Frames
+        are never dropped: a consumer that falls behind gets them late.
+    loop : play the recording this many times (>= 1, for soak tests); each repetition's
+        timestamps continue after the previous one's, one frame interval on, and ``index``
+        keeps counting.
+
+    Attributes besides the arguments: ``fps``, ``num_frames`` (one repetition),
+    ``missing_labels``, ``unused_labels``, ``up_axis_used`` (the file's up axis before
+    conversion: ``"y"`` for a track file) and ``metadata`` (a track file's, or for C3D what was
+    converted: ``{"source", "units", "up", "converted_from": {"format", "units", "up"}}``), in
+    the form `runtime.formats.track.write_track` takes, for recording a replayed session.
+
+    Timestamps: for a track file the recorded ones, for C3D ``round(i * 1e9 / fps)``; offset so
+    frame 0 is at 0. ``index`` is the frame's position in the replay (0, 1, 2, ...).
+
+    Each ``iter()`` replays from the beginning. Use as a context manager or call `close`;
+    iterating a closed source is a ValueError, and an iteration in progress stops.
+    `InputError` (naming the file or the flag) for a bad file, ``pace`` or ``up``.
+    """
+
+    def __init__(self, path, marker_set: MarkerSet, pace: str = "none", up: str | None = None,
+                 loop: int = 1):
+        if pace not in PACES:
+            raise InputError("--pace", f"must be one of {', '.join(PACES)}, got {pace!r}")
+        if isinstance(loop, bool) or not isinstance(loop, (int, np.integer)) or loop < 1:
+            raise ValueError(f"loop must be an integer >= 1, got {loop!r}")
+        try:
+            self.path = os.fspath(path)
+        except TypeError:
+            raise InputError(repr(path), "not a file path") from None
+        self.marker_set = marker_set
+        self.pace = pace
+        self.loop = int(loop)
+        self._closed = False
+
+        suffix = Path(self.path).suffix.lower()
+        if suffix in _C3D_SUFFIXES:
+            track, info = read_c3d(self.path, up)
+            self.up_axis_used = info.up_axis_used
+            self.metadata = {"source": self.path, "units": "m", "up": "y",
+                             "converted_from": {"format": "c3d", "units": info.units,
+                                                "up": info.up_axis_used}}
+            count = track.num_frames
+            stamps = np.rint(np.arange(count) * (NS_PER_S / track.fps)).astype(np.int64)
+        elif suffix in _TRACK_SUFFIXES:
+            if up is not None and str(up).strip().lower().lstrip("+") not in ("y", "z"):
+                raise InputError(self.path, f"up must be 'y' or 'z', got {up!r}")
+            recorded = read_track_file(self.path)
+            track, stamps = recorded.track, recorded.timestamps_ns
+            self.up_axis_used = "y"
+            self.metadata = recorded.metadata
+        else:
+            raise InputError(self.path, f"unknown recording type {suffix or '(no suffix)'!r}: "
+                                        "expected a .c3d file or a pantomap track (.npz)")
+        self.fps = track.fps
+        self.num_frames = track.num_frames
+
+        names = marker_set.names
+        in_file = {label: i for i, label in enumerate(track.labels)}
+        self.missing_labels = tuple(n for n in names if n not in in_file)
+        wanted = set(names)
+        self.unused_labels = tuple(label for label in track.labels if label not in wanted)
+        if len(self.missing_labels) == len(names):
+            raise InputError(self.path, f"none of the {len(names)} markers of the marker set "
+                                        f"{marker_set.source} is in this file; it has: "
+                                        f"{_shorten(track.labels)}")
+        positions = np.full((track.num_frames, len(names), 3), np.nan)
+        have = [j for j, n in enumerate(names) if n in in_file]
+        positions[:, have] = track.positions_world_m[:, [in_file[names[j]] for j in have]]
+        positions.setflags(write=False)
+        self._positions = positions
+
+        stamps = np.asarray(stamps, dtype=np.int64)
+        if len(stamps):
+            stamps = stamps - stamps[0]
+        stamps.setflags(write=False)
+        self._timestamps_ns = stamps
+        # One repetition's span: the next starts one frame interval after the latest stamp
+        # (the latest, not the last: a track file may hold out-of-order stamps).
+        interval = int(round(NS_PER_S / self.fps))
+        self._period_ns = (int(stamps.max() - stamps.min()) + interval) if len(stamps) else 0
+
+    # --- the source protocol -------------------------------------------------------------------
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self.marker_set.names
+
+    def __len__(self) -> int:
+        """Frames one full iteration yields (all repetitions)."""
+        return self.num_frames * self.loop
+
+    def __iter__(self):
+        if self._closed:
+            raise ValueError(f"replay source {self.path} is closed")
+        return self._frames()
+
+    def _frames(self):
+        labels = self.marker_set.names
+        positions, stamps = self._positions, self._timestamps_ns
+        realtime = self.pace == "realtime"
+        start = time.monotonic_ns()
+        index = 0
+        for repetition in range(self.loop):
+            offset = repetition * self._period_ns
+            for i in range(self.num_frames):
+                if self._closed:
+                    return
+                stamp = int(stamps[i]) + offset
+                if realtime:
+                    delay = start + stamp - time.monotonic_ns()
+                    if delay > 0:
+                        time.sleep(delay / NS_PER_S)
+                yield MarkerFrame(stamp, index, labels, positions[i])
+                index += 1
+
+    def close(self) -> None:
+        """Release the recording; a replay in progress stops at its next frame."""
+        self._closed = True
+        self._positions = None
+        self._timestamps_ns = None
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> "ReplaySource":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"ReplaySource({self.path!r}, {len(self.labels)} markers, {self.num_frames} "
+                f"frames at {self.fps:g} fps, pace={self.pace!r}, loop={self.loop})")
+
+
+def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | None = None,
+                loop: int = 1) -> ReplaySource:
+    """The source a ``--source`` value names: ``replay:FILE.c3d`` or ``replay:FILE.npz``.
+
+    ``stereo:...`` and ``depthai:...`` are recognised but not available yet; they, unknown
+    schemes and a missing file name are an `InputError` naming ``--source``.
+    """
+    if not isinstance(spec, str) or ":" not in spec:
+        raise InputError("--source", f"{spec!r} is not a source; expected SCHEME:ARGUMENT, "
+                                     "e.g. replay:take.c3d or replay:take.npz")
+    scheme, _, argument = spec.partition(":")
+    scheme_key = scheme.strip().lower()
+    if scheme_key in _NOT_YET:
+        raise InputError("--source", f"{spec!r}: {_NOT_YET[scheme_key]} ({scheme_key}:) is not "
+                                     "available yet; use replay:FILE.c3d or replay:FILE.npz")
+    if scheme_key != "replay":
+        close = difflib.get_close_matches(scheme_key, SOURCE_SCHEMES, n=1)
+        hint = f" (did you mean {close[0]}:?)" if close else ""
+        raise InputError("--source", f"unknown source scheme {scheme[:40]!r}{hint}; known: "
+                                     f"{', '.join(s + ':' for s in SOURCE_SCHEMES)}")
+    if not argument.strip():
+        raise InputError("--source", f"{spec!r}: give the file to replay, e.g. "
+                                     "replay:take.c3d")
+    return ReplaySource(argument, marker_set, pace=pace, up=up, loop=loop)
+
+
+def _shorten(labels, limit: int = 12) -> str:
+    labels = list(labels)
+    shown = ", ".join(labels[:limit])
+    return shown + (f" and {len(labels) - limit} more" if len(labels) > limit else "")

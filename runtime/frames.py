@@ -1,0 +1,71 @@
+"""The frame types the live pipeline passes around: sources (``capture/``) produce them, the live
+loop (``runtime/``) consumes them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class MarkerFrame:
+    """One frame of labelled marker positions, world frame (Y up, metres). NaN = not observed.
+
+    timestamp_ns : int, when the source captured the frame, nanoseconds of the source's
+        monotonic clock (`solver.conventions`). Not checked for order: the live loop drops
+        out-of-order and duplicated frames and counts them.
+    index : int >= 0, the source's frame counter
+    labels : tuple of M unique, non-empty str, the marker set's order; sources pass one tuple
+        object to every frame they make, so comparing labels is ``frame.labels is set.names``
+        in the common case
+    positions_world_m : (M, 3) float64, NaN where a marker was not observed (a marker with any
+        NaN coordinate is made all-NaN here). Stored read-only; an array that is already a
+        read-only float64 array is kept without a copy (a view into a source's buffer),
+        anything else is copied.
+
+    ValueError for a non-integer timestamp or index, labels that are not unique non-empty
+    strings, a shape other than (M, 3) or an infinite coordinate.
+    """
+
+    timestamp_ns: int
+    index: int
+    labels: tuple[str, ...]
+    positions_world_m: np.ndarray
+
+    def __post_init__(self):
+        for name in ("timestamp_ns", "index"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"MarkerFrame.{name} must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.index < 0:
+            raise ValueError(f"MarkerFrame.index must be >= 0, got {self.index}")
+        labels = self.labels if isinstance(self.labels, tuple) else tuple(self.labels)
+        if not all(isinstance(label, str) and label for label in labels):
+            raise ValueError("MarkerFrame.labels must be non-empty strings")
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"MarkerFrame.labels are not unique: {labels}")
+        positions = np.asarray(self.positions_world_m, dtype=np.float64)
+        if positions.shape != (len(labels), 3):
+            raise ValueError(f"MarkerFrame.positions_world_m must be ({len(labels)}, 3), got "
+                             f"{positions.shape}")
+        nan = np.isnan(positions)
+        if np.isinf(positions).any():
+            raise ValueError("MarkerFrame.positions_world_m holds infinite values (use NaN for "
+                             "a marker that was not observed)")
+        partial = nan.any(axis=1) & ~nan.all(axis=1)
+        if positions.flags.writeable or partial.any():
+            positions = positions.copy()
+            positions[partial] = np.nan
+            positions.setflags(write=False)
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "positions_world_m", positions)
+
+    @property
+    def num_markers(self) -> int:
+        return len(self.labels)
+
+    def observed(self) -> np.ndarray:
+        """(M,) bool, True where a marker was seen."""
+        return ~np.isnan(self.positions_world_m[:, 0])
