@@ -158,12 +158,11 @@ import numpy as np
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
-from runtime.formats.source import read_source_bytes
 from runtime.markers import MarkerTrack
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
                                 Distance, JointAngle, KeyFrames, PartialPose, PinholeCamera,
                                 PointPosition, Projection, Retarget)
-from runtime.toml_table import (TomlTable, decode_toml, describe, plural, point_text,
+from runtime.toml_table import (TomlTable, decode_toml, read_toml_text, describe, plural, point_text,
                                  vector_text)
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
@@ -212,15 +211,8 @@ def load_constraints(path, skeleton: Skeleton) -> ConstraintSet:
     Relative paths inside resolve against the file's folder. Raises `InputError` naming the
     file (and nothing else) for a missing, unreadable or invalid file.
     """
-    data = read_source_bytes(path, "constraint file")
-    source = str(path)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
-        raise InputError(source, f"not UTF-8 text (a TOML file must be UTF-8): byte "
-                                 f"0x{data[exc.start]:02x}", line=line) from None
-    return parse_constraints(text, skeleton, Path(os.path.abspath(path)).parent, source)
+    text = read_toml_text(path, "constraint file")
+    return parse_constraints(text, skeleton, Path(os.path.abspath(path)).parent, str(path))
 
 
 def parse_constraints(text: str, skeleton: Skeleton, base_dir: Path, source: str

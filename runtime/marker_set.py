@@ -24,8 +24,7 @@ import numpy as np
 
 # The constraint file's TOML edge helpers: syntax errors with their line, unknown keys with a
 # suggestion, typed getters whose errors name the file and the table.
-from runtime.toml_table import TomlTable, decode_toml, describe, point_text
-from runtime.formats.source import read_source_bytes
+from runtime.toml_table import TomlTable, decode_toml, describe, point_text, read_toml_text
 from solver.errors import InputError
 from solver.skeleton import Skeleton
 
@@ -97,14 +96,7 @@ def load_marker_set(path, skeleton: Skeleton) -> MarkerSet:
     Raises `InputError` naming the file (and nothing else) for a missing, unreadable or invalid
     file.
     """
-    data = read_source_bytes(path, "marker set file")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
-        raise InputError(path, f"not UTF-8 text (a TOML file must be UTF-8): byte "
-                               f"0x{data[exc.start]:02x}", line=line) from None
-    return parse_marker_set(text, skeleton, str(path))
+    return parse_marker_set(read_toml_text(path, "marker set file"), skeleton, str(path))
 
 
 def parse_marker_set(text: str, skeleton: Skeleton, source: str = "<marker set>") -> MarkerSet:

@@ -11,6 +11,7 @@ import tomllib
 
 import numpy as np
 
+from runtime.formats.source import read_source_bytes
 from solver.errors import InputError
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
@@ -19,6 +20,18 @@ _LONG_DIGITS = re.compile(r"[0-9_]{4000,}")
 
 
 # --- decoding -------------------------------------------------------------------------------------
+
+def read_toml_text(path, what: str) -> str:
+    """The text of a TOML file: UTF-8 (a BOM allowed), else one `InputError` naming the file
+    and the line of the first bad byte."""
+    data = read_source_bytes(path, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputError(path, f"not UTF-8 text (a TOML file must be UTF-8): byte "
+                               f"0x{data[exc.start]:02x}", line=line) from None
+
 
 def decode_toml(text: str, source: str) -> dict:
     try:
