@@ -8,7 +8,8 @@ all CMU-skeleton data, always without the held-out subject.
 
 Retargeting: the feet of a CMU 05 walk (the source) drive the skeleton of HDM05 actor bk
 (other bone lengths): foot trajectories scaled by the leg-length ratio, the source's root
-height scaled likewise, and the retargeting term (Eq. 16) to the source's pose; reported: the
+height scaled likewise, the toes planted over the source's toe contacts, and the retargeting
+term (Eq. 16) to the source's pose; reported: the
 feet's distance to their targets, how far the toes travel during the source's toe contacts
 (next to the source's own travel there), and the pose's angle difference to the source.
 """
@@ -24,7 +25,7 @@ from threadpoolctl import threadpool_limits
 from bench.bench_keyframes import errors, foot_contacts
 from bench.common import bench_arguments, print_summary, summarise, write_report
 from runtime.training import load_clips, train_from_clips
-from solver.constraints import ConstraintSet, KeyFrames, PointPosition, Retarget
+from solver.constraints import ConstraintSet, Contact, KeyFrames, PointPosition, Retarget
 from solver.kinematics import forward_kinematics
 from solver.model import TrainingSettings
 from solver.rotations import geodesic_angle
@@ -82,7 +83,9 @@ def retargeting(clips) -> dict:
         target = root + (pos[:, j] - pos[:, 0]) * scale
         feet.append(PointPosition(target_skel.index(name), np.zeros(3), np.arange(WINDOW),
                                   target))
-    cs = ConstraintSet(WINDOW, FPS, positions=tuple(feet),
+    contacts = tuple(Contact(target_skel.index(src_skel.names[c.joint]), c.offset_m, c.start,
+                             c.end) for c in foot_contacts(source))
+    cs = ConstraintSet(WINDOW, FPS, positions=tuple(feet), contacts=contacts,
                        retarget=Retarget(source.rot_local, weight=1.0))
     result = synthesise(model, target_skel, cs, SolverSettings())
     motion = result.motion
