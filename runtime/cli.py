@@ -87,6 +87,19 @@ def cmd_solve(args) -> int:
     return 0
 
 
+def cmd_live(args) -> int:
+    from runtime.live import run_live
+    from solver.horizon import HorizonSettings
+    try:
+        settings = HorizonSettings(window=args.window, iterations=args.iterations,
+                                   lag=args.lag, predict=args.predict)
+    except ValueError as exc:
+        raise InputError("command line", str(exc)) from None
+    run_live(args.model, args.skeleton, args.markers, args.source, args.pace, args.record,
+             args.stats, settings, args.up, args.quiet)
+    return 0
+
+
 def cmd_render(args) -> int:
     from runtime.render import run_render
     from viewer.context import ContextUnavailable
@@ -143,6 +156,28 @@ def build_parser() -> argparse.ArgumentParser:
                    "frames (default: one set of unknowns per frame)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_solve)
+
+    p = sub.add_parser("live", help="markers in, a full-body pose out every frame "
+                       "(receding horizon)")
+    p.add_argument("--model", type=Path, required=True, help="model file (.npz)")
+    p.add_argument("--skeleton", type=Path, required=True, help="the performer's skeleton "
+                   "(.bvh or .asf)")
+    p.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
+    p.add_argument("--source", required=True, help="replay:FILE.c3d or replay:FILE.npz")
+    p.add_argument("--pace", choices=("none", "realtime"), default="none",
+                   help="replay as fast as possible (default, deterministic) or in real time")
+    p.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
+    p.add_argument("--record", type=Path, help="BVH of the emitted poses, one per input frame")
+    p.add_argument("--stats", type=Path, help="frame counts and timings (.json)")
+    p.add_argument("--lag", type=_positive_int, default=0, help="emit frame t-L (default 0)")
+    p.add_argument("--predict", type=_positive_int, default=0,
+                   help="extrapolate K frames ahead (default 0)")
+    p.add_argument("--window", type=_positive_int, default=30,
+                   help="frames in the window (default 30)")
+    p.add_argument("--iterations", type=_positive_int, default=3,
+                   help="Gauss-Newton iterations per frame (default 3)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=cmd_live)
 
     p = sub.add_parser("render", help="draw a BVH motion offscreen to a PNG, an MP4 or a "
                        "contact sheet")

@@ -1,0 +1,86 @@
+"""`pantomap live` on a replayed track: one pose per frame, markers followed, occlusions and
+bad timestamps handled, statistics written. (The per-frame speed target is a benchmark.)"""
+
+import json
+
+import numpy as np
+import pytest
+
+from runtime.cli import main
+from runtime.formats.bvh import load_bvh_motion, read_bvh
+from runtime.formats.track import write_track
+from solver.conventions import NS_PER_S
+from solver.kinematics import forward_kinematics
+
+from conftest import REPO_ROOT
+
+MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
+TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
+SIX = REPO_ROOT / "recordings" / "markersets" / "six_joint_centres.toml"
+NAMES = ["Hips", "Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
+FRAMES = 45
+
+
+@pytest.fixture(scope="module")
+def take():
+    truth, _, _ = load_bvh_motion(TAKE)
+    truth = truth.frames(0, FRAMES)
+    skel = truth.skeleton
+    _, pos = forward_kinematics(skel.parents, truth.rot_local, truth.pos_local_m)
+    joints = [skel.index(n) for n in NAMES]
+    return truth, pos, pos[:, joints]
+
+
+def run(tmp_path, markers, timestamps_ns, extra=()):
+    track = tmp_path / "take.npz"
+    write_track(track, NAMES, timestamps_ns, markers, 30.0)
+    out, stats = tmp_path / "out.bvh", tmp_path / "stats.json"
+    assert main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
+                 "--source", f"replay:{track}", "--record", str(out), "--stats", str(stats),
+                 "--quiet", *extra]) == 0
+    return out, json.loads(stats.read_text())
+
+
+def test_live_follows_six_markers(tmp_path, take):
+    truth, pos, markers = take
+    stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
+    out, stats = run(tmp_path, markers, stamps, ["--window", "15", "--iterations", "2"])
+    assert stats["frames_in"] == FRAMES and stats["frames_out"] == FRAMES
+    assert stats["dropped"] == 0
+    assert set(stats["solve_ms"]) == {"p50", "p90", "p99", "max"}
+    assert set(stats["latency_ms"]) == {"p50", "p99"}
+    written = read_bvh(out)
+    assert written.num_frames == FRAMES
+    np.testing.assert_allclose(1.0 / written.frame_time_s, 30.0)
+    motion, _, _ = load_bvh_motion(out)
+    skel = motion.skeleton
+    _, solved = forward_kinematics(skel.parents, motion.rot_local, motion.pos_local_m)
+    joints = [skel.index(n) for n in NAMES]
+    marker_error = np.linalg.norm(solved[:, joints] - markers, axis=-1)
+    assert marker_error.mean() < 0.01                      # markers met to 1 cm (0.3 cm seen)
+    assert np.linalg.norm(solved - pos, axis=-1).mean() < 0.04     # 2.8 cm seen
+
+
+def test_live_drops_bad_timestamps_and_carries_occlusions(tmp_path, take):
+    truth, pos, markers = take
+    stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
+    stamps[20] = stamps[19]                                # duplicate
+    stamps[30] = stamps[10]                                # out of order
+    hidden = markers.copy()
+    hidden[25:35, 2] = np.nan                              # the left hand occluded
+    out, stats = run(tmp_path, hidden, stamps, ["--window", "15", "--iterations", "2"])
+    assert stats["dropped"] == 2 and stats["frames_out"] == FRAMES - 2
+    motion, _, _ = load_bvh_motion(out)
+    assert motion.num_frames == FRAMES - 2
+    assert np.all(np.isfinite(motion.rot_local))
+
+
+def test_live_rejects_a_lag_beyond_the_window(tmp_path, take, capsys):
+    _, _, markers = take
+    stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
+    track = tmp_path / "t.npz"
+    write_track(track, NAMES, stamps, markers, 30.0)
+    code = main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
+                 "--source", f"replay:{track}", "--window", "10", "--lag", "12"])
+    assert code == 2
+    assert "lag 12 must be smaller than the window 10" in capsys.readouterr().err
