@@ -77,13 +77,20 @@ class RecedingHorizon:
         v = known[-1].copy()
         if len(known) >= 2:
             v[:NUM_GLOBAL] = 2 * known[-1, :NUM_GLOBAL] - known[-2, :NUM_GLOBAL]
-        m = self.model.dynamics.order
-        if len(known) >= m:
-            x = known[-m:, self._states]
-            mu = known[:, self._states].mean(axis=0)
-            v[self._states] = mu + sum(self.model.dynamics.transition[i - 1] @ (x[-i] - mu)
-                                       for i in range(1, m + 1))
+        if len(known) >= self.model.dynamics.order:
+            v[self._states] = self._extrapolate(known[:, self._states], 1)
         return v
+
+    def _extrapolate(self, states: np.ndarray, steps: int) -> np.ndarray:
+        """The state ``steps`` frames after the last of ``states`` (T >= m, dx) under the
+        dynamics without controls, about the states' mean."""
+        transition = self.model.dynamics.transition
+        m = len(transition)
+        mu = states.mean(axis=0)
+        x = list(states[-m:] - mu)
+        for _ in range(steps):
+            x.append(sum(transition[i - 1] @ x[-i] for i in range(1, m + 1)))
+        return mu + x[-1]
 
     def _first_frame(self, markers_world_m: np.ndarray) -> np.ndarray:
         """The mean pose, at the markers' centre (or the body root's marker), facing them."""
@@ -148,14 +155,7 @@ class RecedingHorizon:
         if s.predict:
             velocity = v[at, :NUM_GLOBAL] - v[max(at - 1, 0), :NUM_GLOBAL]
             out[:NUM_GLOBAL] += s.predict * velocity
-            frames = v[:at + 1, self._states]
-            m = self.model.dynamics.order
-            if len(frames) >= m:
-                mu = frames.mean(axis=0)
-                x = list(frames[-m:] - mu)
-                for _ in range(s.predict):
-                    x.append(sum(self.model.dynamics.transition[i - 1] @ x[-i]
-                                 for i in range(1, m + 1)))
-                out[self._states] = mu + x[-1]
+            if at + 1 >= self.model.dynamics.order:
+                out[self._states] = self._extrapolate(v[:at + 1, self._states], s.predict)
         y = self.model.pca.features_from_states(out[None, self._states])
         return PoseFeatures(out[None, FRAME_POS], out[None, FRAME_HEADING], y)

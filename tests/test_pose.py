@@ -68,7 +68,6 @@ def test_pose_jacobian_matches_finite_differences():
     offsets = RNG.normal(size=(4, 3)) * 0.1
 
     def points(q):
-        _, p = pose_forward(layout, q[:3], q[3], q[NUM_GLOBAL:])
         rw, pw = pose_forward(layout, q[:3], q[3], q[NUM_GLOBAL:])
         return pw[joints] + np.einsum("pab,pb->pa", rw[joints], offsets)
 
