@@ -5,9 +5,9 @@
 The bundled six-marker recording of the held-out take is replayed in real time through the
 live loop (`runtime.loop.LiveLoop`: source, solver and sink threads, the default
 `RecedingHorizon` on the default model, one BLAS thread) into a `VmcSink` aimed at a real UDP
-socket on 127.0.0.1 read by a thread of this process. A frame's latency is the monotonic time
-its datagram is received minus the time the source handed the frame to the loop (both
-`time.monotonic_ns`, same process); the n-th datagram belongs to the n-th frame (nothing is
+socket on 127.0.0.1 read by another process, as a game engine would. A frame's latency is the
+monotonic time its datagram is received minus the time the source handed the frame to the loop
+(both `time.monotonic_ns`: one clock for every process of the machine); the n-th datagram belongs to the n-th frame (nothing is
 dropped at this rate; the script checks). ``--lag L`` emits frame t - L: the configured lag
 adds L frame periods on top, which is not counted here. Figures over all frames, and in the
 steady state: without each run's first second (the first frame's solve from the mean pose,
@@ -16,8 +16,8 @@ steady state: without each run's first second (the first frame's solve from the 
 
 from __future__ import annotations
 
+import multiprocessing
 import socket
-import threading
 import time
 from pathlib import Path
 
@@ -43,27 +43,35 @@ SIX = REPO / "recordings" / "markersets" / "six_joint_centres.toml"
 FPS = 30.0
 
 
+def receive(conn) -> None:
+    """The receiver process: a UDP socket on 127.0.0.1 (its port sent back on ``conn``)
+    that stamps each datagram's arrival (`time.monotonic_ns`, the same clock in every process
+    of the machine) until ``conn`` says stop, then sends the stamps back."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    conn.send(sock.getsockname()[1])
+    stamps: list[int] = []
+    while not conn.poll():
+        try:
+            sock.recv(65536)
+        except socket.timeout:
+            continue
+        stamps.append(time.monotonic_ns())
+    sock.close()
+    conn.send(stamps)
+
+
 def one_run(lag: int) -> tuple[np.ndarray, int]:
     model = load_model(MODEL)
     skeleton, _, _ = load_skeleton(TAKE)
     marker_set = load_marker_set(SIX, skeleton)
-    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    receiver.bind(("127.0.0.1", 0))
-    receiver.settimeout(0.2)
-    received: list[int] = []
-    done = threading.Event()
-
-    def receive():
-        while not done.is_set():
-            try:
-                receiver.recv(65536)
-            except socket.timeout:
-                continue
-            received.append(time.monotonic_ns())
-
-    thread = threading.Thread(target=receive, daemon=True)
-    thread.start()
+    ours, theirs = multiprocessing.Pipe()
+    receiver = multiprocessing.get_context("spawn").Process(target=receive, args=(theirs,),
+                                                            daemon=True)
+    receiver.start()
+    port = ours.recv()
     handed: list[int] = []
     with open_source(f"replay:{RECORDING}", marker_set, pace="realtime") as frames:
         horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
@@ -74,18 +82,18 @@ def one_run(lag: int) -> tuple[np.ndarray, int]:
                 handed.append(time.monotonic_ns())
                 yield frame
 
-        sink = VmcSink("127.0.0.1", receiver.getsockname()[1])
+        sink = VmcSink("127.0.0.1", port)
         sink.open(SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), frames.fps, lag))
         try:
             stats = LiveLoop(timed(), lambda f: horizon.step(f.positions_world_m),
                              lambda f, pose: pose_frame(horizon, f, pose), [sink],
-                             drop_late=True).run()
+                             drop_late=True, prepare=horizon.prepare).run()
         finally:
             sink.close()
     time.sleep(0.3)
-    done.set()
-    thread.join()
-    receiver.close()
+    ours.send("stop")
+    received = ours.recv()
+    receiver.join()
     lost = len(handed) - len(received) + stats.dropped_late
     n = min(len(handed), len(received))
     return (np.asarray(received[:n]) - np.asarray(handed[:n])) / 1e6, lost

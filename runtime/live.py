@@ -111,7 +111,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m),
                             lambda f, pose: pose_frame(horizon, f, pose), outputs,
                             drop_late=(pace == "realtime"),
-                            on_pose=None if predictor is None else predictor.update)
+                            on_pose=None if predictor is None else predictor.update,
+                            prepare=horizon.prepare)
             with handle_signals(live):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)

@@ -16,6 +16,12 @@
   fixed-size log histograms (`LatencyHistogram`), so memory stays flat however long the loop
   runs: ``queue`` (arrival -> solver start), ``solve``, ``latency`` (arrival -> pose handed to
   the sinks) and per sink ``send``.
+* **Idle work.** A solver may offer ``prepare``: the part of the next frame's solve that needs
+  no markers (`solver.horizon.RecedingHorizon.prepare`). When no frame is waiting after a pose
+  is handed out, the loop first blocks for `IDLE_WORK_DELAY_S` (the sink threads take the
+  interpreter and send this frame), then runs ``prepare`` and waits for the frame: a
+  real-time source's frames find that work done, off their latency. Behind the source
+  (frames queued) it never runs here; the solver does it inline, with the same result.
 * **Stopping.** `LiveLoop.stop` (wired to SIGINT/SIGTERM by `handle_signals`) ends the source;
   the frames already queued are solved, every sink drains its queue and is closed (files
   finalised). A sink that raises is reported once and the loop goes on without losing the
@@ -43,6 +49,9 @@ from runtime.pose_frame import PoseFrame
 FRAME_QUEUE = 4
 #: Solved frames a sink may queue before its oldest are dropped.
 SINK_QUEUE = 8
+#: After handing a pose to the sinks, how long the solver thread stays out of their way
+#: before it does the next frame's idle work (a VMC frame is encoded and sent in ~0.5-1 ms).
+IDLE_WORK_DELAY_S = 0.002
 
 
 class LatencyHistogram:
@@ -209,12 +218,16 @@ class LiveLoop:
         its ``solve_ns`` is replaced by the measured solve time)
     sinks : opened sinks (``send(PoseFrame)``, ``name``)
     drop_late : True for a real-time source (never wait for the solver; drop the oldest)
+    on_pose : called with each PoseFrame after the sinks got it
+    prepare : callable() doing the solver's idle work for the next frame (module docstring)
     """
 
     def __init__(self, source: Iterable[MarkerFrame], solve: Callable,
                  to_pose: Callable[..., PoseFrame], sinks: Sequence = (),
-                 drop_late: bool = False, on_pose: Callable[[PoseFrame], None] | None = None):
+                 drop_late: bool = False, on_pose: Callable[[PoseFrame], None] | None = None,
+                 prepare: Callable[[], None] | None = None):
         self.source, self.solve, self.to_pose = source, solve, to_pose
+        self.prepare = prepare
         self.drop_late = drop_late
         self.on_pose = on_pose
         self.stats = LoopStats()
@@ -265,6 +278,17 @@ class LiveLoop:
                         except queue.Empty:
                             pass
 
+    def _next_item(self, after_pose: bool):
+        """The next queued frame (or the end); while none is waiting after a pose, the idle
+        work."""
+        if self.prepare is None or not after_pose:
+            return self._frames.get()
+        try:
+            return self._frames.get(timeout=IDLE_WORK_DELAY_S)
+        except queue.Empty:
+            self.prepare()
+            return self._frames.get()
+
     def run(self) -> LoopStats:
         """Run until the source ends or `stop` is called; returns the statistics."""
         for w in self.workers:
@@ -275,7 +299,7 @@ class LiveLoop:
         stats = self.stats
         try:
             while True:
-                item = self._frames.get()
+                item = self._next_item(after_pose=stats.frames_out > 0)
                 if item is _END:
                     break
                 frame, arrived_ns = item

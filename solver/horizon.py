@@ -101,6 +101,22 @@ class HorizonSettings:
             raise ValueError("pose_prior must be >= 0, marker_weight and anchor_s > 0")
 
 
+@dataclass(frozen=True, eq=False)
+class _Linearisation:
+    """The window's objective linearised at ``v`` (F, n), all but the marker observations:
+    the priors' majorisers (``priors``, fixed for the frame), the markers' points on the body
+    (F, M, 3) and their Jacobian in the window's variables (F, M, 3, n), and the priors'
+    stacked residuals, Gauss-Newton matrix (F n, F n) and gradient (F n,)."""
+
+    v: np.ndarray
+    priors: dict
+    points: np.ndarray
+    jac_v: np.ndarray
+    prior_res: np.ndarray
+    prior_normal: np.ndarray
+    prior_gradient: np.ndarray
+
+
 class RecedingHorizon:
     """The live solver's state: the window's free frames and the committed history."""
 
@@ -124,6 +140,7 @@ class RecedingHorizon:
             self._dyn_whiten = None
         self.committed = 0
         self.resets = 0
+        self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
 
     @property
     def _states(self) -> slice:
@@ -139,20 +156,33 @@ class RecedingHorizon:
             first = self._first_frame(markers_world_m)
             self.variables = first[None]
             self.targets = markers_world_m[None]
-            self.variables = self._solve(FIRST_FRAME_ITERATIONS)
+            self.variables = self._solve(self._linearise(self.variables), FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
             self._recent = self.variables[:1, self._states].copy()
             return self._emit()
-        self.variables = np.concatenate([self.variables, self._warm_start()[None]])
+        self.prepare()
+        prepared, self._prepared = self._prepared, None
         self.targets = np.concatenate([self.targets, markers_world_m[None]])
-        if len(self.variables) > self.settings.window:
-            self._commit()
-        solved = self._solve(self.settings.iterations, check_lost=True)
+        solved = self._solve(prepared, self.settings.iterations, check_lost=True)
         if solved is None or not np.all(np.isfinite(solved)):   # lost: afresh on this frame
             self.reset()
             return self.step(markers_world_m)
         self.variables = solved
         return self._emit()
+
+    def prepare(self) -> None:
+        """Do the next frame's work that needs no markers: shift the window (commit the frame
+        that leaves it, warm-start the new one) and linearise the objective there (the
+        markers' Jacobian, the priors' majorisers and their part of the normal equations).
+        `step` calls it when it has not been called; the live loop calls it while it waits
+        for the next frame, off the latency path. The result is the same either way; calling
+        it twice, or before the first frame, does nothing."""
+        if self.history is None or self._prepared is not None:
+            return
+        self.variables = np.concatenate([self.variables, self._warm_start()[None]])
+        if len(self.variables) > self.settings.window:
+            self._commit()
+        self._prepared = self._linearise(self.variables)
 
     def reset(self) -> None:
         """Forget the window and the history: the next frame starts afresh."""
@@ -160,6 +190,7 @@ class RecedingHorizon:
         self.targets = np.zeros((0, len(self.marker_joints), 3))
         self.history = None
         self._recent = np.zeros((0, self.model.num_states))
+        self._prepared = None
         self.resets += 1
 
     def _commit(self) -> None:
@@ -229,23 +260,25 @@ class RecedingHorizon:
 
     # --- the window's objective -------------------------------------------------------------
 
-    def _solve(self, iterations: int, check_lost: bool = False) -> np.ndarray | None:
-        """Levenberg-Marquardt on the free frames; a step is kept only if the objective (with
-        the iteration's IRLS weights and the frame's mixture responsibilities) falls. With
-        ``check_lost``, None when the newest frame's markers lie `RESET_DISTANCE_M` (median)
-        from its warm start: the body is lost."""
-        v = self.variables.copy()
+    def _solve(self, lin: "_Linearisation", iterations: int, check_lost: bool = False
+               ) -> np.ndarray | None:
+        """Levenberg-Marquardt on the free frames from the linearisation ``lin`` (at the
+        warm start); a step is kept only if the objective (with the iteration's IRLS weights
+        and the frame's mixture responsibilities) falls. With ``check_lost``, None when the
+        newest frame's markers lie `RESET_DISTANCE_M` (median) from its warm start: the body
+        is lost."""
+        v = lin.v
         damping = INITIAL_DAMPING
-        priors = self._prior_terms(v)
         for iteration in range(iterations):
-            points, jac_q = self._marker_jacobian(v)
+            if iteration > 0:
+                lin = self._linearise(v, lin.priors)
             if check_lost and iteration == 0:
-                err = np.linalg.norm(points[-1] - self.targets[-1], axis=-1)
+                err = np.linalg.norm(lin.points[-1] - self.targets[-1], axis=-1)
                 seen = ~np.isnan(err)
                 if seen.any() and np.median(err[seen]) > RESET_DISTANCE_M:
                     return None
-            terms = {**priors, **self._marker_weights(points)}
-            res, normal, gradient = self._normal_equations(v, terms, points, jac_q)
+            terms = {**lin.priors, **self._marker_weights(lin.points)}
+            res, normal, gradient = self._normal_equations(lin, terms)
             cost = float(res @ res)
             diagonal = np.maximum(np.diag(normal), 1e-9)
             for _ in range(MAX_DAMPING_TRIALS):
@@ -322,15 +355,16 @@ class RecedingHorizon:
         return np.sqrt(self.settings.prior.root_acceleration) * (
             root[2:] - 2 * root[1:-1] + root[:-2])
 
-    def _residual_blocks(self, v: np.ndarray, terms: dict, points: np.ndarray | None = None
-                         ) -> dict[str, np.ndarray]:
-        """The residuals at v per term, each (F, r): markers, dynamics, pose prior, root
-        acceleration (the terms that apply)."""
-        if points is None:
-            points = self._marker_points(v)
+    def _marker_residuals(self, points: np.ndarray, terms: dict) -> np.ndarray:
+        """The markers' weighted residuals (F, 3 M) at their solved positions ``points``."""
         root_w = np.sqrt(terms["marker_weights"])[..., None]
-        blocks = {"markers": np.where(terms["seen"][..., None], root_w * (
-            points - np.nan_to_num(self.targets)), 0.0).reshape(len(v), -1)}
+        return np.where(terms["seen"][..., None], root_w * (
+            points - np.nan_to_num(self.targets)), 0.0).reshape(len(points), -1)
+
+    def _prior_blocks(self, v: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
+        """The priors' residuals at v, each (F, r): dynamics, pose prior, root acceleration
+        (the terms that apply)."""
+        blocks = {}
         if "dyn" in terms:
             whiten, target = terms["dyn"]
             blocks["dyn"] = np.einsum("gab,gb->ga", whiten, self._innovations(v)) - target
@@ -341,35 +375,53 @@ class RecedingHorizon:
             blocks["root"] = self._root_acceleration(v)
         return blocks
 
-    def _residuals(self, v: np.ndarray, terms: dict, points: np.ndarray | None = None
-                   ) -> np.ndarray:
-        """The stacked residuals at v (`_residual_blocks` in order, flattened)."""
-        return np.concatenate([b.ravel() for b in
-                               self._residual_blocks(v, terms, points).values()])
+    def _residuals(self, v: np.ndarray, terms: dict) -> np.ndarray:
+        """All the residuals at v, stacked: markers, then `_prior_blocks` in order."""
+        blocks = [self._marker_residuals(self._marker_points(v), terms),
+                  *self._prior_blocks(v, terms).values()]
+        return np.concatenate([b.ravel() for b in blocks])
 
-    def _normal_equations(self, v: np.ndarray, terms: dict, points: np.ndarray,
-                          jac_q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Residuals r, Gauss-Newton matrix J^T J (F n, F n) and gradient J^T r, built block
-        by block (the markers' and the pose prior's blocks are per frame, the dynamics' and
-        the root's span m + 1 and 3 frames)."""
+    def _linearise(self, v: np.ndarray, priors: dict | None = None) -> "_Linearisation":
+        """The objective's linearisation at v that needs no marker observations: the markers'
+        points and Jacobian, and the priors' residuals, Gauss-Newton matrix and gradient
+        (with the priors' majorisers taken at v unless given)."""
+        if priors is None:
+            priors = self._prior_terms(v)
+        points, jac_q = self._marker_jacobian(v)
+        n = v.shape[1]
+        jac_v = np.empty(jac_q.shape[:-1] + (n,))                           # (F, M, 3, n)
+        jac_v[..., :NUM_GLOBAL] = jac_q[..., :NUM_GLOBAL]
+        jac_v[..., NUM_GLOBAL:] = jac_q[..., NUM_GLOBAL:] @ self.model.pca.basis
+        blocks = self._prior_blocks(v, priors)
+        normal, gradient = self._prior_normal_equations(v, priors, blocks)
+        res = np.concatenate([b.ravel() for b in blocks.values()]) if blocks else np.zeros(0)
+        return _Linearisation(v, priors, points, jac_v, res, normal, gradient)
+
+    def _normal_equations(self, lin: "_Linearisation", terms: dict
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals r, Gauss-Newton matrix J^T J (F n, F n) and gradient J^T r: the
+        markers' per-frame blocks, with this iteration's IRLS weights, added to the priors'
+        part prepared in ``lin``."""
+        f_count, n = lin.v.shape
+        r_m = self._marker_residuals(lin.points, terms)                    # (F, 3 M)
+        root_w = np.sqrt(terms["marker_weights"])[..., None, None]          # (F, M, 1, 1)
+        jac_w = (lin.jac_v * root_w).reshape(f_count, -1, n)                # (F, 3 M, n)
+        normal = lin.prior_normal.copy()
+        for k in range(f_count):
+            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += jac_w[k].T @ jac_w[k]
+        gradient = lin.prior_gradient + np.einsum("kra,kr->ka", jac_w, r_m).ravel()
+        return np.concatenate([r_m.ravel(), lin.prior_res]), normal, gradient
+
+    def _prior_normal_equations(self, v: np.ndarray, terms: dict, blocks: dict
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        """The priors' Gauss-Newton matrix (F n, F n) and gradient (F n,) from their
+        residual ``blocks`` at v, built block by block (the pose prior's blocks are per
+        frame, the dynamics' and the root's span m + 1 and 3 frames)."""
         model = self.model
         f_count, n = v.shape
         states = self._states
-        blocks = self._residual_blocks(v, terms, points)
-        res = np.concatenate([b.ravel() for b in blocks.values()])
         normal = np.zeros((f_count, n, f_count, n))
         gradient = np.zeros((f_count, n))
-        # markers: per frame, J_k^T J_k
-        root_w = np.sqrt(terms["marker_weights"])[..., None]               # (F, M, 1)
-        jac_v = np.empty(jac_q.shape[:-1] + (n,))                           # (F, M, 3, n)
-        jac_v[..., :NUM_GLOBAL] = jac_q[..., :NUM_GLOBAL]
-        jac_v[..., NUM_GLOBAL:] = jac_q[..., NUM_GLOBAL:] @ model.pca.basis
-        jac_v *= root_w[..., None]
-        jac_v = jac_v.reshape(f_count, -1, n)
-        r_m = blocks["markers"]
-        for k in range(f_count):
-            normal[k, :, k] += jac_v[k].T @ jac_v[k]
-        gradient += np.einsum("kra,kr->ka", jac_v, r_m)
         # dynamics: frame k's residual touches frames k-m..k (history frames are fixed)
         if "dyn" in terms:
             whiten, target = terms["dyn"]
@@ -406,4 +458,4 @@ class RecedingHorizon:
                             normal[k - a, :NUM_GLOBAL, k - b, :NUM_GLOBAL] += \
                                 w2 * coef[a] * coef[b] * np.eye(NUM_GLOBAL)
         size = f_count * n
-        return res, normal.reshape(size, size), gradient.reshape(size)
+        return normal.reshape(size, size), gradient.reshape(size)

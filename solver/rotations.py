@@ -145,6 +145,14 @@ def yaw_matrix(heading_rad: np.ndarray) -> np.ndarray:
     return matrix_about_axis("XYZ"[UP_AXIS_INDEX], heading_rad)
 
 
+def heading_from_matrix(matrix: np.ndarray) -> np.ndarray:
+    """The heading about world up of `heading_tilt_from_matrix`, alone (the twist angle of
+    the swing-twist decomposition about Y), in (-pi, pi]. matrix: (..., 3, 3) -> (...)."""
+    q = quat_from_matrix(matrix)
+    heading = 2.0 * np.arctan2(q[..., 2], q[..., 0])
+    return np.where(heading > np.pi, heading - 2.0 * np.pi, heading)
+
+
 def heading_tilt_from_matrix(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Split a root rotation into heading about world up and a tilt with no up component.
 
@@ -152,10 +160,7 @@ def heading_tilt_from_matrix(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray
     (swing-twist decomposition about Y). The heading is in (-pi, pi]; unwrap it over time with
     `numpy.unwrap`. matrix: (..., 3, 3) -> heading (...), tilt (..., 3).
     """
-    q = quat_from_matrix(matrix)
-    w, y = q[..., 0], q[..., 2]
-    heading = 2.0 * np.arctan2(y, w)
-    heading = np.where(heading > np.pi, heading - 2.0 * np.pi, heading)
+    heading = heading_from_matrix(matrix)
     tilt_matrix = np.swapaxes(yaw_matrix(heading), -1, -2) @ matrix
     tilt = rotvec_from_matrix(tilt_matrix)
     tilt[..., UP_AXIS_INDEX] = 0.0

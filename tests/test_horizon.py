@@ -46,9 +46,9 @@ def test_normal_equations_match_finite_differences(setting):
     horizon, _ = run(setting, markers[:12], window=3)
     rng = np.random.default_rng(0)
     v = horizon.variables + 1e-3 * rng.standard_normal(horizon.variables.shape)
-    points, jac_q = horizon._marker_jacobian(v)
-    terms = {**horizon._prior_terms(v), **horizon._marker_weights(points)}
-    res, normal, gradient = horizon._normal_equations(v, terms, points, jac_q)
+    lin = horizon._linearise(v)
+    terms = {**lin.priors, **horizon._marker_weights(lin.points)}
+    res, normal, gradient = horizon._normal_equations(lin, terms)
     np.testing.assert_allclose(res, horizon._residuals(v, terms))
     eps = 1e-6
     jac = np.empty((len(res), v.size))
@@ -62,6 +62,32 @@ def test_normal_equations_match_finite_differences(setting):
         gradient).max())
     np.testing.assert_allclose(normal, jac.T @ jac, rtol=1e-4, atol=1e-4 * np.abs(
         normal).max())
+
+
+def test_preparing_while_waiting_changes_nothing(setting):
+    """`prepare` between frames (what the live loop does while it waits) gives bit-identical
+    poses to stepping alone, also through an occlusion and a reset."""
+    model, truth, _, joints, markers = setting
+    damaged = markers.copy()
+    damaged[10:14, 2] = np.nan
+    damaged[25] += 2.0                      # the body jumps away and back: two resets
+
+    def poses(prepare: bool):
+        horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)),
+                                  30.0, HorizonSettings(window=3, iterations=2))
+        out = []
+        for m in damaged:
+            out.append(horizon.step(m))
+            if prepare:
+                horizon.prepare()
+                horizon.prepare()                       # twice is once
+        return horizon, np.concatenate([np.concatenate([p.root_pos_world_m, p.y], axis=1)
+                                        for p in out])
+
+    alone, stepped = poses(False)
+    ahead, prepared = poses(True)
+    assert alone.resets == ahead.resets == 2
+    np.testing.assert_array_equal(prepared, stepped)
 
 
 def test_follows_the_markers(setting):

@@ -51,6 +51,27 @@ class Collect:
         self.indices.append(frame.index)
 
 
+def test_idle_work_runs_between_frames_on_the_solver_thread():
+    """With a source slower than the solver, the loop does the solver's idle work while it
+    waits, on the solver's own thread, between one frame's solve and the next."""
+    calls = []
+
+    def solve(frame):
+        calls.append(("solve", threading.get_ident()))
+
+    def prepare():
+        calls.append(("prepare", threading.get_ident()))
+
+    stats = LiveLoop(frames(20, sleep_s=0.02), solve, to_pose, drop_late=True,
+                     prepare=prepare).run()
+    assert stats.frames_out == 20
+    kinds = [kind for kind, _ in calls]
+    assert kinds[0] == "solve" and kinds.count("solve") == 20
+    assert kinds.count("prepare") >= 1
+    assert len({ident for _, ident in calls}) == 1
+    assert all(a != "prepare" or b == "solve" for a, b in zip(kinds, kinds[1:]))
+
+
 def test_pace_none_drops_nothing():
     sink = Collect()
     stats = LiveLoop(frames(200), lambda f: None, to_pose, [sink]).run()

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.kinematics import forward_kinematics
-from solver.rotations import heading_tilt_from_matrix, matrix_from_rotvec, quat_from_matrix
+from solver.rotations import heading_from_matrix, matrix_from_rotvec, quat_from_matrix
 from solver.rotations import yaw_matrix
 from solver.skeleton import Skeleton
 
@@ -258,7 +258,7 @@ def humanoid_pose(hmap: HumanoidMap, skeleton: Skeleton, rot_local: np.ndarray,
         skeleton.parents, rot_local, pos_local_m)
     bone_rot = rot_world[hmap.rot_joints] @ hmap.rest_align          # G'_u, (U, 3, 3)
     bone_pos = pos_world[hmap.pos_joints]                             # (U, 3)
-    heading, _ = heading_tilt_from_matrix(bone_rot[0])
+    heading = heading_from_matrix(bone_rot[0])
     root_rot = yaw_matrix(heading)
     root_pos = bone_pos[0] * np.array([1.0, 0.0, 1.0])
     parent_rot = np.concatenate([root_rot[None], bone_rot[hmap.parents[1:]]])
