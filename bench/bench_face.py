@@ -18,7 +18,19 @@ window. Baselines: interp (linear interpolation of the key frames, (a) only) and
 (least squares in the PCA subspace, no dynamics; `solver.point_synthesis`); mean-face (the
 training mean at every frame, no constraints: the scale of the errors). The Figure 2
 curve is `solver.crossval.crossvalidate_points` (one-step reconstruction error, mm) over the
-same folds.
+same folds, plotted to ``face_fig2.png`` beside the JSON.
+
+Model selection: the learned dynamics are scaled to a spectral radius
+(`runtime.point_training.with_max_spectral_radius`). Within each fold the radius is chosen
+from `RADII` by an inner leave-one-take-out over the fold's two training takes only: a model
+trained on one of them reconstructs `INNER_WINDOWS_PER_TAKE` windows (evenly spread) of the
+other in every scenario, and the radius of the lowest mean MAP error over all of those wins.
+The held-out take is then reconstructed with that radius (method ``map``) and, for
+comparison, with `TUNED_RADIUS` (``map-0.9-tuned``: the product's earlier default, picked on
+this benchmark's own test windows, so not a held-out result, and still the product default
+`POINT_MAX_SPECTRAL_RADIUS`). The inner
+selection sees fewer windows than the outer evaluation so that the run stays within about
+15 minutes on one core.
 """
 
 from __future__ import annotations
@@ -29,7 +41,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, print_summary, summarise, write_report
-from runtime.point_training import load_point_clips, train_point_model
+from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
+                                    read_point_file, train_point_model,
+                                    with_max_spectral_radius)
+from runtime.training import plot_crossval
 from solver.constraints import (DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera,
                                 PointKeyFrames, PointPosition, Projection)
 from solver.crossval import crossvalidate_points
@@ -46,6 +61,16 @@ DISTANCES = (("Mouth_Lend", "Mouth_Rend"), ("Mouth_Up", "Mouth_Down"),
 SCENARIOS = ("a_keys3_track1", "b_proj6_at3", "c_tracks6", "d_distances")
 #: Camera of scenario (b): 1000 px focal length, 0.5 m in front of the face.
 FOCAL_PX, CAMERA_DISTANCE_M = 1000.0, 0.5
+#: The spectral radii the inner selection chooses from (None: the dynamics as learned).
+RADII = (0.6, 0.7, 0.8, 0.9, 0.95, 1.0, None)
+#: The product default radius, picked on this benchmark's own test windows: reported beside
+#: the honest choice (method `TUNED_METHOD`), not as a held-out result.
+TUNED_RADIUS = 0.9
+TUNED_METHOD = "map-0.9-tuned"
+#: Windows of each inner held-out take the selection reconstructs (evenly spread).
+INNER_WINDOWS_PER_TAKE = 2
+#: The Figure 2 plot's one panel: (result field, axis label).
+FIG2_PANELS = (("error_mm", "mm / point / frame"),)
 
 
 def frontal_camera(neutral: np.ndarray) -> PinholeCamera:
@@ -98,7 +123,6 @@ def error_mm(points: np.ndarray, truth: np.ndarray) -> float:
 def held_out_windows(path, layout, whole: bool = False) -> list[np.ndarray]:
     """The held-out take at FPS, aligned to the model's neutral frame, cut into windows (or
     whole)."""
-    from runtime.point_training import read_point_file
     track = read_point_file(path)
     perm = [track.labels.index(n) for n in layout.names]
     world = resample_points(track.positions_world_m[:, perm], track.fps, FPS)
@@ -109,57 +133,138 @@ def held_out_windows(path, layout, whole: bool = False) -> list[np.ndarray]:
             if np.all(np.isfinite(head[s:s + WINDOW]))]
 
 
+def radius_name(radius: float | None) -> str:
+    return "none" if radius is None else f"{radius:g}"
+
+
+def spread(items: list, count: int) -> list:
+    """``count`` items evenly spread over the list, first and last included (all if fewer)."""
+    if len(items) <= count:
+        return list(items)
+    return [items[i] for i in np.linspace(0, len(items) - 1, count).round().astype(int)]
+
+
+def map_rows(model, windows, weights: dict, base: dict, method: str) -> list[dict]:
+    """MAP reconstruction of every window (T, P, 3) in every scenario: one row each."""
+    rows = []
+    for w, truth in enumerate(windows):
+        for name in SCENARIOS:
+            res = synthesise_points(model, scenario(name, truth, model.layout, weights))
+            rows.append({**base, "window": w, "scenario": name, "method": method,
+                         "error_mm": error_mm(res.points_head_m, truth),
+                         "seconds": res.seconds, "iterations": res.iterations})
+    return rows
+
+
+def baseline_rows(model, windows, weights: dict, base: dict) -> list[dict]:
+    """per-frame, mean-face and (with key frames) interp rows of every window and scenario."""
+    rows = []
+    mean_face = model.pca.mean.reshape(1, -1, 3)
+    for w, truth in enumerate(windows):
+        for name in SCENARIOS:
+            cs = scenario(name, truth, model.layout, weights)
+            at = {**base, "window": w, "scenario": name}
+            res = solve_per_frame(model, cs)
+            rows.append({**at, "method": "per-frame", "error_mm": error_mm(
+                res.points_head_m, truth), "seconds": res.seconds})
+            rows.append({**at, "method": "mean-face", "error_mm": error_mm(
+                np.broadcast_to(mean_face, truth.shape), truth)})
+            if cs.keyframes is not None:
+                rows.append({**at, "method": "interp", "error_mm": error_mm(
+                    interpolate_point_keys(cs.keyframes, len(truth)), truth)})
+    return rows
+
+
+def choose_radius(train_files: list, settings: TrainingSettings, weights: dict) -> dict:
+    """The inner leave-one-take-out over ``train_files`` (module docstring): ``{"chosen",
+    "validation_error_mm": {radius: mean}, "validation_by_scenario": {radius: {scenario:
+    mean}}, "windows": {take: count}}``."""
+    rows, windows_used = [], {}
+    for inner_held in train_files:
+        unscaled = train_point_model([f for f in train_files if f != inner_held], settings,
+                                     max_spectral_radius=None)
+        windows = spread(held_out_windows(inner_held, unscaled.layout), INNER_WINDOWS_PER_TAKE)
+        windows_used[inner_held.stem] = len(windows)
+        for radius in RADII:
+            rows += map_rows(with_max_spectral_radius(unscaled, radius), windows, weights,
+                             {"take": inner_held.stem}, radius_name(radius))
+    by_radius = {radius_name(r): [row for row in rows if row["method"] == radius_name(r)]
+                 for r in RADII}
+    mean = {name: float(np.mean([row["error_mm"] for row in sel]))
+            for name, sel in by_radius.items()}
+    by_scenario = {name: {s: float(np.mean([row["error_mm"] for row in sel
+                                            if row["scenario"] == s])) for s in SCENARIOS}
+                   for name, sel in by_radius.items()}
+    chosen = min(RADII, key=lambda r: mean[radius_name(r)])
+    return {"chosen": chosen, "validation_error_mm": mean,
+            "validation_by_scenario": by_scenario, "windows": windows_used}
+
+
+def figure2(files: list, settings: TrainingSettings) -> dict:
+    """`solver.crossval.crossvalidate_points` over the leave-one-take-out folds."""
+    folds = []
+    for held in files:
+        layout, train_clips = load_point_clips([f for f in files if f != held], FPS)
+        test = held_out_windows(held, layout, whole=True)
+        folds.append(([c.points_head_m.reshape(len(c.points_head_m), -1) for c in train_clips],
+                      [y.reshape(len(y), -1) for y in test]))
+    return crossvalidate_points(folds, (1, 2, 3), settings)
+
+
 def main() -> None:
     args = bench_arguments(__doc__, "face")
     files = sorted((args.shared / "face").glob("animface_*.csv"))
     settings = TrainingSettings(fps=FPS, order=2, num_controls=1, num_components=1)
     weights = dict(DEFAULT_POINT_WEIGHTS)
-    rows = []
+    rows, selection = [], []
+    start_all = time.perf_counter()
     with threadpool_limits(1):
         for held in files:
             train = [f for f in files if f != held]
             start = time.perf_counter()
-            model = train_point_model(train, settings)
-            train_s = time.perf_counter() - start
-            for w, truth in enumerate(held_out_windows(held, model.layout)):
-                for name in SCENARIOS:
-                    cs = scenario(name, truth, model.layout, weights)
-                    base = {"take": held.stem, "window": w, "scenario": name}
-                    res = synthesise_points(model, cs)
-                    rows.append({**base, "method": "map", "error_mm": error_mm(
-                        res.points_head_m, truth), "seconds": res.seconds,
-                        "iterations": res.iterations})
-                    res = solve_per_frame(model, cs)
-                    rows.append({**base, "method": "per-frame", "error_mm": error_mm(
-                        res.points_head_m, truth), "seconds": res.seconds})
-                    mean_face = model.pca.mean.reshape(1, -1, 3)
-                    rows.append({**base, "method": "mean-face", "error_mm": error_mm(
-                        np.broadcast_to(mean_face, truth.shape), truth)})
-                    if cs.keyframes is not None:
-                        rows.append({**base, "method": "interp", "error_mm": error_mm(
-                            interpolate_point_keys(cs.keyframes, len(truth)), truth)})
-            print(f"held out {held.stem}: trained in {train_s:.1f} s, dx={model.num_states}")
+            chosen = choose_radius(train, settings, weights)
+            select_s = time.perf_counter() - start
+            selection.append({"held_out": held.stem, **chosen, "seconds": select_s})
+            unscaled = train_point_model(train, settings, max_spectral_radius=None)
+            windows = held_out_windows(held, unscaled.layout)
+            base = {"take": held.stem}
+            picked = with_max_spectral_radius(unscaled, chosen["chosen"])
+            rows += map_rows(picked, windows, weights, base, "map")
+            if chosen["chosen"] == TUNED_RADIUS:                        # the same model
+                rows += [{**r, "method": TUNED_METHOD} for r in rows
+                         if r["method"] == "map" and r["take"] == held.stem]
+            else:
+                tuned = with_max_spectral_radius(unscaled, TUNED_RADIUS)
+                rows += map_rows(tuned, windows, weights, base, TUNED_METHOD)
+            rows += baseline_rows(picked, windows, weights, base)
+            print(f"held out {held.stem}: radius {radius_name(chosen['chosen'])} chosen in "
+                  f"{select_s:.0f} s (inner mean MAP mm: " + ", ".join(
+                      f"{k} {v:.2f}" for k, v in chosen["validation_error_mm"].items())
+                  + f"), learned radius {unscaled.training['learned_spectral_radius']:.3f}, "
+                  f"dx={unscaled.num_states}, {len(windows)} windows", flush=True)
         summary = summarise(rows, {"scenario": list(SCENARIOS),
-                                   "method": ["map", "per-frame", "interp",
+                                   "method": ["map", TUNED_METHOD, "per-frame", "interp",
                                               "mean-face"]},
                             ("error_mm", "seconds", "iterations"))
         print_summary(summary)
-        folds = []
-        for held in files:
-            model_layout, train_clips = load_point_clips([f for f in files if f != held], FPS)
-            test = held_out_windows(held, model_layout, whole=True)
-            folds.append(([c.points_head_m.reshape(len(c.points_head_m), -1)
-                           for c in train_clips],
-                          [y.reshape(len(y), -1) for y in test]))
-        fig2 = crossvalidate_points(folds, (1, 2, 3), settings)
+        fig2 = figure2(files, settings)
     for m in (1, 2, 3):
         cells = [r for r in fig2["results"] if r["order"] == m]
         print(f"fig2 m={m}: " + " ".join(f"du={r['controls']}:{r['error_mm']:.3f}"
                                          for r in cells if r["controls"] in (0, 1, 2, 4, 8,
                                                                             16, fig2["dx"])))
     write_report(args.out, {"fps": FPS, "window": WINDOW, "settings": settings.__dict__,
-                            "weights": weights, "summary": summary, "rows": rows,
-                            "figure2": fig2})
+                            "weights": weights, "radii": [radius_name(r) for r in RADII],
+                            "inner_windows_per_take": INNER_WINDOWS_PER_TAKE,
+                            "default_radius": POINT_MAX_SPECTRAL_RADIUS,
+                            "tuned_radius": TUNED_RADIUS,
+                            "selection": [{**s, "chosen": radius_name(s["chosen"])}
+                                          for s in selection],
+                            "summary": summary, "rows": rows, "figure2": fig2})
+    plot = args.out.with_name(f"{args.out.stem}_fig2.png")
+    plot_crossval(fig2, (1, 2, 3), plot, f"faces: leave-one-take-out over {len(files)} "
+                  "AnimFace takes", panels=FIG2_PANELS)
+    print(f"wrote {plot}; {time.perf_counter() - start_all:.0f} s in all")
 
 
 if __name__ == "__main__":

@@ -117,7 +117,8 @@ def cmd_repair_bvh(args) -> int:
 
 
 def cmd_render(args) -> int:
-    if args.bvh.suffix.lower() == ".c3d":          # a point motion (pantomap solve, face)
+    from runtime.face_clip import is_point_motion
+    if is_point_motion(args.bvh):                  # a point motion (pantomap solve, face)
         from runtime.face_render import run_face_render
         from runtime.render import parse_size
         run_face_render(args.bvh, args.out, frame=args.frame, frames=args.frames,
@@ -278,8 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("render", help="draw a BVH motion offscreen to a PNG, an MP4 or a "
                        "contact sheet")
-    p.add_argument("bvh", type=Path, help="BVH motion file, or a C3D of points (a solved "
-                   "face: drawn as points and a triangulated mesh, .png only)")
+    p.add_argument("bvh", type=Path, help="BVH motion file, or a C3D (or marker CSV) of "
+                   "points (a solved face: drawn as points and a triangulated mesh, .png "
+                   "only)")
     p.add_argument("--out", type=Path, required=True, help=".png (one frame, or a contact "
                    "sheet with --sheet) or .mp4 (a range of frames)")
     p.add_argument("--frame", type=int, help="the frame of a .png (default 0)")
@@ -293,9 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_render)
 
-    p = sub.add_parser("view", help="play a BVH motion in a window (keys: space, arrows, f, "
-                       "1-7, r, q)")
-    p.add_argument("bvh", type=Path, help="BVH motion file")
+    p = sub.add_parser("view", help="play a BVH motion, or a point motion (a face), in a "
+                       "window (keys: space, arrows, f, 1-7, r, q)")
+    p.add_argument("bvh", type=Path, help="BVH motion file, or a C3D (or marker CSV) of "
+                   "points, shown as points and a triangulated mesh (the output of pantomap "
+                   "solve --model face.npz)")
     _add_clip_options(p)
     p.add_argument("--size", default="1280x720", metavar="WxH",
                    help="window size in pixels (default 1280x720)")

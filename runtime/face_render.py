@@ -1,11 +1,7 @@
 """`pantomap render POINTS.c3d --out face.png`: draw a point motion (a solved face) as points
-and a triangulated marker mesh, front view, with matplotlib (no GPU needed).
-
-The mesh is the Delaunay triangulation (`scipy.spatial.Delaunay`) of the first frame's points
-projected onto the image plane (x right, y up; the face looks along +z, `runtime.formats.
-marker_csv`), without triangles whose longest edge exceeds `MAX_EDGE_RATIO` times the median
-edge (the slivers along the hull); the same triangles are drawn on every frame. The view
-limits frame every drawn frame.
+and a triangulated marker mesh (`runtime.face_mesh`), front view, with matplotlib (no GPU
+needed). The file is read and its mesh built as the viewer does (`runtime.face_clip`); the
+view limits frame every drawn frame.
 """
 
 from __future__ import annotations
@@ -13,22 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import Delaunay
 
-from runtime.formats.c3d import read_c3d
+from runtime.face_clip import mesh_triangles, read_point_motion
 from solver.errors import InputError
 from solver.files import atomic_write
-
-#: Triangles with an edge longer than this times the median edge are dropped.
-MAX_EDGE_RATIO = 2.5
-
-
-def face_mesh(points_xy: np.ndarray) -> np.ndarray:
-    """Triangles (F, 3) over the points (P, 2) (module docstring)."""
-    tri = Delaunay(points_xy).simplices
-    edges = np.stack([np.linalg.norm(points_xy[tri[:, a]] - points_xy[tri[:, b]], axis=1)
-                      for a, b in ((0, 1), (1, 2), (2, 0))], axis=1)
-    return tri[edges.max(axis=1) <= MAX_EDGE_RATIO * np.median(edges)]
 
 
 def run_face_render(c3d_path: Path, out: Path, frame: int | None = None,
@@ -43,7 +27,7 @@ def run_face_render(c3d_path: Path, out: Path, frame: int | None = None,
 
     if Path(out).suffix.lower() != ".png":
         raise InputError(out, "a point motion renders to .png")
-    track, _ = read_c3d(c3d_path, up)
+    track = read_point_motion(c3d_path, up)
     points = track.positions_world_m                                # (T, P, 3)
     span = parse_frames(frames, track.num_frames, c3d_path)
     if sheet is not None:
@@ -54,10 +38,7 @@ def run_face_render(c3d_path: Path, out: Path, frame: int | None = None,
         chosen = np.array([0 if frame is None else frame])
         if not 0 <= chosen[0] < track.num_frames:
             raise InputError(c3d_path, f"frame {chosen[0]} is outside 0..{track.num_frames - 1}")
-    first = next((p for p in points if np.all(np.isfinite(p))), None)
-    if first is None:
-        raise InputError(c3d_path, "no frame has every point: cannot build the mesh")
-    triangles = face_mesh(first[:, :2])
+    triangles = mesh_triangles(track)
     shown = points[chosen][..., :2]
     lo, hi = np.nanmin(shown, axis=(0, 1)), np.nanmax(shown, axis=(0, 1))
     pad = 0.1 * max(float(np.max(hi - lo)), 1e-3)

@@ -19,7 +19,7 @@ Missing samples
     than `runtime.dataset.MIN_SPAN_FRAMES` are dropped, as a body file is split at glitches.
 Dynamics
     As for bodies (`solver.model.train_model`), then stabilised to
-    `POINT_MAX_SPECTRAL_RADIUS`.
+    `POINT_MAX_SPECTRAL_RADIUS` (`with_max_spectral_radius`).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from runtime.formats.marker_csv import read_marker_csv
 from runtime.markers import MarkerTrack
 from solver.errors import InputError
 from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings,
-                          stabilised_transition, train_model)
+                          spectral_radius, stabilised_transition, train_model)
 from solver.point_layout import PointLayout, alignment_indices
 from solver.resample import resample_points
 from solver.rigid import head_from_world
@@ -45,11 +45,14 @@ POINT_SUFFIXES = (".c3d", ".csv")
 #: The learned transition of a point model is scaled to at most this spectral radius
 #: (`solver.model.stabilised_transition`): a mean-reverting prior. Learned from two AnimFace
 #: takes the dynamics have radius ~1.01, and between sparse constraints the MAP motion then
-#: drifts along modes the prior finds free. Measured on two windows per fold of the
-#: leave-one-take-out bench (`bench/bench_face.py`), MAP error in mm for scenarios a/b/c/d:
-#: unscaled 4.2/31.9/5.2/3.8, radius 0.99: 2.7/9.7/3.4/3.4, 0.95: 1.8/6.1/2.9/3.3,
-#: 0.9: 1.6/4.1/2.8/3.2, 0.8: 1.7/3.3/2.7/3.1. Chosen on that bench itself (three takes, no
-#: separate validation set), so it is a tuned default, not a held-out result.
+#: drifts along modes the prior finds free. Where 0.9 comes from: it was picked on the
+#: leave-one-take-out bench's own test windows (`bench/bench_face.py`, three takes, no
+#: separate validation set), so it is a tuned default, not a held-out result; the bench
+#: reports it apart (``map-0.9-tuned``). Chosen honestly, per fold, by an inner
+#: leave-one-take-out over the training takes, the radius is 0.6 in every fold, driven by
+#: screen-position constraints; key frames do best near 0.9, and at 0.6 the prior pulls a
+#: face visibly off its key frames (1.4 mm on the test suite's synthetic face), so the
+#: default keeps 0.9. The held-out results are in BENCHMARKS.md ("Faces").
 POINT_MAX_SPECTRAL_RADIUS = 0.9
 
 
@@ -156,8 +159,27 @@ def load_point_clips(files: Sequence[Path], fps: float, up: str | None = None
     return layout, clips
 
 
+def with_max_spectral_radius(model: StatisticalModel, max_radius: float | None
+                             ) -> StatisticalModel:
+    """The model with its transition scaled to spectral radius at most ``max_radius``
+    (`solver.model.stabilised_transition`; None: as learned), the rest unchanged, and its
+    training record saying which (``max_spectral_radius``)."""
+    dyn = model.dynamics
+    transition = (dyn.transition if max_radius is None
+                  else stabilised_transition(dyn.transition, max_radius))
+    return replace(model, dynamics=LinearDynamics(transition, dyn.control_basis,
+                                                  dyn.control_singular_values,
+                                                  dyn.residual_variance_perp),
+                   training={**model.training, "max_spectral_radius": max_radius})
+
+
 def train_point_model(files: Sequence[Path], settings: TrainingSettings, up: str | None = None,
-                      progress=None) -> StatisticalModel:
+                      progress=None,
+                      max_spectral_radius: float | None = POINT_MAX_SPECTRAL_RADIUS
+                      ) -> StatisticalModel:
+    """A point model of the files (module docstring), its dynamics scaled to
+    ``max_spectral_radius`` (None: as learned; the learned radius is kept in the training
+    record as ``learned_spectral_radius``). InputError for bad data."""
     layout, clips = load_point_clips(files, settings.fps, up)
     features = [c.points_head_m.reshape(len(c.points_head_m), -1) for c in clips]
     info = {
@@ -170,13 +192,10 @@ def train_point_model(files: Sequence[Path], settings: TrainingSettings, up: str
         "rigid_alignment": "Kabsch to the neutral frame on "
                            + ", ".join(layout.names[i] for i in layout.alignment),
     }
-    info["max_spectral_radius"] = POINT_MAX_SPECTRAL_RADIUS
     try:
         model = train_model(layout, features, settings, info, progress=progress)
     except ValueError as exc:
         raise InputError(", ".join(str(p) for p in files), str(exc)) from None
-    dyn = model.dynamics
-    stable = stabilised_transition(dyn.transition, POINT_MAX_SPECTRAL_RADIUS)
-    return replace(model, dynamics=LinearDynamics(stable, dyn.control_basis,
-                                                  dyn.control_singular_values,
-                                                  dyn.residual_variance_perp))
+    learned = spectral_radius(model.dynamics.transition)
+    model = replace(model, training={**model.training, "learned_spectral_radius": learned})
+    return with_max_spectral_radius(model, max_spectral_radius)

@@ -102,19 +102,28 @@ def crossval_table(report: dict, orders: Sequence[int]) -> str:
     return "\n".join(lines)
 
 
-def plot_crossval(report: dict, orders: Sequence[int], path: Path, title: str) -> None:
+#: The panels of a body model's Figure 2: (result field, axis label).
+BODY_FIG2_PANELS = (("error_deg", "degrees / joint / frame"), ("error_cm", "cm / joint / frame"))
+
+
+def plot_crossval(report: dict, orders: Sequence[int], path: Path, title: str,
+                  panels: Sequence[tuple[str, str]] = BODY_FIG2_PANELS) -> None:
+    """Figure 2 as a PNG: one panel per (result field, axis label) of ``panels``, error
+    against du, one line per order of ``orders``; ``report`` as `solver.crossval` returns it
+    (a point model's has ``error_mm``)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    axes = axes[0]
     for m in orders:
         rows = sorted((r for r in report["results"] if r["order"] == m),
                       key=lambda r: r["controls"])
         du = [r["controls"] for r in rows]
-        axes[0].plot(du, [r["error_deg"] for r in rows], marker=".", label=f"m={m}")
-        axes[1].plot(du, [r["error_cm"] for r in rows], marker=".", label=f"m={m}")
-    for ax, unit in zip(axes, ("degrees / joint / frame", "cm / joint / frame")):
+        for ax, (field, _) in zip(axes, panels):
+            ax.plot(du, [r[field] for r in rows], marker=".", label=f"m={m}")
+    for ax, (_, unit) in zip(axes, panels):
         ax.set_xlabel("control dimensions du")
         ax.set_ylabel(unit)
         ax.set_ylim(bottom=0)

@@ -19,3 +19,16 @@ def mocap_dir() -> Path:
     if not MOCAP_DIR.is_dir():
         pytest.skip(f"no shared motion-capture data at {MOCAP_DIR} (a user's clone has none)")
     return MOCAP_DIR
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    """One headless (EGL) OpenGL context per test module that draws; its tests skip with the
+    reason where none can be made."""
+    from viewer import context as viewer_context
+    try:
+        context = viewer_context.create_context(headless=True)
+    except RuntimeError as exc:
+        pytest.skip(f"no headless OpenGL context: {exc}")
+    yield context
+    context.release()

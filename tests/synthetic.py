@@ -6,6 +6,7 @@ from pathlib import Path
 import ezc3d
 import numpy as np
 
+from runtime.markers import MarkerTrack
 from solver.rotations import matrix_from_rotvec, yaw_matrix
 from solver.skeleton import Motion, Skeleton
 
@@ -59,3 +60,18 @@ def raw_c3d_file(path: Path, labels, xyz_file, residuals=None, *, units="mm",
                                   "camera_masks": np.zeros((7, m, t), dtype=bool)}
     c3d.write(str(path))
     return path
+
+
+def square_face_track(frames: int = 6, fps: float = 30.0) -> MarkerTrack:
+    """A five-point "face" whose mesh is known by hand: four corners of a 16 cm square in the
+    plane z = 0 (counter-clockwise from the bottom left, seen from +z, where the face looks)
+    and a "nose" at the centre, 3 cm forward, at 1.6 m height; the face's left is +x, as in
+    AnimFace (`runtime.formats.marker_csv`). Its Delaunay mesh is the four triangles round
+    the nose (8 edges). The mouth corners (points 0 and 1) drop by up to 1 cm over the
+    frames and come back."""
+    square = np.array([[-0.08, -0.08, 0.0], [0.08, -0.08, 0.0], [0.08, 0.08, 0.0],
+                       [-0.08, 0.08, 0.0], [0.0, 0.0, 0.03]]) + [0.0, 1.6, 0.0]
+    points = np.repeat(square[None], frames, axis=0)
+    points[:, :2, 1] -= 0.01 * np.sin(np.pi * np.arange(frames) / max(frames - 1, 1))[:, None]
+    return MarkerTrack(("Mouth_R", "Mouth_L", "Brow_L", "Brow_R", "Nose"), points, fps,
+                       "square face")

@@ -94,6 +94,9 @@ def test_convert_amc_matches_the_shared_bvh(tmp_path, mocap_dir):
     (["train", "README.md", "--out", "m.npz"], "not a motion file"),
     (["train", "recordings/mocap/walk", "--out", "m.npz", "--fps", "-3"], "--fps"),
     (["convert", "README.md", "--out", "x.bvh"], "expected an .amc file"),
+    (["view", "missing_face.c3d"], "missing_face.c3d: no such file"),
+    (["view", "face.c3d", "--constraints", "c.toml"], "--constraints: draws over a body motion"),
+    (["render", "missing_face.csv", "--out", "f.png"], "missing_face.csv: no such file"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, words, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "runtime.cli", *argv], cwd=REPO_ROOT,

@@ -7,10 +7,11 @@ import pytest
 from runtime.cli import main
 from runtime.formats.c3d import read_c3d
 from runtime.point_constraint_file import parse_point_constraints
-from runtime.point_training import load_point_clips, train_point_model
+from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
+                                    train_point_model, with_max_spectral_radius)
 from solver.constraints import ConstraintSet, Distance, PinholeCamera, Projection
 from solver.errors import InputError
-from solver.model import TrainingSettings
+from solver.model import TrainingSettings, spectral_radius
 from solver.model_file import load_model, model_arrays, save_model
 from solver.objective import (PriorWeights, distance_residuals, point_cache, point_requests,
                               projection_residuals)
@@ -116,6 +117,26 @@ def test_point_model_learns_the_head_frame_motion(face_model):
     assert face_model.num_states == 2
     _, head = face_motion(240, seed=0)
     np.testing.assert_allclose(layout.neutral_head_m, head[0] + NEUTRAL_OFFSET, atol=2e-4)
+
+
+def test_point_dynamics_are_scaled_to_the_radius_asked_for(face_files, face_model):
+    assert face_model.training["max_spectral_radius"] == POINT_MAX_SPECTRAL_RADIUS
+    assert spectral_radius(face_model.dynamics.transition) <= POINT_MAX_SPECTRAL_RADIUS + 1e-9
+    learned = train_point_model(face_files, TrainingSettings(fps=30.0, order=2, num_controls=1,
+                                                             num_components=1),
+                                max_spectral_radius=None)
+    radius = learned.training["learned_spectral_radius"]
+    assert learned.training["max_spectral_radius"] is None
+    assert spectral_radius(learned.dynamics.transition) == pytest.approx(radius)
+    halved = with_max_spectral_radius(learned, radius / 2)
+    assert spectral_radius(halved.dynamics.transition) == pytest.approx(radius / 2)
+    assert halved.training["max_spectral_radius"] == radius / 2
+    np.testing.assert_array_equal(halved.dynamics.control_basis,
+                                  learned.dynamics.control_basis)
+    np.testing.assert_array_equal(halved.pca.basis, learned.pca.basis)
+    # A cap above the learned radius leaves the dynamics as learned.
+    np.testing.assert_array_equal(with_max_spectral_radius(learned, 2 * radius)
+                                  .dynamics.transition, learned.dynamics.transition)
 
 
 def test_point_model_file_round_trip_and_kind(face_model, tmp_path):
@@ -274,7 +295,7 @@ def test_body_model_files_of_version_1_still_load(tmp_path):
 def test_render_draws_a_point_c3d_as_points_and_mesh(tmp_path):
     import cv2
 
-    from runtime.face_render import face_mesh
+    from runtime.face_mesh import face_mesh
     from runtime.formats.c3d import write_c3d
     from runtime.markers import MarkerTrack
     _, head = face_motion(20, seed=7, rigid=False)

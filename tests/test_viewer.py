@@ -22,6 +22,7 @@ from runtime.formats.c3d import write_c3d
 from runtime.markers import MarkerTrack
 from runtime.clip import auto_camera, markers_at_times, skeleton_points
 from runtime.render import parse_frames, run_render, write_mp4
+from scene_pixels import colours_near, image_colours, pixel_colour, scene_projector
 from solver.errors import InputError
 from viewer import context as viewer_context
 from viewer.camera import OrbitCamera, follow, frame_box, look_at, perspective, project
@@ -46,41 +47,10 @@ REFERENCE_TOLERANCE = 2.0
 
 
 @pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = viewer_context.create_context(headless=True)
-    except RuntimeError as exc:
-        pytest.skip(f"no headless OpenGL context: {exc}")
-    yield context
-    context.release()
-
-
-@pytest.fixture(scope="module")
 def take():
     motion, _, _ = load_bvh_motion(TAKE)
     points, parents = skeleton_points(motion)
     return motion, points, parents
-
-
-def _pixel(image, xy):
-    return tuple(int(v) for v in image[int(xy[1]), int(xy[0])])
-
-
-def _near(image, xy, radius=1):
-    """The set of colours in the (2 radius + 1)^2 pixels around ``xy``."""
-    col, row = int(xy[0]), int(xy[1])
-    patch = image[row - radius:row + radius + 1, col - radius:col + radius + 1]
-    return {tuple(int(v) for v in c) for c in patch.reshape(-1, 3)}
-
-
-def _colours(image):
-    return {tuple(int(v) for v in c) for c in np.unique(image.reshape(-1, 3), axis=0)}
-
-
-def _projector(scene):
-    width, height = scene.size
-    view, proj = scene.camera.view(), scene.camera.projection(width / height)
-    return lambda points: project(points, view, proj, width, height)[0]
 
 
 # --- camera ---------------------------------------------------------------------------------
@@ -214,7 +184,7 @@ def test_hud_lines_and_text_drawn_top_left():
     draw_hud(image, ("frame 0",))
     changed = np.argwhere(np.any(image != SKY, axis=-1))
     assert changed[:, 0].max() < 40 and changed[:, 1].max() < 160
-    assert HUD_TEXT in _colours(image)
+    assert HUD_TEXT in image_colours(image)
 
 
 # --- scene ----------------------------------------------------------------------------------
@@ -223,13 +193,13 @@ def test_empty_scene_is_only_sky_and_grid(ctx):
     camera = OrbitCamera(target=(0, 0, 0), distance_m=6.0, yaw_deg=30, pitch_deg=15)
     with Scene(ctx, (320, 240), camera) as scene:
         image = scene.render(FrameState())
-        to_pixels = _projector(scene)
+        to_pixels = scene_projector(scene)
     assert image.shape == (240, 320, 3) and image.dtype == np.uint8
-    assert _colours(image) == {SKY, GRID}
+    assert image_colours(image) == {SKY, GRID}
     np.testing.assert_array_equal(image[:20], np.broadcast_to(SKY, (20, 320, 3)))
     origin, cell_centre = to_pixels([[0, 0, 0], [0.5, 0, 0.5]])
-    assert GRID in _near(image, origin)
-    assert _near(image, cell_centre, radius=3) == {SKY}
+    assert GRID in colours_near(image, origin)
+    assert colours_near(image, cell_centre, radius=3) == {SKY}
 
 
 def test_character_covers_its_root_and_feet_and_nothing_far_away(ctx, take):
@@ -237,12 +207,12 @@ def test_character_covers_its_root_and_feet_and_nothing_far_away(ctx, take):
     camera = auto_camera(points, None, 320 / 240)
     with Scene(ctx, (320, 240), camera) as scene:
         image = scene.render(FrameState(points[0], parents))
-        to_pixels = _projector(scene)
+        to_pixels = scene_projector(scene)
     names = motion.skeleton.names
     joints = [names.index(n) for n in ("Hips", "LeftFoot", "RightFoot", "LeftToeBase",
                                        "RightToeBase")]
     for xy in to_pixels(points[0, joints]):
-        assert _pixel(image, xy) not in (SKY, GRID)
+        assert pixel_colour(image, xy) not in (SKY, GRID)
     body = np.all(image != SKY, axis=-1) & np.all(image != GRID, axis=-1)
     rows, cols = np.nonzero(body)
     projected = to_pixels(points[0])
@@ -271,24 +241,25 @@ def test_observed_and_solved_markers_and_their_residuals(ctx):
     camera = OrbitCamera(target=(0, 1, 0), distance_m=4.0, yaw_deg=0, pitch_deg=5)
     with Scene(ctx, (320, 240), camera, marker_px=9) as scene:
         image = scene.render(FrameState(markers_observed_m=observed, markers_solved_m=solved))
-        to_pixels = _projector(scene)
+        to_pixels = scene_projector(scene)
     for xy in to_pixels(observed[:2]):
-        assert _pixel(image, xy) == OBSERVED
+        assert pixel_colour(image, xy) == OBSERVED
     for xy in to_pixels(solved):
-        assert _pixel(image, xy) == SOLVED
+        assert pixel_colour(image, xy) == SOLVED
     midpoints = (observed[:2] + solved[:2]) / 2
     for xy in to_pixels(midpoints):
-        assert RESIDUAL in _near(image, xy)
+        assert RESIDUAL in colours_near(image, xy)
     # The hidden observed marker has neither a disc nor a residual line.
-    assert RESIDUAL not in _near(image, to_pixels((solved[2:] + [[0, 0.3, 0]]))[0], radius=3)
-    assert _colours(image) <= {SKY, GRID, OBSERVED, SOLVED, RESIDUAL}
+    assert RESIDUAL not in colours_near(image, to_pixels((solved[2:] + [[0, 0.3, 0]]))[0],
+                                        radius=3)
+    assert image_colours(image) <= {SKY, GRID, OBSERVED, SOLVED, RESIDUAL}
 
 
 def test_multisampling_still_clears_to_the_sky(ctx):
     with Scene(ctx, (160, 120), OrbitCamera(pitch_deg=10), samples=4) as scene:
         image = scene.render(FrameState())
     np.testing.assert_array_equal(image[:10], np.broadcast_to(SKY, (10, 160, 3)))
-    assert len(_colours(image)) > 2                  # blended grid edges
+    assert len(image_colours(image)) > 2                  # blended grid edges
 
 
 # --- pantomap render ------------------------------------------------------------------------
@@ -332,7 +303,7 @@ def test_c3d_markers_are_drawn_at_the_frame_of_the_same_time(ctx, tmp_path, take
     pixels, _ = project(points[40, joints], camera.view(), camera.projection(320 / 240), 320,
                         240)
     for xy in pixels:
-        assert _pixel(image, xy) == OBSERVED
+        assert pixel_colour(image, xy) == OBSERVED
 
 
 def test_markers_pair_with_frames_by_time():

@@ -15,8 +15,8 @@ from conftest import REPO_ROOT
 from runtime.clip import load_clip, skeleton_points
 from runtime.formats.bvh import load_bvh_motion
 from runtime.render import run_render
+from scene_pixels import colours_near, image_colours, pixel_colour
 from solver.errors import InputError
-from viewer import context as viewer_context
 from viewer.camera import OrbitCamera, project
 from viewer.geometry import floor_discs, polyline_segments
 from viewer.hud import draw_hud, hud_lines, hud_rgba
@@ -30,36 +30,12 @@ CAMERA = OrbitCamera(target=(0.0, 1.0, 0.0), distance_m=4.0, yaw_deg=0.0, pitch_
 SHADING_TOLERANCE = 4
 
 
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = viewer_context.create_context(headless=True)
-    except RuntimeError as exc:
-        pytest.skip(f"no headless OpenGL context: {exc}")
-    yield context
-    context.release()
-
-
 def _render(ctx, state, layers=LAYERS, camera=CAMERA):
     with Scene(ctx, SIZE, camera, layers=layers) as scene:
         image = scene.render(state)
         width, height = SIZE
         view, proj = scene.camera.view(), scene.camera.projection(width / height)
     return image, lambda points: project(points, view, proj, width, height)[0]
-
-
-def _pixel(image, xy):
-    return tuple(int(v) for v in image[int(xy[1]), int(xy[0])])
-
-
-def _near(image, xy, radius=1):
-    col, row = int(xy[0]), int(xy[1])
-    patch = image[row - radius:row + radius + 1, col - radius:col + radius + 1]
-    return {tuple(int(v) for v in c) for c in patch.reshape(-1, 3)}
-
-
-def _colours(image):
-    return {tuple(int(v) for v in c) for c in np.unique(image.reshape(-1, 3), axis=0)}
 
 
 def _ghost_over(background, centre, camera=CAMERA):
@@ -114,9 +90,9 @@ def test_frame_state_checks_the_new_layers():
 def test_a_ghost_is_the_shaded_body_blended_over_the_sky(ctx):
     body, ghost = np.array([[-1.2, 1.0, 0.0]]), np.array([0.6, 1.3, 0.0])
     image, to_pixels = _render(ctx, FrameState(body, [-1], ghosts_m=[[ghost]]))
-    np.testing.assert_allclose(_pixel(image, to_pixels([ghost])[0]), _ghost_over(SKY, ghost),
-                               atol=SHADING_TOLERANCE)
-    assert _pixel(image, to_pixels([ghost + [0, 0.1, 0]])[0]) == SKY   # radius 4 cm
+    np.testing.assert_allclose(pixel_colour(image, to_pixels([ghost])[0]),
+                               _ghost_over(SKY, ghost), atol=SHADING_TOLERANCE)
+    assert pixel_colour(image, to_pixels([ghost + [0, 0.1, 0]])[0]) == SKY   # radius 4 cm
 
 
 def test_a_ghost_blends_once_where_its_own_parts_overlap(ctx):
@@ -130,7 +106,7 @@ def test_a_ghost_blends_once_where_its_own_parts_overlap(ctx):
     lit = (once - (1 - GHOST_ALPHA) * np.asarray(SKY)) / GHOST_ALPHA
     twice = GHOST_ALPHA * lit + (1 - GHOST_ALPHA) * once          # blended over itself
     assert np.abs(once - twice).max() > 3 * SHADING_TOLERANCE    # the test can tell
-    np.testing.assert_allclose(_pixel(chain, to_pixels(joints[1:2])[0]), once,
+    np.testing.assert_allclose(pixel_colour(chain, to_pixels(joints[1:2])[0]), once,
                                atol=SHADING_TOLERANCE)
     # Two children at one place (CMU's neck and shoulders): their bones are drawn once.
     bone, _ = _render(ctx, FrameState(joints[:2] + aside, [-1, 0], ghosts_m=joints[None, :2]))
@@ -138,8 +114,8 @@ def test_a_ghost_blends_once_where_its_own_parts_overlap(ctx):
     twice_drawn, _ = _render(ctx, FrameState(doubled + aside, [-1, 0, 0],
                                              ghosts_m=doubled[None]))
     middle = to_pixels([joints[:2].mean(axis=0)])[0]
-    assert _pixel(bone, middle) != SKY
-    np.testing.assert_array_equal(_pixel(twice_drawn, middle), _pixel(bone, middle))
+    assert pixel_colour(bone, middle) != SKY
+    np.testing.assert_array_equal(pixel_colour(twice_drawn, middle), pixel_colour(bone, middle))
 
 
 def test_a_ghost_in_front_tints_the_body_and_one_behind_is_hidden(ctx):
@@ -150,9 +126,9 @@ def test_a_ghost_in_front_tints_the_body_and_one_behind_is_hidden(ctx):
     xy = to_pixels(body)[0]
     behind, _ = _render(ctx, FrameState(body, [-1], ghosts_m=[body - towards_eye]))
     front, _ = _render(ctx, FrameState(body, [-1], ghosts_m=[body + towards_eye]))
-    assert _pixel(behind, xy) == _pixel(plain, xy)
-    np.testing.assert_allclose(_pixel(front, xy), _ghost_over(_pixel(plain, xy),
-                                                             body[0] + towards_eye),
+    assert pixel_colour(behind, xy) == pixel_colour(plain, xy)
+    np.testing.assert_allclose(pixel_colour(front, xy),
+                               _ghost_over(pixel_colour(plain, xy), body[0] + towards_eye),
                                atol=SHADING_TOLERANCE)
 
 
@@ -160,10 +136,10 @@ def test_contact_discs_on_the_floor(ctx):
     contacts = np.array([[0.5, 0.0, 0.3], [-0.7, 0.0, -0.5]])
     image, to_pixels = _render(ctx, FrameState(contacts_m=contacts))
     for xy in to_pixels(contacts):
-        assert _pixel(image, xy) == CONTACT
+        assert pixel_colour(image, xy) == CONTACT
     # 7 cm radius: 12 cm away is floor again.
-    assert _pixel(image, to_pixels([contacts[0] + [0.12, 0, 0]])[0]) in (SKY, GRID)
-    assert _colours(image) == {SKY, GRID, CONTACT}
+    assert pixel_colour(image, to_pixels([contacts[0] + [0.12, 0, 0]])[0]) in (SKY, GRID)
+    assert image_colours(image) == {SKY, GRID, CONTACT}
 
 
 def test_trajectory_paths_are_lines_broken_at_missing_targets(ctx):
@@ -171,10 +147,10 @@ def test_trajectory_paths_are_lines_broken_at_missing_targets(ctx):
                      [1.0, 1.5, 0.0]])
     image, to_pixels = _render(ctx, FrameState(paths_m=(path,)))
     for a, b in ((0, 1), (3, 4)):
-        assert PATH in _near(image, to_pixels([(path[a] + path[b]) / 2])[0])
+        assert PATH in colours_near(image, to_pixels([(path[a] + path[b]) / 2])[0])
     # Nothing joins the pieces across the missing target.
-    assert PATH not in _near(image, to_pixels([(path[1] + path[3]) / 2])[0], radius=3)
-    assert _colours(image) == {SKY, GRID, PATH}
+    assert PATH not in colours_near(image, to_pixels([(path[1] + path[3]) / 2])[0], radius=3)
+    assert image_colours(image) == {SKY, GRID, PATH}
 
 
 def _everything():
@@ -201,19 +177,20 @@ def test_each_layer_switches_off_alone(ctx, layer):
     without, _ = _render(ctx, state, layers=set(LAYERS) - {layer})
     if layer == "ghosts":
         xy = to_pixels(state.ghosts_m[0, 1:])[0]
-        np.testing.assert_allclose(_pixel(every, xy), _ghost_over(SKY, state.ghosts_m[0, 1]),
+        np.testing.assert_allclose(pixel_colour(every, xy),
+                                   _ghost_over(SKY, state.ghosts_m[0, 1]),
                                    atol=SHADING_TOLERANCE)
-        assert _pixel(without, xy) == SKY
+        assert pixel_colour(without, xy) == SKY
     elif layer == "hud":
         assert np.any(every[HUD_CORNER] != SKY)
         np.testing.assert_array_equal(without[HUD_CORNER],
                                       np.broadcast_to(SKY, without[HUD_CORNER].shape))
     else:
-        assert LAYER_COLOURS[layer] <= _colours(every)
-        assert not LAYER_COLOURS[layer] & _colours(without)
+        assert LAYER_COLOURS[layer] <= image_colours(every)
+        assert not LAYER_COLOURS[layer] & image_colours(without)
     for other, colours in LAYER_COLOURS.items():
         if other != layer:
-            assert colours <= _colours(without)
+            assert colours <= image_colours(without)
     if layer != "hud":
         assert np.any(without[HUD_CORNER] != SKY)
 
@@ -308,15 +285,16 @@ def test_render_draws_a_constraint_file(ctx, tmp_path, constraint_file):
         out = tmp_path / f"f{frame}.png"
         run_render(TAKE, out, frame=frame, size=SIZE, constraints=constraint_file, ctx=ctx)
         images[frame] = cv2.imread(str(out))[..., ::-1]
-    assert CONTACT in _colours(images[15]) and CONTACT not in _colours(images[25])
+    assert CONTACT in image_colours(images[15]) and CONTACT not in image_colours(images[25])
     clip = load_clip(TAKE, constraints=constraint_file)
     camera = clip.camera(SIZE[0] / SIZE[1])
     pixels, _ = project(clip.ghosts_m[2, :1], camera.view(),
                         camera.projection(SIZE[0] / SIZE[1]), *SIZE)
-    assert PATH in _colours(images[15])
+    assert PATH in image_colours(images[15])
     # The last key's hips: a ghost there, drawn by the same scene as the file.
     no_ghosts, _ = _render(ctx, clip.state(15), set(LAYERS) - {"ghosts"}, camera)
-    assert _pixel(images[15], pixels[0]) not in (SKY, GRID, _pixel(no_ghosts, pixels[0]))
+    assert pixel_colour(images[15], pixels[0]) not in (SKY, GRID,
+                                                        pixel_colour(no_ghosts, pixels[0]))
 
 
 # --- markers by label -----------------------------------------------------------------------
@@ -345,7 +323,7 @@ def test_c3d_markers_pair_with_the_marker_set_by_label(ctx, tmp_path):
     image, to_pixels = _render(ctx, clip.state(60), camera=clip.camera(SIZE[0] / SIZE[1]))
     halfway = (clip.markers_observed_m[60, 1:3] + clip.markers_solved_m[60, 1:3]) / 2
     for xy in to_pixels(halfway):
-        assert RESIDUAL in _near(image, xy)
+        assert RESIDUAL in colours_near(image, xy)
     write_c3d(tmp_path / "other.c3d", MarkerTrack(("A", "B"), track[:, :2], 30.0, "test"))
     with pytest.raises(InputError, match="none of the marker set's 6 markers"):
         load_clip(TAKE, markers_c3d=tmp_path / "other.c3d", markerset=SIX)

@@ -16,15 +16,18 @@ import pytest
 
 from conftest import REPO_ROOT
 from runtime.clip import load_clip
+from runtime.face_clip import load_face_clip
 from runtime.formats.bvh import load_bvh_motion
+from runtime.formats.c3d import write_c3d
 from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.view import run_view
 from solver.errors import InputError
+from synthetic import square_face_track
 from viewer.context import ContextUnavailable, create_context, open_window
 from viewer.controls import Controls
 from viewer.hud import hud_lines
 from viewer.live_viewer import ViewerSink
-from viewer.scene import LAYERS, Scene
+from viewer.scene import LAYERS, MESH, SOLVED, Scene
 from viewer.xvfb import virtual_display, xvfb_binary
 
 TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
@@ -50,6 +53,14 @@ def no_display(monkeypatch):
 
 
 @pytest.fixture(scope="module")
+def face_c3d(tmp_path_factory):
+    """A point motion file: the synthetic square face (`synthetic.square_face_track`)."""
+    path = tmp_path_factory.mktemp("face") / "face.c3d"
+    write_c3d(path, square_face_track())
+    return path
+
+
+@pytest.fixture(scope="module")
 def take():
     motion, _, _ = load_bvh_motion(TAKE)
     return motion
@@ -68,30 +79,49 @@ def _session(motion):
 
 # --- the window surface ---------------------------------------------------------------------
 
-def test_the_window_shows_what_the_offscreen_renderer_draws(xvfb):
-    clip = load_clip(TAKE, markerset=CMU41, constraints=WALK_KEYS)
-    state = clip.state(60, 0, hud_lines(frame=60, num_frames=150, fps=30.0, solve_ms=1.5))
-    camera = clip.camera(SIZE[0] / SIZE[1])
+def _window_and_offscreen(state, camera, grid=True):
+    """The same frame drawn into a window on the display and offscreen: both (H, W, 3)."""
     with open_window(SIZE, "test") as window:
         assert window.ctx.version_code >= 330 and window.ctx.extra is window
         assert window.framebuffer_size() == SIZE
-        with Scene(window.ctx, SIZE, camera) as scene:
+        with Scene(window.ctx, SIZE, camera, grid=grid) as scene:
             scene.present(state, window.ctx.screen)
             raw = window.ctx.screen.read(components=3, alignment=1)
             window.swap_buffers()
     shown = np.frombuffer(raw, np.uint8).reshape(SIZE[1], SIZE[0], 3)[::-1]
     ctx = create_context(headless=True)
     try:
-        with Scene(ctx, SIZE, camera) as scene:
+        with Scene(ctx, SIZE, camera, grid=grid) as scene:
             offscreen = scene.render(state)
     finally:
         ctx.release()
-    assert len({tuple(c) for c in offscreen.reshape(-1, 3)}) > 50      # a full picture
+    return shown, offscreen
+
+
+def _assert_same_picture(shown, offscreen):
+    """Identical but for the HUD's rounding and a few pixels where translucent ghost surfaces
+    meet (the window's depth buffer is another format)."""
     difference = np.abs(shown.astype(int) - offscreen)
-    # Identical but for the HUD's rounding and a few pixels where translucent ghost surfaces
-    # meet (the window's depth buffer is another format).
     assert np.count_nonzero(difference.max(axis=-1) > 2) <= 20
     np.testing.assert_array_less(difference.mean(), 0.05)
+
+
+def test_the_window_shows_what_the_offscreen_renderer_draws(xvfb):
+    clip = load_clip(TAKE, markerset=CMU41, constraints=WALK_KEYS)
+    state = clip.state(60, 0, hud_lines(frame=60, num_frames=150, fps=30.0, solve_ms=1.5))
+    shown, offscreen = _window_and_offscreen(state, clip.camera(SIZE[0] / SIZE[1]))
+    assert len({tuple(c) for c in offscreen.reshape(-1, 3)}) > 50      # a full picture
+    _assert_same_picture(shown, offscreen)
+
+
+def test_the_window_shows_a_face_as_the_offscreen_renderer_draws_it(xvfb, face_c3d):
+    clip = load_face_clip(face_c3d)
+    state = clip.state(2, hud=hud_lines(frame=2, num_frames=6, fps=30.0))
+    shown, offscreen = _window_and_offscreen(state, clip.camera(SIZE[0] / SIZE[1]),
+                                             grid=False)
+    colours = {tuple(c) for c in shown.reshape(-1, 3)}
+    assert {MESH, SOLVED} <= colours
+    _assert_same_picture(shown, offscreen)
 
 
 def test_create_context_with_a_display_makes_a_window(xvfb):
@@ -130,6 +160,13 @@ def test_window_events_reach_the_controls(xvfb):
         assert controls.quit
 
 
+def test_view_plays_a_face_in_a_window(xvfb, face_c3d):
+    stats = run_view(face_c3d, size=SIZE, max_frames=4, quiet=True)
+    assert stats["frames_drawn"] == 4 and stats["last_frame"] >= 3
+    paused = run_view(face_c3d, size=SIZE, paused=True, max_frames=1, quiet=True)
+    assert paused["last_frame"] == 0
+
+
 def test_view_plays_a_file_in_a_window(xvfb, capsys):
     stats = run_view(TAKE, markerset=CMU41, constraints=WALK_KEYS, size=SIZE, max_frames=4)
     assert stats["frames_drawn"] == 4 and stats["last_frame"] >= 3
@@ -145,6 +182,17 @@ def test_view_without_a_display_says_to_render_instead(no_display):
         run_view(TAKE)
     with pytest.raises(InputError, match="missing.bvh"):          # bad input is said first
         run_view(REPO_ROOT / "missing.bvh")
+
+
+def test_view_of_a_face_without_a_display_says_to_render_instead(no_display, face_c3d,
+                                                                   tmp_path):
+    with pytest.raises(ContextUnavailable, match="no display"):
+        run_view(face_c3d)
+    with pytest.raises(InputError, match="--constraints: draws over a body motion"):
+        run_view(face_c3d, constraints=WALK_KEYS)
+    with pytest.raises(InputError, match="not a C3D file"):
+        (tmp_path / "fake.c3d").write_bytes(TAKE.read_bytes())          # a BVH renamed
+        run_view(tmp_path / "fake.c3d")
 
 
 def test_a_live_viewer_without_a_display_warns_once_and_goes_on(no_display, take, capsys):

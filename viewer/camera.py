@@ -120,14 +120,16 @@ def follow(camera: OrbitCamera, root_m) -> OrbitCamera:
 
 
 def frame_box(lo_m, hi_m, aspect: float, yaw_deg: float = 60.0, pitch_deg: float = 15.0,
-              fov_y_deg: float = 40.0, margin: float = 1.1) -> OrbitCamera:
+              fov_y_deg: float = 40.0, margin: float = 1.1, min_distance_m: float = 0.5
+              ) -> OrbitCamera:
     """An orbit camera that sees the whole axis-aligned box ``lo_m``..``hi_m`` (3,) each.
 
     The target is the box centre; the distance is the smallest at which every corner lies
     inside the view frustum, times ``margin``. A corner at camera-frame offset (x, y, z) from
     the target (z towards the eye) is inside when ``|x| <= (d - z) tan(fov_x / 2)`` and
     ``|y| <= (d - z) tan(fov_y / 2)``, which gives the smallest ``d`` in closed form.
-    aspect : width / height of the image.
+    aspect : width / height of the image; min_distance_m : the closest the eye comes (a
+    small box, a face, is seen from this distance before the margin).
     """
     lo, hi = np.asarray(lo_m, dtype=float), np.asarray(hi_m, dtype=float)
     centre = (lo + hi) / 2.0
@@ -138,6 +140,6 @@ def frame_box(lo_m, hi_m, aspect: float, yaw_deg: float = 60.0, pitch_deg: float
     tan_y = np.tan(np.radians(fov_y_deg) / 2.0)
     needed = offset[:, 2] + np.maximum(np.abs(offset[:, 0]) / (tan_y * aspect),
                                        np.abs(offset[:, 1]) / tan_y)
-    distance = margin * max(float(needed.max()), 0.5)
+    distance = margin * max(float(needed.max()), min_distance_m)
     return dataclasses.replace(probe, distance_m=distance, near_m=min(0.05, distance / 100),
                                far_m=max(200.0, distance * 10))

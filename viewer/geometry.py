@@ -122,6 +122,18 @@ def polyline_segments(polylines) -> np.ndarray:
     pieces = [np.zeros((0, 2, 3))]
     for line in polylines:
         points = np.asarray(line, dtype=float).reshape(-1, 3)
-        pairs = np.stack([points[:-1], points[1:]], axis=1)              # (K - 1, 2, 3)
-        pieces.append(pairs[np.all(np.isfinite(pairs), axis=(1, 2))])
+        pieces.append(_finite_pairs(np.stack([points[:-1], points[1:]], axis=1)))
     return np.concatenate(pieces).reshape(-1, 3)
+
+
+def mesh_segments(points_m: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Line segments of a mesh's edges: points (P, 3) metres, edges (E, 2) indices into
+    them; an edge with a NaN end is left out. Returns (2 * S, 3) endpoints, every two rows
+    one segment."""
+    pairs = np.asarray(points_m, dtype=float)[np.asarray(edges, dtype=np.int64).reshape(-1, 2)]
+    return _finite_pairs(pairs).reshape(-1, 3)
+
+
+def _finite_pairs(pairs: np.ndarray) -> np.ndarray:
+    """The segments (S, 2, 3) whose both ends are finite."""
+    return pairs[np.all(np.isfinite(pairs), axis=(1, 2))]

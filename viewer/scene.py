@@ -8,16 +8,18 @@ run the same drawing code (`Scene.draw`); only the HUD differs in where its text
 
 Drawing order: sky (the clear colour), the ground grid (1 m lines on Y = 0, re-centred under
 the camera target), the character (shaded capsules along bones and spheres at joints, one
-instanced draw call), contact discs on the floor, the root trail and the trajectory paths, the
-key-frame ghosts (translucent bodies of bones alone, `ghost_instances`: a depth-only pass, then
-one blended colour pass, so each pixel shows the nearest ghost surface blended once over what
-is behind it); then, on top of everything (no depth test, so a marker inside or behind the
-body stays visible), residual lines, solved markers and observed markers. Markers, lines,
-discs and sky are unlit, so their pixels hold the colour constants below exactly; with
-multisampling off (the default) edges are not blended either.
+instanced draw call), a point mesh's edges (a face's triangulated markers), contact discs on
+the floor, the root trail and the trajectory paths, the key-frame ghosts (translucent bodies
+of bones alone, `ghost_instances`: a depth-only pass, then one blended colour pass, so each
+pixel shows the nearest ghost surface blended once over what is behind it); then, on top of
+everything (no depth test, so a marker inside or behind the body stays visible), residual
+lines, solved markers and observed markers. Markers, lines, the mesh, discs and sky are
+unlit, so their pixels hold the colour constants below exactly; with multisampling off (the
+default) edges are not blended either.
 
-Every overlay is a layer (`LAYERS`) that `Scene.layers` switches on or off; the grid and the
-character are always drawn.
+Every overlay is a layer (`LAYERS`) that `Scene.layers` switches on or off; the character and
+the mesh are always drawn, the grid unless the scene is made without it (a face has no
+floor).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ import moderngl
 import numpy as np
 
 from viewer.camera import OrbitCamera
-from viewer.geometry import bone_frames, capsule, floor_discs, grid_lines, polyline_segments
+from viewer.geometry import (bone_frames, capsule, floor_discs, grid_lines, mesh_segments,
+                             polyline_segments)
 from viewer.gpu import INSTANCE_DTYPE, CapsuleInstances, FlatGeometry, ImageOverlay, Programs
 from viewer.hud import draw_hud, hud_rgba
 
@@ -44,6 +47,7 @@ RESIDUAL = (250, 214, 20)
 GHOST = (70, 90, 150)
 PATH = (236, 112, 24)
 CONTACT = (200, 30, 40)
+MESH = (72, 78, 96)
 #: Opacity of a key-frame ghost.
 GHOST_ALPHA = 0.4
 #: Segments and rings of a ghost's capsules: coarser than the body's (`viewer.geometry`), as
@@ -91,6 +95,9 @@ class FrameState:
     ghosts_m : (G, J, 3) extra bodies on the same ``parents`` (key frames), drawn translucent
     paths_m : polylines (K_i, 3) each (trajectory targets), NaN rows break a line
     contacts_m : (C, 3) contact points, drawn as discs on the floor under each (at its height)
+    mesh_points_m : (P, 3) the points of a mesh (a face's markers), NaN rows hidden
+    mesh_edges : (E, 2) int, the mesh's edges as lines between its points (row indices of
+        ``mesh_points_m``); an edge with a hidden end is not drawn
     hud : lines of text drawn top-left
     """
 
@@ -103,6 +110,8 @@ class FrameState:
     ghosts_m: np.ndarray = None  # type: ignore[assignment]
     paths_m: tuple[np.ndarray, ...] = ()
     contacts_m: np.ndarray = None  # type: ignore[assignment]
+    mesh_points_m: np.ndarray = None  # type: ignore[assignment]
+    mesh_edges: np.ndarray = None  # type: ignore[assignment]
 
     def __post_init__(self):
         joints = _points(self.joints_m, "joints_m")
@@ -123,11 +132,19 @@ class FrameState:
             raise ValueError(f"ghosts_m must be finite (G, {len(joints)}, 3), got "
                              f"{ghosts.shape}")
         ghosts.setflags(write=False)
+        mesh = _points(self.mesh_points_m, "mesh_points_m")
+        edges = np.array(np.zeros((0, 2)) if self.mesh_edges is None else self.mesh_edges,
+                         dtype=np.int64)
+        if edges.ndim != 2 or edges.shape[1] != 2 or np.any((edges < 0) | (edges >= len(mesh))):
+            raise ValueError(f"mesh_edges must be (E, 2) indices of the {len(mesh)} mesh "
+                             f"points, got {edges.shape}")
+        edges.setflags(write=False)
         values = {"joints_m": joints, "parents": parents, "markers_observed_m": observed,
                   "markers_solved_m": solved, "trail_m": _points(self.trail_m, "trail_m"),
                   "hud": tuple(str(line) for line in self.hud), "ghosts_m": ghosts,
                   "paths_m": tuple(_points(p, "paths_m[i]") for p in self.paths_m),
-                  "contacts_m": _points(self.contacts_m, "contacts_m")}
+                  "contacts_m": _points(self.contacts_m, "contacts_m"),
+                  "mesh_points_m": mesh, "mesh_edges": edges}
         for name, value in values.items():
             object.__setattr__(self, name, value)
 
@@ -230,13 +247,16 @@ class Scene:
     layers : the `LAYERS` drawn (default all); a public attribute, a frozenset of names
     samples : multisampling of the offscreen framebuffer (0: off, so pixel colours are exact)
     marker_px : marker disc diameter in pixels (default: 1/90 of the height, at least 3)
-    line_px : width of residual, trail and path lines in pixels (grid lines are 1)
+    line_px : width of residual, trail, path and mesh lines in pixels (grid lines are 1)
+    grid : draw the ground grid (a public attribute)
     """
 
     def __init__(self, ctx: moderngl.Context, size: tuple[int, int] = (1280, 720),
                  camera: OrbitCamera | None = None, samples: int = 0,
-                 marker_px: float | None = None, line_px: float = 2.0, layers=LAYERS):
+                 marker_px: float | None = None, line_px: float = 2.0, layers=LAYERS,
+                 grid: bool = True):
         self.ctx, self.size = ctx, _size(size)
+        self.grid = bool(grid)
         self.camera = OrbitCamera() if camera is None else camera
         self.layers = frozenset(layers)
         if not self.layers <= set(LAYERS):
@@ -251,6 +271,7 @@ class Scene:
         self._grid = FlatGeometry(ctx, self._programs, moderngl.LINES)
         self._grid.write(grid_lines(GRID_HALF_EXTENT_M, GRID_SPACING_M))
         self._body = CapsuleInstances(ctx, self._programs, capsule())
+        self._mesh = FlatGeometry(ctx, self._programs, moderngl.LINES)
         self._ghosts = CapsuleInstances(ctx, self._programs, capsule(*GHOST_TESSELLATION),
                                         capacity=512)
         self._ghosts_drawn = None                   # (ghosts_m, parents) in the buffer
@@ -304,9 +325,12 @@ class Scene:
         shift = np.eye(4)
         shift[[0, 2], 3] = np.round(np.asarray(self.camera.target)[[0, 2]] / GRID_SPACING_M
                                     ) * GRID_SPACING_M
-        self._grid.render(world2clip @ shift, GRID)
+        if self.grid:
+            self._grid.render(world2clip @ shift, GRID)
         self._body.write(body_instances(state.joints_m, state.parents))
         self._body.render(world2clip, LIGHT_DIR, AMBIENT)
+        self._mesh.write(mesh_segments(state.mesh_points_m, state.mesh_edges))
+        self._mesh.render(world2clip, MESH, line_px=self.line_px)
         if "contacts" in on:
             self._contacts.write(floor_discs(_visible(state.contacts_m) + [0, CONTACT_LIFT_M, 0],
                                              CONTACT_RADIUS_M))
@@ -372,9 +396,9 @@ class Scene:
 
     def release(self) -> None:
         """Free every GPU object of the scene (not the context)."""
-        for owner in (self._grid, self._body, self._ghosts, self._contacts, self._trail,
-                      self._paths, self._residuals, self._solved, self._observed, self._hud,
-                      self._programs):
+        for owner in (self._grid, self._body, self._mesh, self._ghosts, self._contacts,
+                      self._trail, self._paths, self._residuals, self._solved, self._observed,
+                      self._hud, self._programs):
             owner.release()
         for fbo in (self._fbo, self._msaa):
             if fbo is not None:
