@@ -23,18 +23,15 @@ from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
 from solver.files import atomic_write_text
 from solver.horizon import HorizonSettings, RecedingHorizon
-from solver.kinematics import forward_kinematics, points_world
+from solver.kinematics import points_world
 from solver.model_file import load_model
-from solver.pose import PoseFeatures, local_rotations, local_translations
+from solver.pose import PoseFeatures
 
 
 def pose_frame(horizon: RecedingHorizon, frame, pose: PoseFeatures) -> PoseFrame:
     """The sinks' view of one emitted pose: local rotations and translations on the output
     skeleton, and where the marker set's markers lie on it."""
-    layout = horizon.layout
-    rot_local = local_rotations(layout, pose.heading_rad, pose.y)[0]
-    pos_local = local_translations(layout, pose.root_pos_world_m)[0]
-    rot_w, pos_w = forward_kinematics(layout.skeleton.parents, rot_local, pos_local)
+    rot_local, pos_local, rot_w, pos_w = horizon.transforms(pose)
     solved = points_world(rot_w, pos_w, horizon.marker_joints, horizon.marker_offsets_m)
     return PoseFrame(frame.index, frame.timestamp_ns, rot_local, pos_local, solved,
                      frame.positions_world_m, rot_world=rot_w, pos_world_m=pos_w)

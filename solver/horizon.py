@@ -46,11 +46,12 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet, PointPosition
-from solver.kinematics import points_world
+from solver.kinematics import forward_kinematics, points_world
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, dynamics_whitening,
                               frame_states, mixture_whitening, robust_weights)
-from solver.pose import NUM_GLOBAL, PoseFeatures, pose_forward, pose_point_jacobian
+from solver.pose import (NUM_GLOBAL, PoseFeatures, local_rotations, local_translations,
+                         pose_point_jacobian)
 from solver.skeleton import Skeleton
 from solver.synthesis import ROBUST_SCALE_M, heading_from_points, output_layout
 
@@ -117,6 +118,28 @@ class _Linearisation:
     prior_gradient: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class _Forward:
+    """Window variables (F, n) and their forward kinematics: local and world joint
+    transforms (F, J, ...)."""
+
+    variables: np.ndarray
+    rot_local: np.ndarray
+    pos_local_m: np.ndarray
+    rot_world: np.ndarray
+    pos_world_m: np.ndarray
+
+    @classmethod
+    def of(cls, layout, variables, root_pos_world_m, heading_rad, y) -> "_Forward":
+        rot_local = local_rotations(layout, heading_rad, y)
+        pos_local = local_translations(layout, root_pos_world_m)
+        rot_w, pos_w = forward_kinematics(layout.skeleton.parents, rot_local, pos_local)
+        return cls(variables, rot_local, pos_local, rot_w, pos_w)
+
+    def frame(self, k: int) -> tuple[np.ndarray, ...]:
+        return self.rot_local[k], self.pos_local_m[k], self.rot_world[k], self.pos_world_m[k]
+
+
 class RecedingHorizon:
     """The live solver's state: the window's free frames and the committed history."""
 
@@ -141,6 +164,8 @@ class RecedingHorizon:
         self.committed = 0
         self.resets = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
+        self._last_forward: _Forward | None = None      # of the last `_marker_points`
+        self._emitted: tuple[PoseFeatures, np.ndarray] | None = None   # and its variables
 
     @property
     def _states(self) -> slice:
@@ -256,7 +281,9 @@ class RecedingHorizon:
             out[:NUM_GLOBAL] += s.predict * velocity
             out[self._states] = self._extrapolate(known[:at + 1, self._states], s.predict)
         y = self.model.pca.features_from_states(out[None, self._states])
-        return PoseFeatures(out[None, FRAME_POS], out[None, FRAME_HEADING], y)
+        pose = PoseFeatures(out[None, FRAME_POS], out[None, FRAME_HEADING], y)
+        self._emitted = (pose, out)
+        return pose
 
     # --- the window's objective -------------------------------------------------------------
 
@@ -336,9 +363,27 @@ class RecedingHorizon:
                                    self.marker_joints, self.marker_offsets_m)
 
     def _marker_points(self, v: np.ndarray) -> np.ndarray:
+        """The markers' positions (F, M, 3) on the bodies of v; the forward kinematics is
+        kept for `transforms` (the accepted step's is the emitted pose's)."""
         y = self.model.pca.features_from_states(v[:, self._states])
-        rot_w, pos_w = pose_forward(self.layout, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
-        return points_world(rot_w, pos_w, self.marker_joints, self.marker_offsets_m)
+        forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
+        self._last_forward = forward
+        return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
+                            self.marker_offsets_m)
+
+    def transforms(self, pose: PoseFeatures) -> tuple[np.ndarray, ...]:
+        """Local rotations (J, 3, 3) and translations (J, 3) and world rotations and positions
+        of one pose (one frame) on the output skeleton. For the pose `step` just returned,
+        the forward kinematics of the solve's last trial is reused when that trial holds the
+        pose (an accepted step, no prediction), so the live loop's pose conversion usually
+        costs nothing."""
+        forward, emitted = self._last_forward, self._emitted
+        if forward is not None and emitted is not None and emitted[0] is pose:
+            hit = np.flatnonzero(np.all(forward.variables == emitted[1], axis=1))
+            if len(hit):
+                return forward.frame(int(hit[-1]))
+        return _Forward.of(self.layout, None, pose.root_pos_world_m, pose.heading_rad,
+                           pose.y).frame(0)
 
     def _innovations(self, v: np.ndarray) -> np.ndarray:
         """z_t (F, dx) of every free frame, about the anchor."""

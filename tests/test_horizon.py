@@ -90,6 +90,24 @@ def test_preparing_while_waiting_changes_nothing(setting):
     np.testing.assert_array_equal(prepared, stepped)
 
 
+@pytest.mark.parametrize("predict", [0, 2])
+def test_transforms_of_an_emitted_pose_are_its_forward_kinematics(setting, predict):
+    """`transforms` reuses the solve's forward kinematics when it can (no prediction) and
+    computes it otherwise: either way it is the pose's own."""
+    model, truth, _, joints, markers = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings(predict=predict))
+    for m in markers[:8]:
+        pose = horizon.step(m)
+        rot_local, pos_local, rot_w, pos_w = horizon.transforms(pose)
+        want_rot, want_pos = pose_forward(horizon.layout, pose.root_pos_world_m,
+                                          pose.heading_rad, pose.y)
+        np.testing.assert_allclose(rot_w, want_rot[0], atol=1e-12)
+        np.testing.assert_allclose(pos_w, want_pos[0], atol=1e-12)
+        np.testing.assert_allclose(pos_local[0], pose.root_pos_world_m[0])
+        assert rot_local.shape == rot_w.shape
+
+
 def test_follows_the_markers(setting):
     _, _, pos_w, joints, markers = setting
     _, pos = run(setting, markers)
