@@ -1,13 +1,15 @@
 """Stereo marker path (issue 7): synthetic stereo images -> labelled markers -> live solve.
 
-    .venv/bin/python -m bench.bench_capture [--segments 2] [--out bench/results/capture.json]
+    .venv/bin/python -m bench.bench_capture [--segments 24] [--out bench/results/capture.json]
 
 The rig (`capture.synthetic_rig`): the bundled take (`recordings/takes/cmu_05_01.bvh`, 30 fps)
 with the CMU 41-marker set, two 640x480 cameras (f = 600 px, 1 m baseline, 3 m from the
 volume's centre, 60 degrees off the performer's facing). The 5 s walk covers 4.4 m, more than a
 640x480 view at 3 m holds, so it is cut into overlapping segments of `SEGMENT_FRAMES` frames
-(``--segments``), each a take of its own: 0.5 s of rest pose, a 1 s blend into the walk (the
-walk already playing), then the walk; the cameras are placed on each segment's volume.
+(``--segments``, evenly spaced over the walk), each a take of its own: 0.5 s of rest pose, a
+1 s blend into the walk (the walk already playing), then the walk; the cameras are placed on
+each segment's volume, and segment k renders with the rig's seed + k (its own noise, ghosts
+and static reflections).
 Conditions: ``clean`` (sharp spots, no noise, no occlusion, no ghosts) and ``damaged``
 (`RigSettings.damaged`: blur 0.7 px, noise 3 grey levels, occlusion by the body, 3 random
 ghost spots per view and frame, 2 static reflections).
@@ -29,8 +31,17 @@ recall
 ghosts_per_frame
     triangulated points left unlabelled.
 ms_per_pair
-    detect + match + triangulate + label, per frame pair (median, p99, mean), one BLAS
-    thread; rendering and the solver are not timed.
+    detect + match + triangulate + label, per frame pair (``time.perf_counter_ns`` around
+    `StereoMarkerPipeline.process`, one BLAS thread, the garbage collector as the live path
+    sets it: `capture.stereo_pipeline.settle_garbage_collector`) over every frame of every
+    segment, the rest pose's included: median, p99 and max; rendering and the solver are not
+    timed. ``ms_heading_search`` (median, max): the frames on which the labeller fitted the
+    rest pose from scratch over every heading (`FrameStats.heading_search`, once per take),
+    reported apart but counted in the p99 and max too. ``ms_<stage>``: median, p99 and max of
+    detection (+ undistortion), matching (+ triangulation) and labelling. ``ms_cpu_per_pair``
+    (median, p99, max): the thread's processor time of the same calls
+    (``time.thread_time_ns``), which a busy machine inflates far less than the wall time;
+    ``load_average`` (1 min) before and after the run says how busy it was.
 joint_cm
     end to end: the labelled frames through `solver.horizon.RecedingHorizon` (default
     model `runtime/data/default_model.npz`, default `HorizonSettings`), mean joint-position
@@ -44,15 +55,17 @@ Targets (issue 7), printed beside the numbers and stored; nothing is tuned to th
 
 from __future__ import annotations
 
+import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from capture.labelling import rest_pose_markers
-from capture.stereo_pipeline import StereoMarkerPipeline
+from capture.labelling import marker_distance_bounds, rest_pose_markers
+from capture.stereo_pipeline import StereoMarkerPipeline, settle_garbage_collector
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.marker_set import load_marker_set
@@ -71,8 +84,8 @@ TARGETS = {"marker_rms_mm": 2.0, "label_accuracy": 0.99, "ms_per_pair": 5.0}
 
 
 def _extra(parser):
-    parser.add_argument("--segments", type=int, default=2,
-                        help="overlapping segments of the take (default 2)")
+    parser.add_argument("--segments", type=int, default=24,
+                        help="overlapping segments of the take (default 24)")
 
 
 def _segments(num_frames: int, count: int) -> list[tuple[int, int]]:
@@ -89,7 +102,9 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
     """One segment through the pipeline (and the solver); per-frame arrays for the metrics."""
     pipeline = StereoMarkerPipeline(*take.cameras, marker_set.names,
                                     rest_pose_markers(skeleton, marker_set), take.fps,
-                                    marker_joints=marker_set.joints)
+                                    marker_joints=marker_set.joints,
+                                    distance_bounds_m=marker_distance_bounds(skeleton,
+                                                                             marker_set))
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
                               take.fps, HorizonSettings())
     truth_horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
@@ -97,6 +112,7 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
     rng = np.random.default_rng(take.settings.seed + 1)
     rows, features, truth_features = [], [], []
     solved_markers = []
+    settle_garbage_collector()                  # as `StereoVideoSource` before its first frame
     for i in range(take.num_frames):
         images, visible = render_views(take, i, rng)
         predicted = None
@@ -116,7 +132,10 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
         correct = seen & (nearest == np.arange(len(truth))) & (own < CORRECT_WITHIN_M)
         rows.append({"bootstrapping": stats.bootstrapping, "labelled": int(seen.sum()),
                      "correct": int(correct.sum()), "visible_both": int(both.sum()),
-                     "errors_m": own[correct], "ghosts": stats.ghosts, "ms": stats.ms_total})
+                     "errors_m": own[correct], "ghosts": stats.ghosts,
+                     "heading_search": stats.heading_search, "ns": stats.ns_total,
+                     "ns_cpu": stats.ns_cpu, "ns_detect": stats.ns_detect,
+                     "ns_match": stats.ns_match, "ns_label": stats.ns_label})
         pose = horizon.step(positions)
         features.append(pose)
         truth_features.append(truth_horizon.step(np.where(both[:, None], truth, np.nan)))
@@ -135,10 +154,36 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
     return out
 
 
+def _ms(rows: list[dict], key: str) -> np.ndarray:
+    return 1e-6 * np.array([r[key] for r in rows], dtype=float)
+
+
+def _spread(name: str, ms: np.ndarray) -> dict:
+    """``name``: the median of ``ms``, ``name_p99`` and ``name_max`` (NaN when empty)."""
+    if not len(ms):
+        ms = np.array([np.nan])
+    return {name: float(np.median(ms)), f"{name}_p99": float(np.percentile(ms, 99)),
+            f"{name}_max": float(np.max(ms))}
+
+
+def timing_summary(rows: list[dict]) -> dict:
+    """Milliseconds per frame pair over all ``rows`` (every frame, the heading search's too),
+    the heading-search frames apart, processor time, and each stage (module docstring)."""
+    search = [r for r in rows if r["heading_search"]]
+    out = {"timed_frames": len(rows), **_spread("ms_per_pair", _ms(rows, "ns")),
+           "ms_per_pair_mean": float(np.mean(_ms(rows, "ns"))),
+           "heading_search_frames": len(search),
+           **_spread("ms_heading_search", _ms(search, "ns")),
+           **_spread("ms_cpu_per_pair", _ms(rows, "ns_cpu"))}
+    for stage in ("detect", "match", "label"):
+        out.update(_spread(f"ms_{stage}", _ms(rows, f"ns_{stage}")))
+    return out
+
+
 def summarise_runs(runs: list[dict]) -> dict:
-    rows = [r for run in runs for r in run["rows"] if not r["bootstrapping"]]
+    every = [r for run in runs for r in run["rows"]]
+    rows = [r for r in every if not r["bootstrapping"]]
     errors = np.concatenate([r["errors_m"] for r in rows])
-    ms = np.array([r["ms"] for run in runs for r in run["rows"]])
     labelled = sum(r["labelled"] for r in rows)
     return {
         "frames": len(rows),
@@ -147,8 +192,7 @@ def summarise_runs(runs: list[dict]) -> dict:
         "label_accuracy": sum(r["correct"] for r in rows) / max(labelled, 1),
         "recall": labelled / max(sum(r["visible_both"] for r in rows), 1),
         "ghosts_per_frame": float(np.mean([r["ghosts"] for r in rows])),
-        "ms_per_pair": float(np.median(ms)), "ms_per_pair_p99": float(np.percentile(ms, 99)),
-        "ms_per_pair_mean": float(np.mean(ms)),
+        **timing_summary(every),
         "joint_cm": float(np.mean([run["joint_cm"] for run in runs])),
         "joint_cm_truth_markers": float(np.mean([run["joint_cm_truth_markers"]
                                                  for run in runs])),
@@ -162,21 +206,25 @@ def main() -> None:
     marker_set = load_marker_set(MARKERS, skeleton)
     model = load_model(MODEL)
     results = []
+    load_before = os.getloadavg()[0]
     start = time.perf_counter()
     with threadpool_limits(1):
         for condition in ("clean", "damaged"):
             base = RigSettings()
             settings = base if condition == "clean" else base.damaged()
-            takes = [take_from_motion(motion.frames(a, b), marker_set, settings)
-                     for a, b in _segments(motion.num_frames, args.segments)]
+            takes = [take_from_motion(motion.frames(a, b), marker_set,
+                                      replace(settings, seed=settings.seed + k))
+                     for k, (a, b) in enumerate(_segments(motion.num_frames, args.segments))]
             for mode in ("own", "solver"):
                 runs = [run_take(t, marker_set, skeleton, model, mode) for t in takes]
                 summary = {"condition": condition, "labelling": mode, **summarise_runs(runs)}
                 results.append(summary)
                 print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                for k, v in summary.items()))
-    print(f"targets: {TARGETS} ({time.perf_counter() - start:.0f} s)")
-    write_report(args.out, {"take": str(TAKE.relative_to(REPO)),
+    load = (load_before, os.getloadavg()[0])
+    print(f"targets: {TARGETS} ({time.perf_counter() - start:.0f} s, load average "
+          f"{load[0]:.1f} -> {load[1]:.1f})")
+    write_report(args.out, {"take": str(TAKE.relative_to(REPO)), "load_average": load,
                             "marker_set": str(MARKERS.relative_to(REPO)),
                             "segments": _segments(motion.num_frames, args.segments),
                             "rig": {k: v for k, v in vars(RigSettings()).items()},

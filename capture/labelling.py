@@ -26,6 +26,21 @@ Rigid groups. Markers on one bone keep their distances. Where the caller gives s
 markers are permuted to the order whose distances best match the rest pose's
 (`repair_rigid_groups`), so a swap inside a foot or the head band, which tracking alone would
 carry on for ever, is undone. (Two markers alone cannot be told apart this way.)
+
+Distance bounds. Where the caller gives them (`marker_distance_bounds`: two markers on one
+bone are a fixed distance apart, a marker on a bone and one on its child bone within the range
+any rotation of the child allows), the labelled markers are checked against them, within
+``pair_tolerance_m`` (`inconsistent_markers`): a marker that took a neighbour's point (its own
+occluded) breaks the distances to the markers around it. The markers breaking the most bounds,
+and among those the ones fewest bounds support, are dropped; their pairs are barred and the
+assignment is solved again, so the marker whose point it was can claim it
+(``consistency_passes`` assignments in all); what is still inconsistent after the last is left
+NaN (a wrong label costs the solver more than a missing one). Errors are rare on a marker that
+was right in the last frame (0.03 % of those labels on the benchmark's damaged images, against
+13 % of the markers found again after being lost); they start where a lost marker is found
+again, and without this check they carry on, the labeller's and the solver's predictions
+following them. The bounds come from the marker set's offsets, so the tolerance must cover
+how far those are from the performer's markers.
 """
 
 from __future__ import annotations
@@ -33,6 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import functools
 import itertools
 
 import numpy as np
@@ -43,20 +59,58 @@ from solver.kinematics import forward_kinematics, points_world
 from solver.rotations import yaw_matrix
 
 __all__ = ["LabellerSettings", "LabelResult", "Labeller", "rest_pose_markers",
-           "align_rest_pose", "assign", "rigid_groups_from_joints", "repair_rigid_groups"]
+           "align_rest_pose", "assign", "rigid_groups_from_joints", "repair_rigid_groups",
+           "marker_distance_bounds", "distance_bounds_from_joints", "inconsistent_markers",
+           "assign_consistent"]
 
 _FORBIDDEN = 1e6
 #: The two horizontal axes (the ground plane), for the heading fit.
 _GROUND = [a for a in range(3) if a != UP_AXIS_INDEX]
 
 
-def rest_pose_markers(skeleton, marker_set) -> np.ndarray:
-    """Markers (M, 3) of the skeleton's rest pose (every local rotation the identity, the root
-    at its rest offset), world frame, metres."""
+def _rest_pose(skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (J, 3, 3) and joint positions (J, 3) of the skeleton's rest pose (every
+    local rotation the identity, the root at its rest offset), metres."""
     j = skeleton.num_joints
-    rot_world, pos_world = forward_kinematics(skeleton.parents, np.broadcast_to(np.eye(3),
-                                              (j, 3, 3)), skeleton.offsets_m)
+    return forward_kinematics(skeleton.parents, np.broadcast_to(np.eye(3), (j, 3, 3)),
+                              skeleton.offsets_m)
+
+
+def rest_pose_markers(skeleton, marker_set) -> np.ndarray:
+    """Markers (M, 3) of the skeleton's rest pose (`_rest_pose`), world frame, metres."""
+    rot_world, pos_world = _rest_pose(skeleton)
     return points_world(rot_world, pos_world, marker_set.joints, marker_set.offsets_m)
+
+
+def distance_bounds_from_joints(rest_world_m: np.ndarray, marker_joints) -> np.ndarray:
+    """(M, M, 2) least and greatest distance, metres, of two markers on the same joint (both
+    their rest-pose distance), NaN for every other pair and on the diagonal."""
+    rest = np.asarray(rest_world_m, dtype=float)
+    joints = np.asarray(marker_joints)
+    same = (joints[:, None] == joints[None]) & ~np.eye(len(joints), dtype=bool)
+    d = np.sqrt(_squared_distances(rest, rest))
+    return np.where(same[..., None], d[..., None], np.nan).repeat(2, axis=2)
+
+
+def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
+    """(M, M, 2) least and greatest distance, metres, of two markers in any pose: on the same
+    joint, their rest-pose distance; on a joint and on its child, the marker on the parent is a
+    fixed distance r from the child joint's centre and the other one a fixed distance c from
+    it, so ``|r - c|`` to ``r + c``; NaN for every other pair."""
+    _, joints_world = _rest_pose(skeleton)
+    rest = rest_pose_markers(skeleton, marker_set)
+    joints = np.asarray(marker_set.joints)
+    parents = np.asarray(skeleton.parents)
+    out = distance_bounds_from_joints(rest, joints)
+    child = parents[joints][None, :] == joints[:, None]        # [a, b]: b's joint a child of a's
+    a, b = np.nonzero(child)
+    centre = joints_world[joints[b]]
+    r = np.linalg.norm(rest[a] - centre, axis=1)
+    c = np.linalg.norm(rest[b] - centre, axis=1)
+    bounds = np.stack([np.abs(r - c), r + c], axis=1)
+    out[a, b] = bounds
+    out[b, a] = bounds
+    return out
 
 
 @dataclass(frozen=True)
@@ -73,6 +127,10 @@ class LabellerSettings:
     lost_gate_growth_m : gate growth per frame a marker has been lost
     max_gate_m : cap of the gate
     neighbour_radius_m : rest-pose distance within which markers predict each other
+    pair_tolerance_m : slack of the distance bounds (`inconsistent_markers`); the marker
+        set's offsets must fit the performer's markers at least this well
+    consistency_passes : assignments per frame at most, each barring the pairs the last one
+        left inconsistent (module docstring)
     """
 
     bootstrap_s: float = 0.5
@@ -84,12 +142,15 @@ class LabellerSettings:
     lost_gate_growth_m: float = 0.01
     max_gate_m: float = 0.15
     neighbour_radius_m: float = 0.25
+    pair_tolerance_m: float = 0.01
+    consistency_passes: int = 2
 
     def __post_init__(self):
         if not (self.bootstrap_s >= 0 and self.bootstrap_gate_m > 0 and self.gate_m > 0
                 and self.speed_gate >= 0 and self.lost_gate_growth_m >= 0
                 and self.max_gate_m >= self.gate_m and 0 < self.min_bootstrap_fraction <= 1
-                and self.heading_steps >= 1):
+                and self.heading_steps >= 1 and self.pair_tolerance_m >= 0
+                and self.consistency_passes >= 1):
             raise ValueError(f"inconsistent labeller settings: {self}")
 
 
@@ -104,25 +165,73 @@ class LabelResult(NamedTuple):
     bootstrapping: bool
 
 
-def _yaw_procrustes(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
-    """Heading and translation minimising ``|yaw(h) source + t - target|²`` over pairs
-    (K, 3)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    a, b = (source - cs)[:, _GROUND], (target - ct)[:, _GROUND]
+def _yaw_procrustes(source: np.ndarray, targets: np.ndarray, weights: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Headings (S,) and translations (S, 3) minimising ``sum_k w_sk |yaw(h_s) source_k + t_s -
+    target_sk|²``: source (K, 3), targets (S, K, 3), weights (S, K) (bool: pairs kept), each
+    of the S problems with a pair kept."""
+    w = weights.astype(float)
+    total = w.sum(axis=1)[:, None]
+    cs = (w @ source) / total                                           # (S, 3)
+    ct = np.einsum("sk,skc->sc", w, targets) / total
+    a = source[None, :, _GROUND] - cs[:, None, _GROUND]                 # (S, K, 2)
+    b = targets[..., _GROUND] - ct[:, None, _GROUND]
     # yaw_matrix(h) maps ground (x, z) to (x cos h + z sin h, -x sin h + z cos h) (Y up):
     # b . R a = cos h (a . b) + sin h (a_z b_x - a_x b_z), largest at this h.
-    cross = np.sum(a[:, 1] * b[:, 0] - a[:, 0] * b[:, 1])
-    dot = np.sum(a * b)
-    heading = float(np.arctan2(cross, dot))
-    return heading, ct - yaw_matrix(np.array(heading)) @ cs
+    cross = np.einsum("sk,sk->s", w, a[..., 1] * b[..., 0] - a[..., 0] * b[..., 1])
+    dot = np.einsum("sk,skc->s", w, a * b)
+    headings = np.arctan2(cross, dot)
+    return headings, ct - np.einsum("sij,sj->si", yaw_matrix(headings), cs)
+
+
+def _place_all(rest: np.ndarray, headings: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """(S, M, 3): the rest markers (M, 3) turned by each of S headings and shifted by each of
+    S translations (S, 3)."""
+    return rest @ np.swapaxes(yaw_matrix(headings), 1, 2) + translations[:, None]
 
 
 def _place(rest: np.ndarray, heading: float, translation: np.ndarray) -> np.ndarray:
-    return rest @ yaw_matrix(np.array(heading)).T + translation
+    """`_place_all` of one heading and translation (3,): (M, 3)."""
+    return _place_all(rest, np.array([heading]), np.asarray(translation)[None])[0]
 
 
 def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
+    """(..., N, K) squared distances of points a (..., N, 3) to points b (K, 3). Summed
+    coordinate by coordinate in place (in the order ``np.sum`` takes, so the same numbers): a
+    reduction over a last axis of three, and fresh temporaries, are several times slower."""
+    d = a[..., :, None, 0] - b[:, 0]
+    out = d * d
+    for c in (1, 2):
+        np.subtract(a[..., :, None, c], b[:, c], out=d)
+        d *= d
+        out += d
+    return out
+
+
+def _nearest_of(b: np.ndarray):
+    """A function of points a (..., N, 3) giving, for each, the nearest of points b (K, 3),
+    (..., N) int, and the squared distance to it, (..., N). The nearest by ``|q|² - 2 p . q``
+    (|p|² is the same for every candidate q), one matrix product about b's centre instead of
+    every difference; it differs from `_squared_distances`' argmin only between candidates
+    within about 1e-15 m² of each other. The distance then as `_squared_distances` computes
+    it, the same number. What depends on b alone is computed once."""
+    centre = b.mean(axis=0)
+    q = b - centre
+    q_t = np.ascontiguousarray(q.T)
+    q_norm2 = np.sum(q * q, axis=1)
+
+    def nearest(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        score = (a - centre) @ q_t                                      # (..., N, K)
+        score *= -2.0
+        score += q_norm2
+        index = np.argmin(score, axis=-1)
+        d = a - b[index]
+        d2 = d[..., 0] * d[..., 0]
+        for c in (1, 2):
+            d2 += d[..., c] * d[..., c]
+        return index, d2
+
+    return nearest
 
 
 def _nanmedian_axis1(x: np.ndarray) -> np.ndarray:
@@ -151,37 +260,71 @@ def align_rest_pose(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m
     rest = np.asarray(rest_world_m, dtype=float)
     points = np.asarray(points_world_m, dtype=float)
     if start is not None:
-        starts = [(float(start[0]), np.asarray(start[1], dtype=float))]
+        headings = np.array([float(start[0])])
+        translations = np.asarray(start[1], dtype=float).reshape(1, 3)
         radii = [gate_m] * iterations
     else:
-        centre = np.median(points, axis=0)
-        starts = []
-        for h in np.arange(heading_steps) * (2 * np.pi / heading_steps):
-            starts.append((float(h), centre - yaw_matrix(np.array(h)) @ rest.mean(axis=0)))
+        headings = np.arange(heading_steps) * (2 * np.pi / heading_steps)
+        translations = np.median(points, axis=0) - yaw_matrix(headings) @ rest.mean(axis=0)
         radii = list(np.geomspace(max(4 * gate_m, 0.5), gate_m, iterations))
-    best = None
-    for heading, translation in starts:
-        for radius in radii:
-            d2 = _squared_distances(_place(rest, heading, translation), points)
-            nearest = np.argmin(d2, axis=1)
-            close = d2[np.arange(len(rest)), nearest] < radius ** 2
-            if close.sum() < 3:
-                break
-            heading, translation = _yaw_procrustes(rest[close], points[nearest[close]])
-        d2 = _squared_distances(_place(rest, heading, translation), points)
-        score = float(np.mean(np.minimum(d2.min(axis=1), gate_m ** 2)))
-        if best is None or score < best[2]:
-            best = (heading, translation, score)
-    return best
+    nearest = _nearest_of(points)
+    poses = _trimmed_icp(rest, points, nearest, headings, translations, radii)
+    _, d2 = nearest(_place_all(rest, poses[1], poses[2]))
+    scores = np.mean(np.minimum(d2, gate_m ** 2), axis=1)
+    best = np.lexsort((poses[0], scores))[0]           # the first start of equal scores
+    return float(poses[1][best]), poses[2][best], float(scores[best])
 
 
-def assign(expected_world_m: np.ndarray, points_world_m: np.ndarray, gates_m: np.ndarray
-           ) -> np.ndarray:
+def _first_of_equal_rows(rows: np.ndarray) -> np.ndarray:
+    """Indices (increasing) of the rows of (N, C) not equal to an earlier row."""
+    first: dict[tuple, int] = {}
+    for i, row in enumerate(map(tuple, rows.tolist())):
+        first.setdefault(row, i)
+    return np.fromiter(first.values(), dtype=np.int64, count=len(first))
+
+
+def _trimmed_icp(rest: np.ndarray, points: np.ndarray, nearest_point, headings: np.ndarray,
+                 translations: np.ndarray, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ICP of `align_rest_pose` from S starts at once (headings (S,), translations
+    (S, 3)), one step per radius, ``nearest_point`` the `_nearest_of` the points; a start with fewer than three pairs within the radius stops
+    where it is (the radii never grow, so it would not get more), and so does one that pairs
+    as in its last step at the same radius (a fixed point: the same pose, bit for bit). Starts
+    that step to the same pose go the same way from then on, so only the first of them goes
+    on. Returns (start indices (K,), headings (K,), translations (K, 3)) of the
+    distinct end poses, in the starts' order."""
+    index = np.arange(len(headings))
+    done = []
+    pairing = None
+    for step, radius in enumerate(radii):
+        if not len(index):
+            break
+        nearest, d2 = nearest_point(_place_all(rest, headings, translations))  # (S, M)
+        close = d2 < radius ** 2
+        stop = close.sum(axis=1) < 3
+        if step and radius == radii[step - 1]:
+            # The same pairs as last step: the same pose again, and so on for ever.
+            stop |= np.all(np.where(close, nearest, -1) == pairing, axis=1)
+        done.append((index[stop], headings[stop], translations[stop]))
+        go = ~stop
+        index, nearest, close = index[go], nearest[go], close[go]
+        headings, translations = _yaw_procrustes(rest, points[nearest], close)
+        first = _first_of_equal_rows(np.column_stack([headings, translations]))
+        index, headings, translations = index[first], headings[first], translations[first]
+        pairing = np.where(close, nearest, -1)[first]
+    done.append((index, headings, translations))
+    index, headings, translations = (np.concatenate(part) for part in zip(*done))
+    order = np.argsort(index)
+    return index[order], headings[order], translations[order]
+
+
+def assign(expected_world_m: np.ndarray, points_world_m: np.ndarray, gates_m: np.ndarray,
+           barred: np.ndarray | None = None) -> np.ndarray:
     """Optimal one-to-one assignment of points to expected marker positions.
 
     expected_world_m : (M, 3), NaN rows take no point, or (A, M, 3): A alternative
         predictions per marker, a point's distance to a marker being the least over them
-    points_world_m : (P, 3); gates_m : (M,) largest distance accepted per marker.
+    points_world_m : (P, 3); gates_m : (M,) largest distance accepted per marker
+    barred : (M, P) bool, pairs never made, or None
     Minimises the sum of squared distances (`scipy.optimize.linear_sum_assignment`) over
     pairs within their gate; returns (M,) int, the point of each marker or -1.
     """
@@ -197,6 +340,8 @@ def assign(expected_world_m: np.ndarray, points_world_m: np.ndarray, gates_m: np
     d2 = np.where(np.isnan(d2), np.inf, d2)
     gates = np.broadcast_to(np.asarray(gates_m, dtype=float), (m,))[usable]
     allowed = d2 <= gates[:, None] ** 2
+    if barred is not None:
+        allowed &= ~np.asarray(barred, dtype=bool)[usable]
     cost = np.where(allowed, d2, _FORBIDDEN)
     rows, cols = linear_sum_assignment(cost)
     ok = allowed[rows, cols]
@@ -219,22 +364,96 @@ def repair_rigid_groups(point_of_marker: np.ndarray, points_world_m: np.ndarray,
     pose's (least squares); applied only when it lowers the RMS distance error by
     ``min_gain_m`` and more than halves it."""
     out = np.array(point_of_marker, dtype=np.int64)
-    for group in groups:
-        labelled = [int(i) for i in group if out[i] >= 0]
+    for group in map(np.asarray, groups):
+        labelled = group[out[group] >= 0]
         if not 3 <= len(labelled) <= 6:
             continue
+        perms, first, second = _permuted_pairs(len(labelled))
         pts = points_world_m[out[labelled]]
         rest = rest_world_m[labelled]
-        upper = np.triu_indices(len(labelled), 1)
-        rest_d = np.linalg.norm(rest[:, None] - rest[None], axis=2)[upper]
-        point_d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-        perms = np.array(list(itertools.permutations(range(len(labelled)))))
-        d = point_d[perms[:, :, None], perms[:, None, :]][:, upper[0], upper[1]]
+        rest_d = np.sqrt(_squared_distances(rest, rest))[first[0], second[0]]
+        point_d = np.sqrt(_squared_distances(pts, pts))
+        d = point_d[first, second]                          # (perms, pairs)
         rms = np.sqrt(np.mean((d - rest_d) ** 2, axis=1))   # perms[0] is the identity
         best = int(np.argmin(rms))
         if rms[0] - rms[best] > min_gain_m and rms[best] < 0.5 * rms[0]:
             out[labelled] = out[labelled][perms[best]]
     return out
+
+
+@functools.lru_cache(maxsize=None)
+def _permuted_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The n! permutations of n markers (identity first), (n!, n), and for each the markers
+    of the pairs (i < j) it puts in their places, (n!, n (n - 1) / 2) twice."""
+    perms = np.array(list(itertools.permutations(range(n))))
+    upper = np.triu_indices(n, 1)
+    out = (perms, perms[:, upper[0]], perms[:, upper[1]])
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _labelled_positions(point_of_marker: np.ndarray, points_world_m: np.ndarray
+                        ) -> np.ndarray:
+    """(M, 3) the point of each marker (rows of ``points_world_m``), NaN where it has none."""
+    positions = np.full((len(point_of_marker), 3), np.nan)
+    found = point_of_marker >= 0
+    positions[found] = points_world_m[point_of_marker[found]]
+    return positions
+
+
+def _broken_bounds(positions_world_m: np.ndarray, bounds_m: np.ndarray, tolerance_m: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(M, M) bool pairs of labelled markers (rows of ``positions_world_m`` not NaN) outside
+    their bounds by more than ``tolerance_m``, and (M, M) those within them."""
+    d = np.sqrt(_squared_distances(positions_world_m, positions_world_m))
+    checked = ~np.isnan(d) & ~np.isnan(bounds_m[..., 0])
+    broken = checked & ((d < bounds_m[..., 0] - tolerance_m) | (d > bounds_m[..., 1] + tolerance_m))
+    return broken, checked & ~broken
+
+
+def inconsistent_markers(positions_world_m: np.ndarray, bounds_m: np.ndarray,
+                         tolerance_m: float) -> np.ndarray:
+    """(M,) bool: the labelled markers (rows not NaN of (M, 3)) to drop so that every pair left
+    keeps its distance bounds (M, M, 2) (`marker_distance_bounds`) within ``tolerance_m``.
+    Greedy: the markers breaking the most bounds go first, of those only the ones the fewest
+    kept bounds support (all of them on a tie: two markers breaking one bound alone are both
+    suspect), until no bound is broken."""
+    broken, kept = _broken_bounds(positions_world_m, bounds_m, tolerance_m)
+    drop = np.zeros(len(broken), dtype=bool)
+    while broken.any():
+        count = broken.sum(axis=1)
+        worst = count == count.max()
+        support = np.where(worst, kept.sum(axis=1), np.iinfo(np.int64).max)
+        out = support == support.min()
+        drop |= out
+        broken[out] = broken[:, out] = False
+        kept[out] = kept[:, out] = False
+    return drop
+
+
+def assign_consistent(expected_world_m: np.ndarray, points_world_m: np.ndarray,
+                      gates_m: np.ndarray, rest_world_m: np.ndarray, rigid_groups=(),
+                      distance_bounds_m: np.ndarray | None = None, tolerance_m: float = 0.01,
+                      passes: int = 2) -> np.ndarray:
+    """Labels (M,) int (point row or -1) of one frame: `assign` (expected, points and gates as
+    there), `repair_rigid_groups` (rest pose and groups as there), then, with distance bounds
+    (M, M, 2), the markers `inconsistent_markers` names are barred from their points and the
+    assignment solved again, ``passes`` assignments at most; those still inconsistent after
+    the last are left -1 (module docstring)."""
+    barred = np.zeros((np.shape(expected_world_m)[-2], len(points_world_m)), dtype=bool)
+    for _ in range(passes):
+        of = assign(expected_world_m, points_world_m, gates_m, barred)
+        of = repair_rigid_groups(of, points_world_m, rest_world_m, rigid_groups)
+        if distance_bounds_m is None:
+            return of
+        drop = inconsistent_markers(_labelled_positions(of, points_world_m),
+                                    distance_bounds_m, tolerance_m)
+        if not drop.any():
+            return of
+        barred[np.flatnonzero(drop), of[drop]] = True
+    of[drop] = -1
+    return of
 
 
 class Labeller:
@@ -244,12 +463,15 @@ class Labeller:
     rest_world_m : (M, 3) the markers in the skeleton's rest pose (`rest_pose_markers`)
     settings : `LabellerSettings`
     rigid_groups : marker index arrays of markers on one bone (`rigid_groups_from_joints`)
+    distance_bounds_m : (M, M, 2) the distances markers keep (`marker_distance_bounds`), or
+        None (no check)
     Call `predict` for a frame's expected markers (for the correspondence step), then `label`
     with the frame's points; `reset` starts a new take (bootstrap again).
     """
 
     def __init__(self, names, rest_world_m: np.ndarray,
-                 settings: LabellerSettings = LabellerSettings(), rigid_groups=()):
+                 settings: LabellerSettings = LabellerSettings(), rigid_groups=(),
+                 distance_bounds_m: np.ndarray | None = None):
         self.names = tuple(names)
         rest = np.array(rest_world_m, dtype=float)
         if rest.shape != (len(self.names), 3) or not np.all(np.isfinite(rest)):
@@ -259,6 +481,14 @@ class Labeller:
         self.rest_world_m = rest
         self.settings = settings
         self.rigid_groups = tuple(np.asarray(g, dtype=np.int64) for g in rigid_groups)
+        self.distance_bounds_m = None
+        if distance_bounds_m is not None:
+            bounds = np.array(distance_bounds_m, dtype=float)
+            if bounds.shape != (len(self.names), len(self.names), 2):
+                raise ValueError(f"distance_bounds_m must be ({len(self.names)}, "
+                                 f"{len(self.names)}, 2), got {bounds.shape}")
+            bounds.setflags(write=False)
+            self.distance_bounds_m = bounds
         d2 = _squared_distances(rest, rest)
         self._neighbours = (d2 < settings.neighbour_radius_m ** 2) & ~np.eye(len(rest), dtype=bool)
         self.reset()
@@ -278,10 +508,17 @@ class Labeller:
         self._body_at_last = np.zeros((m, 3))    # _body when each marker was last seen
         self._others_at_last = np.full((m, m, 3), np.nan)  # [i]: all markers when i was seen
         self._frame_s = None                     # typical frame interval, seconds
+        self._own_at: tuple[int, np.ndarray] | None = None  # `_own_prediction`'s last
 
     @property
     def bootstrapping(self) -> bool:
         return not self._tracking
+
+    @property
+    def searching(self) -> bool:
+        """The next bootstrap frame fits the rest pose from scratch (every heading of
+        `LabellerSettings.heading_steps`), not from the previous frame's fit."""
+        return not self._tracking and self._fit is None
 
     def predict(self, timestamp_ns: int, predicted_world_m: np.ndarray | None = None
                 ) -> np.ndarray:
@@ -292,7 +529,19 @@ class Labeller:
             if self._fit is None:
                 return np.full_like(self.rest_world_m, np.nan)
             return _place(self.rest_world_m, *self._fit)
-        dt = (int(timestamp_ns) - self._last_ns) / NS_PER_S
+        own = self._own_prediction(int(timestamp_ns))
+        if predicted_world_m is None:
+            return own
+        given = np.asarray(predicted_world_m, dtype=float)
+        return np.where(np.isnan(given).any(axis=1, keepdims=True), own, given)
+
+    def _own_prediction(self, stamp: int) -> np.ndarray:
+        """The labeller's own expected markers (M, 3) at ``stamp`` (module docstring), read
+        only; kept until the next `label` (the correspondence step and the labelling ask for
+        the same frame)."""
+        if self._own_at is not None and self._own_at[0] == stamp:
+            return self._own_at[1]
+        dt = (stamp - self._last_ns) / NS_PER_S
         tracked = self._last + self._velocity * dt
         body = self._body + self._body_velocity * dt
         moved = tracked[None] - self._others_at_last                  # (M, M, 3)
@@ -303,10 +552,9 @@ class Labeller:
         if has.any():
             shift[has] = _nanmedian_axis1(moved[has])
         own = np.where(self._seen_last[:, None], tracked, self._last + shift)
-        if predicted_world_m is None:
-            return own
-        given = np.asarray(predicted_world_m, dtype=float)
-        return np.where(np.isnan(given).any(axis=1, keepdims=True), own, given)
+        own.setflags(write=False)
+        self._own_at = (stamp, own)
+        return own
 
     def gates(self) -> np.ndarray:
         """(M,) gating distances of the next frame, metres."""
@@ -324,7 +572,6 @@ class Labeller:
         points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
         points = points[~np.isnan(points).any(axis=1)]
         stamp = int(timestamp_ns)
-        m = len(self.names)
         if self._start_ns is None and len(points):
             self._start_ns = stamp
         if (not self._tracking and self._start_ns is not None and self._fit is not None
@@ -334,16 +581,21 @@ class Labeller:
             expected = self.predict(stamp)
             if predicted_world_m is not None:       # the solver's, or else the labeller's
                 expected = np.stack([np.asarray(predicted_world_m, dtype=float), expected])
-            of = assign(expected, points, self.gates())
-            of = repair_rigid_groups(of, points, self.rest_world_m, self.rigid_groups)
+            of = self._track(expected, points)
         else:
             of = self._bootstrap(points)
-        positions = np.full((m, 3), np.nan)
+        positions = _labelled_positions(of, points)
         found = of >= 0
-        positions[found] = points[of[found]]
         self._update(positions, found, stamp)
         ghosts = len(points) - int(found.sum())
         return LabelResult(positions, of, ghosts, not self._tracking)
+
+    def _track(self, expected: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Labels (M,) of a tracking frame (`assign_consistent`)."""
+        s = self.settings
+        return assign_consistent(expected, points, self.gates(), self.rest_world_m,
+                                 self.rigid_groups, self.distance_bounds_m,
+                                 s.pair_tolerance_m, s.consistency_passes)
 
     def _bootstrap(self, points: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -382,3 +634,4 @@ class Labeller:
         self._lost = np.where(found, 0, self._lost + 1)
         self._seen_last = found.copy()
         self._last_ns = stamp
+        self._own_at = None

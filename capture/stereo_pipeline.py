@@ -15,6 +15,7 @@ or ``stereo:0,1?calibration=...`` for two USB cameras): frames are read from two
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator, NamedTuple
@@ -24,7 +25,8 @@ import numpy as np
 
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
-from capture.labelling import (Labeller, LabellerSettings, rest_pose_markers,
+from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
+                               marker_distance_bounds, rest_pose_markers,
                                rigid_groups_from_joints)
 from capture.triangulation import StereoGeometry, match_and_triangulate
 from runtime.frames import MarkerFrame
@@ -32,7 +34,8 @@ from solver.conventions import NS_PER_S
 from solver.errors import InputError
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "PairingCounts",
-           "pair_by_timestamp", "StereoVideoSource", "open_stereo_source", "parse_stereo_spec"]
+           "pair_by_timestamp", "StereoVideoSource", "open_stereo_source", "parse_stereo_spec",
+           "settle_garbage_collector"]
 
 #: Frame rate assumed for a video or camera that does not report one.
 DEFAULT_FPS = 30.0
@@ -68,8 +71,12 @@ class StereoSettings:
 
 class FrameStats(NamedTuple):
     """What one frame pair gave: blobs per view, triangulated points, labelled markers,
-    ghosts (points left unlabelled), whether the labeller was bootstrapping, the points
-    (P, 3) themselves, and milliseconds spent detecting, matching, labelling and in all."""
+    ghosts (points left unlabelled), whether the labeller was bootstrapping and whether it
+    searched the rest pose's heading from scratch (`Labeller.searching`: the take's first
+    frame, as a rule), the points (P, 3) themselves, nanoseconds (``time.perf_counter_ns``)
+    spent detecting, matching, labelling and in all, and the thread's processor time in all
+    (``time.thread_time_ns``: the wall time less what it spent waiting for a core that other
+    processes held)."""
 
     blobs0: int
     blobs1: int
@@ -77,11 +84,13 @@ class FrameStats(NamedTuple):
     labelled: int
     ghosts: int
     bootstrapping: bool
+    heading_search: bool
     points_world_m: np.ndarray
-    ms_detect: float
-    ms_match: float
-    ms_label: float
-    ms_total: float
+    ns_detect: int
+    ns_match: int
+    ns_label: int
+    ns_total: int
+    ns_cpu: int
 
 
 class StereoMarkerPipeline:
@@ -95,21 +104,28 @@ class StereoMarkerPipeline:
         the caller and the source)
     settings : `StereoSettings`
     marker_joints : (M,) the joint each marker rides on, or None; markers sharing a joint
-        form the labeller's rigid groups (`capture.labelling`)
+        form the labeller's rigid groups and keep their distances (`capture.labelling`)
+    distance_bounds_m : (M, M, 2) the distances the markers keep
+        (`capture.labelling.marker_distance_bounds`, which knows the skeleton and so bounds
+        markers on neighbouring bones too), or None: those of ``marker_joints`` if given
     The state is the labeller's (one take); `reset` starts a new take. After each `process`,
     ``last_stats`` holds its `FrameStats`.
     """
 
     def __init__(self, cam0: CameraCalibration, cam1: CameraCalibration, marker_names,
                  rest_markers_world_m: np.ndarray, fps: float,
-                 settings: StereoSettings = StereoSettings(), marker_joints=None):
+                 settings: StereoSettings = StereoSettings(), marker_joints=None,
+                 distance_bounds_m: np.ndarray | None = None):
         self.cameras = (cam0, cam1)
         self.labels = tuple(marker_names)
         self.fps = float(fps)
         self.settings = settings
         self.geometry = StereoGeometry.from_cameras(cam0, cam1)
         groups = () if marker_joints is None else rigid_groups_from_joints(marker_joints)
-        self.labeller = Labeller(self.labels, rest_markers_world_m, settings.labeller, groups)
+        if distance_bounds_m is None and marker_joints is not None:
+            distance_bounds_m = distance_bounds_from_joints(rest_markers_world_m, marker_joints)
+        self.labeller = Labeller(self.labels, rest_markers_world_m, settings.labeller, groups,
+                                 distance_bounds_m)
         self.last_stats: FrameStats | None = None
 
     def reset(self) -> None:
@@ -122,7 +138,8 @@ class StereoMarkerPipeline:
         `MarkerFrame`. ``predicted_world_m`` (M, 3): the solver's predicted markers for this
         frame, NaN where it has none (then the labeller's own prediction is used)."""
         s = self.settings
-        t0 = time.perf_counter()
+        cpu0 = time.thread_time_ns()
+        t0 = time.perf_counter_ns()
         undistorted = []
         counts = []
         for cam, image in zip(self.cameras, (image0_u8, image1_u8)):
@@ -131,23 +148,34 @@ class StereoMarkerPipeline:
             counts.append(len(blobs.centroids_px))
             undistorted.append(cam.undistort(blobs.centroids_px) if counts[-1]
                                else blobs.centroids_px)
-        t1 = time.perf_counter()
+        t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
         matches = match_and_triangulate(self.geometry, undistorted[0], undistorted[1],
                                         s.epipolar_tol_px, s.reprojection_tol_px,
                                         s.min_depth_m, expected, s.prior_scale_m)
-        t2 = time.perf_counter()
+        t2 = time.perf_counter_ns()
+        searching = self.labeller.searching
         result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m)
         positions = result.positions_world_m
         positions.setflags(write=False)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions)
-        t3 = time.perf_counter()
+        t3 = time.perf_counter_ns()
+        cpu3 = time.thread_time_ns()
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
                                      int(np.sum(result.point_of_marker >= 0)), result.ghosts,
-                                     result.bootstrapping, matches.points_world_m,
-                                     1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (t3 - t2),
-                                     1e3 * (t3 - t0))
+                                     result.bootstrapping, searching, matches.points_world_m,
+                                     t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
+
+
+def settle_garbage_collector() -> None:
+    """Collect once, then move every object alive (the loaded model, the solver, the modules)
+    out of the collector's reach (``gc.freeze``): a full collection then walks only what the
+    frames create. With the live solver loaded a full collection walked some 57 000 objects
+    in 14 ms, a frame pair's budget three times over, and 3 µs after the freeze. Called by a
+    source before its first frame, once setup is done."""
+    gc.collect()
+    gc.freeze()
 
 
 @dataclass
@@ -212,18 +240,21 @@ class StereoVideoSource:
 
     devices : two video paths (str) or camera indices (int)
     cameras : their two `CameraCalibration`s, in the same order
-    marker_names, rest_markers_world_m, marker_joints : as `StereoMarkerPipeline`
+    marker_names, rest_markers_world_m, marker_joints, distance_bounds_m : as
+        `StereoMarkerPipeline`
     settings : `StereoSettings`
     pair_tolerance_ns : largest stamp difference of a pair (default half a frame interval)
     open_capture : ``cv2.VideoCapture`` (replaceable for tests)
-    Iterating yields `MarkerFrame`s (index counts the pairs, timestamps from camera 0);
-    ``counts`` (`PairingCounts`) the frames dropped unpaired, ``stats`` the last `FrameStats`.
+    Iterating yields `MarkerFrame`s (index counts the pairs, timestamps from camera 0), the
+    garbage collector settled before the first (`settle_garbage_collector`); ``counts``
+    (`PairingCounts`) the frames dropped unpaired, ``stats`` the last `FrameStats`.
     An `InputError` naming ``--source`` when a camera or video cannot be opened.
     """
 
     def __init__(self, devices, cameras, marker_names, rest_markers_world_m: np.ndarray,
                  settings: StereoSettings = StereoSettings(), pair_tolerance_ns: int | None
-                 = None, open_capture: Callable = cv2.VideoCapture, marker_joints=None):
+                 = None, open_capture: Callable = cv2.VideoCapture, marker_joints=None,
+                 distance_bounds_m: np.ndarray | None = None):
         if len(devices) != 2 or len(cameras) != 2:
             raise InputError("--source", "a stereo source needs exactly two cameras")
         self.devices = tuple(devices)
@@ -240,7 +271,7 @@ class StereoVideoSource:
                              else int(pair_tolerance_ns))
         self.pipeline = StereoMarkerPipeline(cameras[0], cameras[1], marker_names,
                                              rest_markers_world_m, self.fps, settings,
-                                             marker_joints)
+                                             marker_joints, distance_bounds_m)
         self.counts = PairingCounts()
         #: callable() -> (M, 3) predicted markers for the next frame (NaN: none), or None; the
         #: live loop sets it to follow the solver (`runtime.live.MarkerPredictor`)
@@ -260,6 +291,7 @@ class StereoVideoSource:
         streams = [_frames(c, isinstance(d, int)) for c, d in zip(self._captures,
                                                                   self.devices)]
         pairs = pair_by_timestamp(streams[0], streams[1], self.tolerance_ns, self.counts)
+        settle_garbage_collector()
         for index, (t0, image0, _, image1) in enumerate(pairs):
             predicted = None if self.predictor is None else self.predictor()
             yield self.pipeline.process(image0, image1, t0, index, predicted)
@@ -315,4 +347,5 @@ def open_stereo_source(spec: str, marker_set, skeleton,
                                f"has {len(cameras)}")
     return StereoVideoSource(devices, cameras, marker_set.names,
                              rest_pose_markers(skeleton, marker_set), settings,
-                             open_capture=open_capture, marker_joints=marker_set.joints)
+                             open_capture=open_capture, marker_joints=marker_set.joints,
+                             distance_bounds_m=marker_distance_bounds(skeleton, marker_set))

@@ -118,3 +118,120 @@ def test_nanmedian_axis1_matches_numpy():
         hidden[:, 0] = False
         x[hidden] = np.nan
         np.testing.assert_allclose(_nanmedian_axis1(x), np.nanmedian(x, axis=1))
+
+
+def test_distance_bounds_hold_in_any_pose(cmu):
+    from capture.labelling import marker_distance_bounds
+    from solver.kinematics import forward_kinematics, points_world
+    from solver.rotations import matrix_from_rotvec
+    skeleton, markers = cmu
+    bounds = marker_distance_bounds(skeleton, markers)
+    names = list(markers.names)
+    rng = np.random.default_rng(3)
+    rot = matrix_from_rotvec(rng.normal(0, 1.2, (200, skeleton.num_joints, 3)))
+    pos = np.broadcast_to(skeleton.offsets_m, (200,) + skeleton.offsets_m.shape)
+    rot_w, pos_w = forward_kinematics(skeleton.parents, rot, pos)
+    pts = points_world(rot_w, pos_w, markers.joints, markers.offsets_m)      # (200, M, 3)
+    d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=3)
+    bounded = ~np.isnan(bounds[..., 0])
+    assert np.all(d[:, bounded] >= bounds[..., 0][bounded] - 1e-9)
+    assert np.all(d[:, bounded] <= bounds[..., 1][bounded] + 1e-9)
+    ank, hee, toe, fhd = (names.index(n) for n in ("LANK", "LHEE", "LTOE", "LFHD"))
+    assert bounds[ank, hee, 0] == bounds[ank, hee, 1] > 0          # one bone: fixed
+    assert bounds[ank, toe, 0] < bounds[ank, toe, 1]                # foot and toe: a range
+    assert np.isnan(bounds[ank, fhd]).all()                         # far apart: none
+    # the range is the one the child's turning spans, not wider
+    assert np.ptp(d[:, ank, toe]) > 0.8 * np.diff(bounds[ank, toe])[0]
+
+
+def _tetra_bounds():
+    from capture.labelling import distance_bounds_from_joints
+    rest = np.array([[0.0, 0, 0], [0.05, 0, 0], [0.0, 0.08, 0], [0.0, 0, 0.1], [1.0, 1, 1]])
+    return rest, distance_bounds_from_joints(rest, [0, 0, 0, 0, 1])
+
+
+def test_inconsistent_markers_names_the_one_on_a_neighbours_point():
+    from capture.labelling import inconsistent_markers
+    rest, bounds = _tetra_bounds()
+    seen = rest + [2.0, 0.5, 0.0]
+    assert not inconsistent_markers(seen, bounds, 0.01).any()
+    stole = seen.copy()
+    stole[0], stole[1] = seen[1], np.nan                   # 0 took 1's point, 1 unlabelled
+    np.testing.assert_array_equal(inconsistent_markers(stole, bounds, 0.01),
+                                  [True, False, False, False, False])
+    pair = np.full_like(seen, np.nan)
+    pair[[0, 2]] = seen[[1, 2]]                            # two alone: either may be wrong
+    np.testing.assert_array_equal(inconsistent_markers(pair, bounds, 0.01),
+                                  [True, False, True, False, False])
+    np.testing.assert_array_equal(inconsistent_markers(pair, bounds, 0.05), [False] * 5)
+
+
+def test_assign_consistent_lets_the_owner_claim_its_point():
+    from capture.labelling import assign_consistent
+    rest, bounds = _tetra_bounds()
+    seen = rest + [2.0, 0.5, 0.0]
+    points = seen[[1, 2, 3, 4]]                             # marker 0's point hidden
+    expected = seen.copy()
+    expected[0] = seen[1] + [0.0, 0.0, 0.01]                # 0 predicted 1 cm from 1's point
+    expected[1] = seen[1] + [0.0, 0.03, 0.0]                # 1 predicted 3 cm off
+    gates = np.full(5, 0.05)
+    plain = assign_consistent(expected, points, gates, rest)
+    np.testing.assert_array_equal(plain, [0, -1, 1, 2, 3])  # 0 takes 1's point
+    checked = assign_consistent(expected, points, gates, rest, (), bounds, 0.01)
+    np.testing.assert_array_equal(checked, [-1, 0, 1, 2, 3])
+    once = assign_consistent(expected, points, gates, rest, (), bounds, 0.01, passes=1)
+    np.testing.assert_array_equal(once, [-1, -1, 1, 2, 3])  # dropped, not yet claimed
+
+
+def _align_one_start_at_a_time(rest, points, gate_m, start=None, heading_steps=36,
+                               iterations=8):
+    """align_rest_pose as it was first written: each start's ICP in turn."""
+    def place(h, t):
+        return rest @ yaw_matrix(np.array(h)).T + t
+
+    def nearest_d2(a):
+        return np.sum((a[:, None] - points[None]) ** 2, axis=2)
+
+    def procrustes(src, dst):
+        cs, ct = src.mean(axis=0), dst.mean(axis=0)
+        a, b = (src - cs)[:, [0, 2]], (dst - ct)[:, [0, 2]]
+        h = float(np.arctan2(np.sum(a[:, 1] * b[:, 0] - a[:, 0] * b[:, 1]), np.sum(a * b)))
+        return h, ct - yaw_matrix(np.array(h)) @ cs
+
+    if start is not None:
+        starts, radii = [start], [gate_m] * iterations
+    else:
+        centre = np.median(points, axis=0)
+        starts = [(h, centre - yaw_matrix(np.array(h)) @ rest.mean(axis=0))
+                  for h in np.arange(heading_steps) * (2 * np.pi / heading_steps)]
+        radii = np.geomspace(max(4 * gate_m, 0.5), gate_m, iterations)
+    best = None
+    for h, t in starts:
+        for radius in radii:
+            d2 = nearest_d2(place(h, t))
+            near = np.argmin(d2, axis=1)
+            close = d2[np.arange(len(rest)), near] < radius ** 2
+            if close.sum() < 3:
+                break
+            h, t = procrustes(rest[close], points[near[close]])
+        score = float(np.mean(np.minimum(nearest_d2(place(h, t)).min(axis=1), gate_m ** 2)))
+        if best is None or score < best[2]:
+            best = (h, t, score)
+    return best
+
+
+def test_align_rest_pose_all_starts_at_once_as_one_at_a_time(cmu):
+    skeleton, markers = cmu
+    rest = rest_pose_markers(skeleton, markers)
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        heading, shift = rng.uniform(-np.pi, np.pi), rng.normal(0, 1, 3)
+        seen = _placed(rest, heading, shift) + rng.normal(0, 0.01, rest.shape)
+        keep = rng.random(len(rest)) < rng.uniform(0.3, 1.0)
+        cloud = np.concatenate([seen[keep], shift + rng.uniform(-1.5, 1.5, (5, 3))])
+        start = None if trial % 3 else (heading + 0.05, shift + 0.02)
+        got = align_rest_pose(rest, cloud, 0.1, start)
+        want = _align_one_start_at_a_time(rest, cloud, 0.1, start)
+        np.testing.assert_allclose(got[0], want[0], atol=1e-12)
+        np.testing.assert_allclose(got[1], want[1], atol=1e-12)
+        np.testing.assert_allclose(got[2], want[2], atol=1e-12)

@@ -1,11 +1,12 @@
 """The stereo marker path end to end on the synthetic rig, and its video source plumbing."""
 
+import gc
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from capture.labelling import rest_pose_markers
+from capture.labelling import marker_distance_bounds, rest_pose_markers
 from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, StereoVideoSource,
                                      open_stereo_source, pair_by_timestamp, parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
@@ -55,7 +56,10 @@ def _run(take, markers, skeleton):
         images, seen_in = render_views(take, i, rng)
         frame = pipeline.process(images[0], images[1], int(take.timestamps_ns[i]), i)
         assert frame.labels is pipeline.labels
-        if pipeline.last_stats.bootstrapping:
+        stats = pipeline.last_stats
+        assert stats.heading_search == (i == 0)       # every heading once, then refined
+        assert 0 < stats.ns_detect + stats.ns_match + stats.ns_label <= stats.ns_total
+        if stats.bootstrapping:
             continue
         truth = take.markers_world_m[i]
         d = np.linalg.norm(frame.positions_world_m[:, None] - truth[None], axis=2)
@@ -126,8 +130,14 @@ def test_video_source_runs_the_pipeline_on_recorded_frames(cmu):
     source = open_stereo_source("stereo:c0.mp4,c1.mp4?calibration=rig.toml", markers,
                                 motion.skeleton, lambda path: list(take.cameras),
                                 open_capture=captures.__getitem__)
+    np.testing.assert_array_equal(source.pipeline.labeller.distance_bounds_m,
+                                  marker_distance_bounds(motion.skeleton, markers))
+    gc.unfreeze()
     with source:
         frames = list(source)
+    frozen = gc.get_freeze_count()                  # settled before the first frame
+    gc.unfreeze()
+    assert frozen > 1000
     assert len(frames) == take.num_frames and source.counts == PairingCounts()
     assert [f.index for f in frames] == list(range(take.num_frames))
     assert frames[1].timestamp_ns == 33_333_333
