@@ -2,6 +2,8 @@
 clips of held-out walking, MAP against the baselines (interp, ik, pca-ik).
 
     .venv/bin/python -m bench.bench_keyframes [--shared ../shared/mocap] [--out bench/results/keyframes.json]
+        [--protocol leave-subject-out|within-take] [--data all|walk]
+        [--control-energy F] [--components K] [--ridge R]
 
 Leave-subject-out: for each subject with walking takes, a model is trained on every other
 subject's CMU-skeleton data (all behaviours), and 4-second windows (stride 2 s) of the
@@ -10,11 +12,17 @@ sneaking walks, about 2 s) are used whole. Results are reported per held-out sub
 CMU 131's walks are Michael-Jackson-styled, which no other subject's data resembles.
 Errors: mean geodesic angle over the model's moving joints and mean joint-position error,
 over every frame of every window; also per body part, to see where the prior helps.
+
+``--protocol within-take`` is the paper's "appropriate database" instead (`within_take`):
+windows of the long walks synthesised by a model whose database holds the same performer's
+other steps of the same take, with the window itself cut out. The model's training settings
+can be changed (``--data``, ``--control-energy``, ``--components``, ``--ridge``).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +33,8 @@ from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.kinematics import forward_kinematics
-from solver.model import TrainingSettings
+from solver.model import (DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE,
+                          TrainingSettings)
 from solver.rotations import geodesic_angle
 from solver.synthesis import SolverSettings, interpolate_keys, output_layout, synthesise
 
@@ -33,6 +42,9 @@ REPO = Path(__file__).resolve().parents[1]
 WINDOW, STRIDE, FPS = 120, 60, 30.0
 #: Shorter takes are not used.
 MIN_CLIP = 50
+#: ``--protocol within-take``: walks of at least this many frames, windows every
+#: `WITHIN_STRIDE` frames, each cut from the training data with this margin (frames, in all).
+WITHIN_MIN_SPAN, WITHIN_STRIDE, WITHIN_MARGIN = 300, 60, 30
 KEY_COUNTS = (6, 4, 2)
 BODY_PARTS = {
     "legs": ("UpLeg", "Leg", "Foot", "ToeBase"),
@@ -91,52 +103,98 @@ def errors(motion, truth, joints) -> dict:
     return out
 
 
-def main() -> None:
-    args = bench_arguments(__doc__, "keyframes")
-    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    walks = [c for c in clips if "/walk/" in c.path.as_posix()]
+def window_rows(model, truth, base: dict) -> list[dict]:
+    """Every method on one window: keys from the truth at each count in `KEY_COUNTS`."""
+    ik, pca_ik = smoothness_model(model, "pose"), smoothness_model(model, "pca")
+    layout = output_layout(model, truth.skeleton)
+    joints = np.flatnonzero(layout.modelled)
+    length = truth.num_frames
+    rows = []
+    for count in KEY_COUNTS:
+        frames = np.linspace(0, length - 1, count).round().astype(int)
+        keys = KeyFrames(frames, truth.rot_local[frames], truth.pos_local_m[frames, 0])
+        contacts = foot_contacts(truth)
+        for method, solver_model, cons in (
+                ("map", model, ()), ("map+contacts", model, contacts),
+                ("ik", ik, ()), ("pca-ik", pca_ik, ())):
+            start = time.perf_counter()
+            result = synthesise(solver_model, truth.skeleton,
+                                ConstraintSet(length, FPS, keyframes=keys, contacts=cons),
+                                SolverSettings())
+            rows.append({**base, "keys": count, "method": method,
+                         "seconds": time.perf_counter() - start,
+                         "iterations": result.iterations,
+                         **errors(result.motion, truth, joints)})
+        interp = interpolate_keys(layout, keys, length, FPS)
+        rows.append({**base, "keys": count, "method": "interp",
+                     **errors(interp, truth, joints)})
+    return rows
+
+
+def leave_subject_out(clips, walks, settings: TrainingSettings) -> tuple[list[dict], list]:
+    """For each walking subject, a model on every other subject's data (module docstring)."""
     held_out = sorted({c.subject for c in walks if c.motion.num_frames >= MIN_CLIP})
     rows = []
+    for subject in held_out:
+        model = train_from_clips([c for c in clips if c.subject != subject], settings,
+                                 quiet=True)
+        windows = [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
+                   for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
+                   for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
+        for truth in windows:
+            rows += window_rows(model, truth, {"subject": subject})
+        print(f"held out {subject}: {len(windows)} windows", flush=True)
+    return rows, held_out
+
+
+def within_take(clips, walks, settings: TrainingSettings) -> tuple[list[dict], list]:
+    """The paper's "appropriate database": for windows of the long walks (at least
+    `WITHIN_MIN_SPAN` frames), a model on the training clips with that window and
+    `WITHIN_MARGIN` frames either side cut out of its walk, so the performer's other steps
+    are in the database but not the ones being synthesised. Not leave-subject-out."""
+    rows, subjects = [], []
+    for target in [c for c in walks if c.motion.num_frames >= WITHIN_MIN_SPAN]:
+        length = target.motion.num_frames
+        for s in range(WITHIN_MARGIN, length - WINDOW - WITHIN_MARGIN + 1, WITHIN_STRIDE):
+            cut = (s - WITHIN_MARGIN // 2, s + WINDOW + WITHIN_MARGIN // 2)
+            rest = [replace(target, motion=target.motion.frames(a, b))
+                    for a, b in ((0, cut[0]), (cut[1], length)) if b - a >= MIN_CLIP]
+            model = train_from_clips([c for c in clips if c is not target] + rest, settings,
+                                     quiet=True)
+            rows += window_rows(model, target.motion.frames(s, s + WINDOW),
+                                {"subject": target.subject})
+            print(f"{target.path.name} frames {target.span[0] + s}-"
+                  f"{target.span[0] + s + WINDOW}", flush=True)
+        subjects.append(target.subject)
+    return rows, sorted(set(subjects))
+
+
+def main() -> None:
+    def extra(p):
+        p.add_argument("--protocol", choices=("leave-subject-out", "within-take"),
+                       default="leave-subject-out")
+        p.add_argument("--data", choices=("all", "walk"), default="all",
+                       help="train on every behaviour, or on the walks only")
+        p.add_argument("--control-energy", type=float, default=DEFAULT_CONTROL_ENERGY)
+        p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS)
+        p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE)
+    args = bench_arguments(__doc__, "keyframes", extra)
+    settings = TrainingSettings(control_energy=args.control_energy,
+                                num_components=args.components, ridge=args.ridge)
+    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
+    walks = [c for c in clips if "/walk/" in c.path.as_posix()]
+    training = walks if args.data == "walk" else clips
+    protocol = leave_subject_out if args.protocol == "leave-subject-out" else within_take
     with threadpool_limits(limits=1):
-        for subject in held_out:
-            model = train_from_clips([c for c in clips if c.subject != subject],
-                                     TrainingSettings(), quiet=True)
-            ik, pca_ik = smoothness_model(model, "pose"), smoothness_model(model, "pca")
-            windows = [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
-                       for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
-                       for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
-            for truth in windows:
-                layout = output_layout(model, truth.skeleton)
-                joints = np.flatnonzero(layout.modelled)
-                for count in KEY_COUNTS:
-                    length = truth.num_frames
-                    frames = np.linspace(0, length - 1, count).round().astype(int)
-                    keys = KeyFrames(frames, truth.rot_local[frames],
-                                     truth.pos_local_m[frames, 0])
-                    contacts = foot_contacts(truth)
-                    for method, solver_model, cons in (
-                            ("map", model, ()), ("map+contacts", model, contacts),
-                            ("ik", ik, ()), ("pca-ik", pca_ik, ())):
-                        start = time.perf_counter()
-                        result = synthesise(solver_model, truth.skeleton,
-                                            ConstraintSet(length, FPS, keyframes=keys,
-                                                          contacts=cons),
-                                            SolverSettings())
-                        rows.append({"subject": subject, "keys": count, "method": method,
-                                     "seconds": time.perf_counter() - start,
-                                     "iterations": result.iterations,
-                                     **errors(result.motion, truth, joints)})
-                    interp = interpolate_keys(layout, keys, length, FPS)
-                    rows.append({"subject": subject, "keys": count, "method": "interp",
-                                 **errors(interp, truth, joints)})
-            print(f"held out {subject}: {len(windows)} windows", flush=True)
+        rows, subjects = protocol(training, walks, settings)
     metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm"))) + (
         "seconds", "iterations")
-    summary = summarise(rows, {"subject": ["all"] + held_out, "keys": list(KEY_COUNTS),
+    summary = summarise(rows, {"subject": ["all"] + subjects, "keys": list(KEY_COUNTS),
                                "method": ["map", "map+contacts", "interp", "ik",
                                           "pca-ik"]}, metrics)
     print_summary(summary)
-    write_report(args.out, {"summary": summary, "rows": rows})
+    write_report(args.out, {"protocol": args.protocol, "data": args.data,
+                            "settings": settings.__dict__, "summary": summary, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ pca-ik
 
 Both are expressed as a `StatisticalModel` whose "dynamics" are constant velocity with no
 controls, so `solver.synthesis.synthesise` solves them unchanged. The smoothness weight is
-the MAP model's own ``1 / sigma_perp^2``, so the three solves weigh motion alike.
+the MAP model's own ``1 / sigma_perp^2``, so the three solves weigh motion alike; a model with
+no residual outside its controls (du = dx, sigma_perp = 0) gives its mean innovation variance
+per state dimension instead (`smoothness_variance`), where 1 / 0 would drown the constraints.
 """
 
 from __future__ import annotations
@@ -26,6 +28,20 @@ from solver.model import LinearDynamics, Pca, StatisticalModel, smooth_motion_tr
 FLAT_PRIOR_VARIANCE = 1e4
 
 
+def smoothness_variance(model: StatisticalModel) -> float:
+    """The variance the baselines' smoothness term is weighted by (module docstring):
+    sigma_perp^2, or, when it is zero, ``(trace(cov u) + (dx - du) sigma_perp^2) / dx`` with
+    the control prior's overall covariance."""
+    dyn = model.dynamics
+    if dyn.residual_variance_perp > 0:
+        return dyn.residual_variance_perp
+    prior = model.control_prior
+    mean = prior.weights @ prior.means
+    second = np.einsum("k,kab->ab", prior.weights, prior.covariances + np.einsum(
+        "ka,kb->kab", prior.means, prior.means))
+    return float(np.trace(second - np.outer(mean, mean)) / model.num_states)
+
+
 def smoothness_model(model: StatisticalModel, space: str) -> StatisticalModel:
     """The ik (``space="pose"``) or pca-ik (``space="pca"``) baseline as a model."""
     if space == "pose":
@@ -37,7 +53,7 @@ def smoothness_model(model: StatisticalModel, space: str) -> StatisticalModel:
         raise ValueError(f"unknown baseline space {space!r}")
     dx = pca.basis.shape[1]
     dynamics = LinearDynamics(smooth_motion_transition(2, dx), np.zeros((dx, 0)),
-                              np.zeros(dx), model.dynamics.residual_variance_perp)
+                              np.zeros(dx), smoothness_variance(model))
     no_controls = GaussianMixture(np.ones(1), np.zeros((1, 0)), np.zeros((1, 0, 0)))
     flat = GaussianMixture(np.ones(1), np.zeros((1, dx)),
                            FLAT_PRIOR_VARIANCE * np.eye(dx)[None])

@@ -120,6 +120,33 @@ def test_solve_meets_key_frames_and_lowers_the_objective():
                                atol=2e-3)
 
 
+@pytest.mark.parametrize("space", ["pose", "pca"])
+def test_baselines_meet_their_keys_with_a_full_control_model(space):
+    """With du = dx nothing is left outside the controls (sigma_perp = 0): the baselines'
+    smoothness is then weighted by the mean innovation variance, and the keys still hold
+    (with 1 / sigma_perp^2 they drowned: 16 degrees off at any number of keys)."""
+    from conftest import REPO_ROOT
+    from runtime.formats.bvh import load_bvh_motion
+    from runtime.training import load_clips, train_from_clips
+    from solver.baselines import smoothness_model, smoothness_variance
+    clips = load_clips([REPO_ROOT / "recordings" / "mocap" / "walk"], 30.0, quiet=True)
+    model = train_from_clips(clips, TrainingSettings(control_energy=1.0, num_components=1,
+                                                     ridge=0.0), quiet=True)
+    assert model.num_controls == model.num_states
+    assert model.dynamics.residual_variance_perp == 0.0
+    assert smoothness_variance(model) > 0
+    truth, _, _ = load_bvh_motion(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")
+    truth = truth.frames(0, 40)
+    kf = np.array([0, 13, 26, 39])
+    keys = KeyFrames(kf, truth.rot_local[kf], truth.pos_local_m[kf, 0])
+    result = synthesise(smoothness_model(model, space), truth.skeleton,
+                        ConstraintSet(40, 30.0, keyframes=keys), SolverSettings())
+    moving = np.flatnonzero(output_layout(model, truth.skeleton).modelled)
+    key_error = geodesic_angle(result.motion.rot_local[kf][:, moving],
+                               truth.rot_local[kf][:, moving])
+    assert np.degrees(key_error).max() < 1.0
+
+
 def test_interpolation_baseline_passes_through_keys(model_and_truth):
     model, truth = model_and_truth
     keys = KeyFrames(np.array([2, 9, 20]), truth.rot_local[[2, 9, 20]],
