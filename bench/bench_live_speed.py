@@ -3,7 +3,8 @@ long replay.
 
     .venv/bin/python -m bench.bench_live_speed [--frames 600] [--soak-minutes 60] [--out OUT.json]
 
-* **Per-frame update**: `RecedingHorizon.step` alone, one BLAS thread, the bundled default
+* **Per-frame update**: `RecedingHorizon.prepare` then `step`, timed apart (the live loop
+  prepares while it waits for the frame, so the frame's latency is the step's), one BLAS thread, the bundled default
   model on the bundled held-out take (CMU 05, 31 joints) with the six joint-centre markers, for
   each window size in ``WINDOWS`` (the default first). Median, p90, p99 over the frames after
   the first second.
@@ -83,20 +84,31 @@ def take_markers():
                                            marker_set.offsets_m)
 
 
+def _percentiles(ms: np.ndarray) -> dict:
+    return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
+            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+
+
 def step_times(model, truth, marker_set, markers, window: int, frames: int) -> dict:
+    """Per frame: `RecedingHorizon.prepare` (what the live loop does while it waits for the
+    frame) and then `step` (markers in -> pose out), timed apart; their sum is a step alone."""
     horizon = RecedingHorizon(model, truth.skeleton, marker_set.joints, marker_set.offsets_m,
                               truth.fps, HorizonSettings(window=window,
                                                          lag=0))
-    times = []
+    prepare_ns, step_ns = [], []
     for t in range(frames):
         m = markers[t % len(markers)]
         start = time.perf_counter_ns()
+        horizon.prepare()
+        prepared = time.perf_counter_ns()
         horizon.step(m)
-        times.append(time.perf_counter_ns() - start)
-    ms = np.asarray(times[int(truth.fps):], float) / 1e6
-    return {"window": window, "frames": len(ms), "median_ms": float(np.median(ms)),
-            "p90_ms": float(np.percentile(ms, 90)), "p99_ms": float(np.percentile(ms, 99)),
-            "max_ms": float(ms.max())}
+        prepare_ns.append(prepared - start)
+        step_ns.append(time.perf_counter_ns() - prepared)
+    skip = int(truth.fps)
+    prepare_ms = np.asarray(prepare_ns[skip:], float) / 1e6
+    step_ms = np.asarray(step_ns[skip:], float) / 1e6
+    return {"window": window, "frames": len(step_ms), **_percentiles(prepare_ms + step_ms),
+            "after_prepare": _percentiles(step_ms), "prepare": _percentiles(prepare_ms)}
 
 
 def main() -> None:
@@ -113,7 +125,9 @@ def main() -> None:
             row = step_times(model, truth, marker_set, markers, window, args.frames)
             report["steps"].append(row)
             print(f"window {window}: step median {row['median_ms']:.2f} ms, p99 "
-                  f"{row['p99_ms']:.2f} ms", flush=True)
+                  f"{row['p99_ms']:.2f} ms; prepared ahead, step median "
+                  f"{row['after_prepare']['median_ms']:.2f} ms, p99 "
+                  f"{row['after_prepare']['p99_ms']:.2f} ms", flush=True)
         args.work.mkdir(parents=True, exist_ok=True)
         track = args.work / "take.npz"
         stamps = (np.arange(len(markers)) * NS_PER_S // int(truth.fps)).astype(np.int64)
