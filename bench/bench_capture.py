@@ -64,7 +64,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from capture.labelling import marker_distance_bounds, rest_pose_markers
+from capture.labelling import marker_distance_bounds
+from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import StereoMarkerPipeline, settle_garbage_collector
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion

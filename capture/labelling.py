@@ -1,8 +1,8 @@
 """Labelling unlabelled 3D points to the marker set, frame after frame.
 
 Bootstrap. For the first `LabellerSettings.bootstrap_s` of a take the performer stands in the
-skeleton's rest pose (T-pose). The rest pose's markers (`rest_pose_markers`) are placed on the
-observed cloud by a rigid fit with a rotation about the world's up axis only (the performer
+skeleton's rest pose (T-pose). The rest pose's markers (`capture.rest_pose_fit.rest_pose_markers`) are placed
+on the observed cloud by a rigid fit with a rotation about the world's up axis only (the performer
 stands upright; `align_rest_pose`: a search over headings, each refined by a few trimmed ICP
 steps), and the markers are assigned to the points by optimal assignment with a gating
 distance. Every bootstrap frame refines the previous fit.
@@ -54,32 +54,16 @@ import itertools
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from solver.conventions import NS_PER_S, UP_AXIS_INDEX
-from solver.kinematics import forward_kinematics, points_world
-from solver.rotations import yaw_matrix
+from capture.point_distances import squared_distances
+from capture.rest_pose_fit import (align_rest_pose, place_rest_markers, rest_pose,
+                                    rest_pose_markers)
+from solver.conventions import NS_PER_S
 
-__all__ = ["LabellerSettings", "LabelResult", "Labeller", "rest_pose_markers",
-           "align_rest_pose", "assign", "rigid_groups_from_joints", "repair_rigid_groups",
-           "marker_distance_bounds", "distance_bounds_from_joints", "inconsistent_markers",
+__all__ = ["LabellerSettings", "LabelResult", "Labeller", "assign", "rigid_groups_from_joints",
+           "repair_rigid_groups", "marker_distance_bounds", "distance_bounds_from_joints", "inconsistent_markers",
            "assign_consistent"]
 
 _FORBIDDEN = 1e6
-#: The two horizontal axes (the ground plane), for the heading fit.
-_GROUND = [a for a in range(3) if a != UP_AXIS_INDEX]
-
-
-def _rest_pose(skeleton) -> tuple[np.ndarray, np.ndarray]:
-    """World rotations (J, 3, 3) and joint positions (J, 3) of the skeleton's rest pose (every
-    local rotation the identity, the root at its rest offset), metres."""
-    j = skeleton.num_joints
-    return forward_kinematics(skeleton.parents, np.broadcast_to(np.eye(3), (j, 3, 3)),
-                              skeleton.offsets_m)
-
-
-def rest_pose_markers(skeleton, marker_set) -> np.ndarray:
-    """Markers (M, 3) of the skeleton's rest pose (`_rest_pose`), world frame, metres."""
-    rot_world, pos_world = _rest_pose(skeleton)
-    return points_world(rot_world, pos_world, marker_set.joints, marker_set.offsets_m)
 
 
 def distance_bounds_from_joints(rest_world_m: np.ndarray, marker_joints) -> np.ndarray:
@@ -88,7 +72,7 @@ def distance_bounds_from_joints(rest_world_m: np.ndarray, marker_joints) -> np.n
     rest = np.asarray(rest_world_m, dtype=float)
     joints = np.asarray(marker_joints)
     same = (joints[:, None] == joints[None]) & ~np.eye(len(joints), dtype=bool)
-    d = np.sqrt(_squared_distances(rest, rest))
+    d = np.sqrt(squared_distances(rest, rest))
     return np.where(same[..., None], d[..., None], np.nan).repeat(2, axis=2)
 
 
@@ -97,7 +81,7 @@ def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
     joint, their rest-pose distance; on a joint and on its child, the marker on the parent is a
     fixed distance r from the child joint's centre and the other one a fixed distance c from
     it, so ``|r - c|`` to ``r + c``; NaN for every other pair."""
-    _, joints_world = _rest_pose(skeleton)
+    _, joints_world = rest_pose(skeleton)
     rest = rest_pose_markers(skeleton, marker_set)
     joints = np.asarray(marker_set.joints)
     parents = np.asarray(skeleton.parents)
@@ -165,75 +149,6 @@ class LabelResult(NamedTuple):
     bootstrapping: bool
 
 
-def _yaw_procrustes(source: np.ndarray, targets: np.ndarray, weights: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Headings (S,) and translations (S, 3) minimising ``sum_k w_sk |yaw(h_s) source_k + t_s -
-    target_sk|²``: source (K, 3), targets (S, K, 3), weights (S, K) (bool: pairs kept), each
-    of the S problems with a pair kept."""
-    w = weights.astype(float)
-    total = w.sum(axis=1)[:, None]
-    cs = (w @ source) / total                                           # (S, 3)
-    ct = np.einsum("sk,skc->sc", w, targets) / total
-    a = source[None, :, _GROUND] - cs[:, None, _GROUND]                 # (S, K, 2)
-    b = targets[..., _GROUND] - ct[:, None, _GROUND]
-    # yaw_matrix(h) maps ground (x, z) to (x cos h + z sin h, -x sin h + z cos h) (Y up):
-    # b . R a = cos h (a . b) + sin h (a_z b_x - a_x b_z), largest at this h.
-    cross = np.einsum("sk,sk->s", w, a[..., 1] * b[..., 0] - a[..., 0] * b[..., 1])
-    dot = np.einsum("sk,skc->s", w, a * b)
-    headings = np.arctan2(cross, dot)
-    return headings, ct - np.einsum("sij,sj->si", yaw_matrix(headings), cs)
-
-
-def _place_all(rest: np.ndarray, headings: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """(S, M, 3): the rest markers (M, 3) turned by each of S headings and shifted by each of
-    S translations (S, 3)."""
-    return rest @ np.swapaxes(yaw_matrix(headings), 1, 2) + translations[:, None]
-
-
-def _place(rest: np.ndarray, heading: float, translation: np.ndarray) -> np.ndarray:
-    """`_place_all` of one heading and translation (3,): (M, 3)."""
-    return _place_all(rest, np.array([heading]), np.asarray(translation)[None])[0]
-
-
-def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., N, K) squared distances of points a (..., N, 3) to points b (K, 3). Summed
-    coordinate by coordinate in place (in the order ``np.sum`` takes, so the same numbers): a
-    reduction over a last axis of three, and fresh temporaries, are several times slower."""
-    d = a[..., :, None, 0] - b[:, 0]
-    out = d * d
-    for c in (1, 2):
-        np.subtract(a[..., :, None, c], b[:, c], out=d)
-        d *= d
-        out += d
-    return out
-
-
-def _nearest_of(b: np.ndarray):
-    """A function of points a (..., N, 3) giving, for each, the nearest of points b (K, 3),
-    (..., N) int, and the squared distance to it, (..., N). The nearest by ``|q|² - 2 p . q``
-    (|p|² is the same for every candidate q), one matrix product about b's centre instead of
-    every difference; it differs from `_squared_distances`' argmin only between candidates
-    within about 1e-15 m² of each other. The distance then as `_squared_distances` computes
-    it, the same number. What depends on b alone is computed once."""
-    centre = b.mean(axis=0)
-    q = b - centre
-    q_t = np.ascontiguousarray(q.T)
-    q_norm2 = np.sum(q * q, axis=1)
-
-    def nearest(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        score = (a - centre) @ q_t                                      # (..., N, K)
-        score *= -2.0
-        score += q_norm2
-        index = np.argmin(score, axis=-1)
-        d = a - b[index]
-        d2 = d[..., 0] * d[..., 0]
-        for c in (1, 2):
-            d2 += d[..., c] * d[..., c]
-        return index, d2
-
-    return nearest
-
-
 def _nanmedian_axis1(x: np.ndarray) -> np.ndarray:
     """``np.nanmedian(x, axis=1)`` of (K, N, C) with at least one number per (k, c), without
     the masked-array machinery numpy uses for small arrays (a tenth of the time)."""
@@ -242,79 +157,6 @@ def _nanmedian_axis1(x: np.ndarray) -> np.ndarray:
     lo = np.take_along_axis(ordered, (count - 1) // 2, axis=1)
     hi = np.take_along_axis(ordered, count // 2, axis=1)
     return 0.5 * (lo + hi)[:, 0]
-
-
-def align_rest_pose(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m: float,
-                    start: tuple[float, np.ndarray] | None = None, heading_steps: int = 36,
-                    iterations: int = 8) -> tuple[float, np.ndarray, float]:
-    """Place the rest-pose markers on an observed cloud: heading about up and translation.
-
-    rest_world_m : (M, 3) rest-pose markers (any placement); points_world_m : (P, 3), with
-    ghosts and without the markers not seen. Trimmed ICP: every marker's nearest point, pairs
-    farther than ``max(gate_m, shrinking search radius)`` dropped, a yaw-and-translation
-    Procrustes step on the rest. From ``start`` (heading, translation) if given, else from each
-    of ``heading_steps`` headings with the centroids matched (the median of the points against
-    the rest markers' centre). Returns (heading, translation, score) with score the mean over
-    markers of the squared nearest distance capped at ``gate_m²`` (lower is better).
-    """
-    rest = np.asarray(rest_world_m, dtype=float)
-    points = np.asarray(points_world_m, dtype=float)
-    if start is not None:
-        headings = np.array([float(start[0])])
-        translations = np.asarray(start[1], dtype=float).reshape(1, 3)
-        radii = [gate_m] * iterations
-    else:
-        headings = np.arange(heading_steps) * (2 * np.pi / heading_steps)
-        translations = np.median(points, axis=0) - yaw_matrix(headings) @ rest.mean(axis=0)
-        radii = list(np.geomspace(max(4 * gate_m, 0.5), gate_m, iterations))
-    nearest = _nearest_of(points)
-    poses = _trimmed_icp(rest, points, nearest, headings, translations, radii)
-    _, d2 = nearest(_place_all(rest, poses[1], poses[2]))
-    scores = np.mean(np.minimum(d2, gate_m ** 2), axis=1)
-    best = np.lexsort((poses[0], scores))[0]           # the first start of equal scores
-    return float(poses[1][best]), poses[2][best], float(scores[best])
-
-
-def _first_of_equal_rows(rows: np.ndarray) -> np.ndarray:
-    """Indices (increasing) of the rows of (N, C) not equal to an earlier row."""
-    first: dict[tuple, int] = {}
-    for i, row in enumerate(map(tuple, rows.tolist())):
-        first.setdefault(row, i)
-    return np.fromiter(first.values(), dtype=np.int64, count=len(first))
-
-
-def _trimmed_icp(rest: np.ndarray, points: np.ndarray, nearest_point, headings: np.ndarray,
-                 translations: np.ndarray, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The ICP of `align_rest_pose` from S starts at once (headings (S,), translations
-    (S, 3)), one step per radius, ``nearest_point`` the `_nearest_of` the points; a start with fewer than three pairs within the radius stops
-    where it is (the radii never grow, so it would not get more), and so does one that pairs
-    as in its last step at the same radius (a fixed point: the same pose, bit for bit). Starts
-    that step to the same pose go the same way from then on, so only the first of them goes
-    on. Returns (start indices (K,), headings (K,), translations (K, 3)) of the
-    distinct end poses, in the starts' order."""
-    index = np.arange(len(headings))
-    done = []
-    pairing = None
-    for step, radius in enumerate(radii):
-        if not len(index):
-            break
-        nearest, d2 = nearest_point(_place_all(rest, headings, translations))  # (S, M)
-        close = d2 < radius ** 2
-        stop = close.sum(axis=1) < 3
-        if step and radius == radii[step - 1]:
-            # The same pairs as last step: the same pose again, and so on for ever.
-            stop |= np.all(np.where(close, nearest, -1) == pairing, axis=1)
-        done.append((index[stop], headings[stop], translations[stop]))
-        go = ~stop
-        index, nearest, close = index[go], nearest[go], close[go]
-        headings, translations = _yaw_procrustes(rest, points[nearest], close)
-        first = _first_of_equal_rows(np.column_stack([headings, translations]))
-        index, headings, translations = index[first], headings[first], translations[first]
-        pairing = np.where(close, nearest, -1)[first]
-    done.append((index, headings, translations))
-    index, headings, translations = (np.concatenate(part) for part in zip(*done))
-    order = np.argsort(index)
-    return index[order], headings[order], translations[order]
 
 
 def assign(expected_world_m: np.ndarray, points_world_m: np.ndarray, gates_m: np.ndarray,
@@ -336,7 +178,7 @@ def assign(expected_world_m: np.ndarray, points_world_m: np.ndarray, gates_m: np
     usable = ~np.isnan(expected).any(axis=2).all(axis=0)
     if not usable.any() or len(points) == 0:
         return out
-    d2 = np.fmin.reduce([_squared_distances(e[usable], points) for e in expected])
+    d2 = np.fmin.reduce([squared_distances(e[usable], points) for e in expected])
     d2 = np.where(np.isnan(d2), np.inf, d2)
     gates = np.broadcast_to(np.asarray(gates_m, dtype=float), (m,))[usable]
     allowed = d2 <= gates[:, None] ** 2
@@ -371,8 +213,8 @@ def repair_rigid_groups(point_of_marker: np.ndarray, points_world_m: np.ndarray,
         perms, first, second = _permuted_pairs(len(labelled))
         pts = points_world_m[out[labelled]]
         rest = rest_world_m[labelled]
-        rest_d = np.sqrt(_squared_distances(rest, rest))[first[0], second[0]]
-        point_d = np.sqrt(_squared_distances(pts, pts))
+        rest_d = np.sqrt(squared_distances(rest, rest))[first[0], second[0]]
+        point_d = np.sqrt(squared_distances(pts, pts))
         d = point_d[first, second]                          # (perms, pairs)
         rms = np.sqrt(np.mean((d - rest_d) ** 2, axis=1))   # perms[0] is the identity
         best = int(np.argmin(rms))
@@ -406,7 +248,7 @@ def _broken_bounds(positions_world_m: np.ndarray, bounds_m: np.ndarray, toleranc
                    ) -> tuple[np.ndarray, np.ndarray]:
     """(M, M) bool pairs of labelled markers (rows of ``positions_world_m`` not NaN) outside
     their bounds by more than ``tolerance_m``, and (M, M) those within them."""
-    d = np.sqrt(_squared_distances(positions_world_m, positions_world_m))
+    d = np.sqrt(squared_distances(positions_world_m, positions_world_m))
     checked = ~np.isnan(d) & ~np.isnan(bounds_m[..., 0])
     broken = checked & ((d < bounds_m[..., 0] - tolerance_m) | (d > bounds_m[..., 1] + tolerance_m))
     return broken, checked & ~broken
@@ -489,7 +331,7 @@ class Labeller:
                                  f"{len(self.names)}, 2), got {bounds.shape}")
             bounds.setflags(write=False)
             self.distance_bounds_m = bounds
-        d2 = _squared_distances(rest, rest)
+        d2 = squared_distances(rest, rest)
         self._neighbours = (d2 < settings.neighbour_radius_m ** 2) & ~np.eye(len(rest), dtype=bool)
         self.reset()
 
@@ -528,7 +370,7 @@ class Labeller:
         if not self._tracking:
             if self._fit is None:
                 return np.full_like(self.rest_world_m, np.nan)
-            return _place(self.rest_world_m, *self._fit)
+            return place_rest_markers(self.rest_world_m, *self._fit)
         own = self._own_prediction(int(timestamp_ns))
         if predicted_world_m is None:
             return own
@@ -604,7 +446,7 @@ class Labeller:
             return of
         heading, translation, _ = align_rest_pose(self.rest_world_m, points, s.bootstrap_gate_m,
                                                   self._fit, s.heading_steps)
-        expected = _place(self.rest_world_m, heading, translation)
+        expected = place_rest_markers(self.rest_world_m, heading, translation)
         of = assign(expected, points, np.full(len(self.names), s.bootstrap_gate_m))
         if np.mean(of >= 0) < s.min_bootstrap_fraction:
             self._fit = None                     # not the rest pose (yet): try afresh
@@ -626,7 +468,7 @@ class Labeller:
             self._velocity = velocity
         if not self._tracking and self._fit is not None:
             # Markers not seen in this rest-pose frame are where the rest pose puts them.
-            self._last[~found] = _place(self.rest_world_m, *self._fit)[~found]
+            self._last[~found] = place_rest_markers(self.rest_world_m, *self._fit)[~found]
             self._body_at_last[~found] = self._body
         self._last[found] = positions[found]
         self._body_at_last[found] = self._body

@@ -236,7 +236,8 @@ def _stereo_source(spec: str, marker_set: MarkerSet, skeleton):
 
 def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
     from capture.depthai_source import DepthaiPairSource, MarkerFrameSource, parse_depthai_spec
-    from capture.labelling import marker_distance_bounds, rest_pose_markers
+    from capture.labelling import marker_distance_bounds
+    from capture.rest_pose_fit import rest_pose_markers
     from capture.raw_recording import RawRecorder
     from capture.stereo_pipeline import StereoMarkerPipeline
 

@@ -26,8 +26,8 @@ import numpy as np
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
 from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
-                               marker_distance_bounds, rest_pose_markers,
-                               rigid_groups_from_joints)
+                               marker_distance_bounds, rigid_groups_from_joints)
+from capture.rest_pose_fit import rest_pose_markers
 from capture.triangulation import StereoGeometry, match_and_triangulate
 from runtime.frames import MarkerFrame
 from solver.conventions import NS_PER_S
@@ -99,7 +99,7 @@ class StereoMarkerPipeline:
     cam0, cam1 : `CameraCalibration` of the two views (world -> camera extrinsics)
     marker_names : the marker set's names; frames carry this tuple (one object)
     rest_markers_world_m : (M, 3) the markers in the skeleton's rest pose
-        (`capture.labelling.rest_pose_markers`), for the bootstrap
+        (`capture.rest_pose_fit.rest_pose_markers`), for the bootstrap
     fps : the cameras' frame rate (the labeller uses the frames' timestamps; fps is kept for
         the caller and the source)
     settings : `StereoSettings`

@@ -14,7 +14,8 @@ import numpy as np
 from tqdm import tqdm
 
 from capture.calibration_file import read_calibration
-from capture.labelling import marker_distance_bounds, rest_pose_markers
+from capture.labelling import marker_distance_bounds
+from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import StereoVideoSource
 from runtime.formats.c3d import write_c3d
 from runtime.marker_set import load_marker_set

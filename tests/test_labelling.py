@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from capture.labelling import (Labeller, align_rest_pose, assign, repair_rigid_groups,
-                               rest_pose_markers)
+from capture.labelling import Labeller, assign, repair_rigid_groups
+from capture.rest_pose_fit import align_rest_pose, rest_pose_markers
 from runtime.formats.bvh import load_bvh_motion
 from runtime.marker_set import load_marker_set
 from solver.rotations import yaw_matrix

@@ -6,7 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from capture.labelling import marker_distance_bounds, rest_pose_markers
+from capture.labelling import marker_distance_bounds
+
+from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, StereoVideoSource,
                                      open_stereo_source, pair_by_timestamp, parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
