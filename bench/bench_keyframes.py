@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.common import bench_arguments, print_summary, summarise, write_report
+from bench.common import (add_training_arguments, bench_arguments, print_summary, summarise,
+                          training_settings, write_report)
 from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.kinematics import forward_kinematics
-from solver.model import (DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE,
-                          TrainingSettings)
+from solver.model import TrainingSettings
 from solver.rotations import geodesic_angle
 from solver.synthesis import SolverSettings, interpolate_keys, output_layout, synthesise
 
@@ -175,12 +175,9 @@ def main() -> None:
                        default="leave-subject-out")
         p.add_argument("--data", choices=("all", "walk"), default="all",
                        help="train on every behaviour, or on the walks only")
-        p.add_argument("--control-energy", type=float, default=DEFAULT_CONTROL_ENERGY)
-        p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS)
-        p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE)
+        add_training_arguments(p)
     args = bench_arguments(__doc__, "keyframes", extra)
-    settings = TrainingSettings(control_energy=args.control_energy,
-                                num_components=args.components, ridge=args.ridge)
+    settings = training_settings(args)
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     walks = [c for c in clips if "/walk/" in c.path.as_posix()]
     training = walks if args.data == "walk" else clips

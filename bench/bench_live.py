@@ -13,7 +13,8 @@ the summary and a markdown snippet for BENCHMARKS.md. One BLAS thread. The per-f
 here is a side figure; the speed benchmark of the live solver is elsewhere.
 
 Held-out data. Leave-subject-out over the CMU-skeleton subjects with walking takes (as
-`bench.bench_keyframes`): for each, the default model (`TrainingSettings()`) is trained on every
+`bench.bench_keyframes`): for each, the default model (`TrainingSettings()`, or the settings of
+``--control-energy``, ``--components``, ``--ridge``) is trained on every
 other subject's data (all behaviours, 30 fps), and the subject's walks are the test clips:
 continuous spans of at least `MIN_CLIP` frames, in file order, each cut to what is left of
 ``--max-frames`` per subject and behaviour (default 300 frames = 10 s; shorter leftovers are
@@ -124,7 +125,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bench_keyframes import foot_contacts
-from bench.common import bench_arguments, print_summary, summarise_weighted, write_report
+from bench.common import (add_training_arguments, bench_arguments, print_summary,
+                          summarise_weighted, training_settings, write_report)
 from capture.replay import open_source
 from runtime.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
@@ -134,7 +136,6 @@ from solver.constraints import ConstraintSet, PointPosition
 from solver.conventions import UP_AXIS_INDEX
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import ancestor_mask, forward_kinematics, points_world
-from solver.model import TrainingSettings
 from solver.model_file import load_model
 from solver.objective import FRAME_HEADING, FRAME_POS, PriorWeights
 from solver.pose import PoseFeatures, motion_from_features
@@ -582,6 +583,7 @@ def extra_arguments(parser) -> None:
                         help="comma-separated behaviours to add to walk, e.g. run,reach")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated subset of {','.join(METHODS)}")
+    add_training_arguments(parser)
 
 
 def main() -> None:
@@ -613,7 +615,7 @@ def main() -> None:
     with threadpool_limits(limits=1):
         for subject in held_out:
             model = train_from_clips([c for c in clips if c.subject != subject],
-                                     TrainingSettings(), quiet=True)
+                                     training_settings(args), quiet=True)
             for behaviour in behaviours:
                 for name, truth in held_out_clips(clips, subject, behaviour, max_frames):
                     rows += evaluate_clip(model, truth, methods, step_ms, marker_sets,
@@ -641,7 +643,8 @@ def main() -> None:
     text = markdown(summary, target_rows, c3d, timing, behaviours, command.strip(), walk_frames)
     report = {"command": command.strip(), "seconds": elapsed, "held_out": held_out,
               "max_frames": max_frames, "marker_sets": marker_sets,
-              "horizon_settings": asdict(HorizonSettings()), "sha256": digest,
+              "horizon_settings": asdict(HorizonSettings()),
+              "training_settings": asdict(training_settings(args)), "sha256": digest,
               "damage": {"seed": SEED, "noise_m": NOISE_M, "dropout": DROPOUT,
                          "blackout_frames": BLACKOUT_FRAMES, "blackout_joint": BLACKOUT_JOINT,
                          "swap_fraction": SWAP_FRACTION},

@@ -53,6 +53,27 @@ def bench_arguments(doc: str, result_name: str, extra=None):
     return parser.parse_args()
 
 
+def add_training_arguments(parser) -> None:
+    """Options for the training settings of the models a benchmark trains (the defaults are
+    `solver.model.TrainingSettings`'s); `training_settings` reads them back."""
+    from solver.model import DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE
+
+    parser.add_argument("--control-energy", type=float, default=DEFAULT_CONTROL_ENERGY,
+                        help="share of the innovation energy the controls keep (1: du = dx)")
+    parser.add_argument("--components", type=int, default=DEFAULT_COMPONENTS,
+                        help="Gaussians in each mixture prior")
+    parser.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
+                        help="pull of the transition towards constant velocity (0: plain LS)")
+
+
+def training_settings(args):
+    """The `solver.model.TrainingSettings` of `add_training_arguments`' options."""
+    from solver.model import TrainingSettings
+
+    return TrainingSettings(control_energy=args.control_energy, num_components=args.components,
+                            ridge=args.ridge)
+
+
 def write_report(path, report: dict) -> None:
     import json
 
