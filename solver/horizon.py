@@ -5,7 +5,11 @@ of the window is committed and becomes fixed history for the dynamics and root t
 frame is warm-started by extrapolating the learned dynamics (states) and constant velocity
 (root position and heading); then at most ``iterations`` damped Gauss-Newton
 (Levenberg-Marquardt) steps run on the window, and a pose is emitted: the newest frame
-(``lag = 0``) or frame ``t - lag``, optionally extrapolated ``predict`` frames ahead.
+(``lag = 0``) or frame ``t - lag``, optionally extrapolated ``predict`` frames ahead. All of
+this up to the markers is known before the frame arrives: `RecedingHorizon.prepare` shifts the
+window, warm-starts and linearises there (markers' Jacobian, priors' majorisers and normal
+equations), and `step` adds the markers' part, so a caller with idle time between frames (the
+live loop) takes it off the frame's latency; `step` prepares itself otherwise.
 
 The terms are the offline objective's (`solver.objective`), per free frame t:
 
