@@ -33,7 +33,8 @@ from runtime.frames import MarkerFrame
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 
-__all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "PairingCounts",
+__all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
+           "stereo_points", "PairingCounts",
            "pair_by_timestamp", "StereoVideoSource", "open_stereo_source", "parse_stereo_spec",
            "settle_garbage_collector"]
 
@@ -140,14 +141,8 @@ class StereoMarkerPipeline:
         s = self.settings
         cpu0 = time.thread_time_ns()
         t0 = time.perf_counter_ns()
-        undistorted = []
-        counts = []
-        for cam, image in zip(self.cameras, (image0_u8, image1_u8)):
-            blobs = detect_blobs(image, s.threshold, s.min_area_px, s.max_area_px,
-                                 s.min_roundness)
-            counts.append(len(blobs.centroids_px))
-            undistorted.append(cam.undistort(blobs.centroids_px) if counts[-1]
-                               else blobs.centroids_px)
+        undistorted = undistorted_blobs(self.cameras, (image0_u8, image1_u8), s)
+        counts = [len(u) for u in undistorted]
         t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
         matches = match_and_triangulate(self.geometry, undistorted[0], undistorted[1],
@@ -166,6 +161,33 @@ class StereoMarkerPipeline:
                                      result.bootstrapping, searching, matches.points_world_m,
                                      t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
+
+
+
+
+def undistorted_blobs(cameras, images_u8, settings: StereoSettings) -> list[np.ndarray]:
+    """Each view's bright blobs (`capture.blobs.detect_blobs`), as undistorted pixel
+    centroids (N_i, 2): cameras and images (H, W) uint8 in the same order."""
+    s = settings
+    out = []
+    for cam, image in zip(cameras, images_u8):
+        blobs = detect_blobs(image, s.threshold, s.min_area_px, s.max_area_px, s.min_roundness)
+        out.append(cam.undistort(blobs.centroids_px) if len(blobs.centroids_px)
+                   else blobs.centroids_px)
+    return out
+
+
+def stereo_points(cam0: CameraCalibration, cam1: CameraCalibration, image0_u8: np.ndarray,
+                  image1_u8: np.ndarray, settings: StereoSettings = StereoSettings()
+                  ) -> np.ndarray:
+    """The bright points (P, 3) two calibrated views see, unlabelled, in the cameras' world
+    frame, metres: the detection and triangulation of `StereoMarkerPipeline` with nothing
+    predicted (a fixture such as an L-frame, not a performer)."""
+    u0, u1 = undistorted_blobs((cam0, cam1), (image0_u8, image1_u8), settings)
+    return match_and_triangulate(StereoGeometry.from_cameras(cam0, cam1), u0, u1,
+                                 settings.epipolar_tol_px, settings.reprojection_tol_px,
+                                 settings.min_depth_m, None, settings.prior_scale_m
+                                 ).points_world_m
 
 
 def settle_garbage_collector() -> None:

@@ -11,6 +11,9 @@ reference points, and `align_cameras` re-expresses the cameras in it:
   down the page as printed (lay the page's bottom edge facing the way +Z should point).
 * `world_from_l_frame`: three points, e.g. the markers of an L-frame triangulated in the
   reference frame: the origin, a point along +X and a point along +Z, on the floor.
+  `l_frame_corners` tells an L-frame's three markers apart: the corner (the origin) is the
+  one whose arms meet closest to a right angle, the longer arm is +X, and +Z runs along the
+  shorter arm's line, to whichever side puts the cameras above the floor (+Y up).
 """
 
 from __future__ import annotations
@@ -23,7 +26,10 @@ import numpy as np
 from capture.camera_model import CameraCalibration
 from capture.charuco import BoardSpec, BoardView
 
-__all__ = ["world_from_floor_board", "world_from_l_frame", "align_cameras",
+#: An L-frame's arms must meet within this many degrees of a right angle.
+L_FRAME_ANGLE_TOLERANCE_DEG = 10.0
+
+__all__ = ["world_from_floor_board", "world_from_l_frame", "l_frame_corners", "align_cameras",
            "board_pose", "WORLD_FROM_BOARD_AXES"]
 
 #: World axes as board axes (columns: world X, Y, Z in the board frame): X = x, Y = -z (out of
@@ -85,6 +91,36 @@ def world_from_l_frame(origin, x_end, z_end) -> np.ndarray:
         raise ValueError("the L-frame's three points are (nearly) on one line")
     y /= np.linalg.norm(y)
     return _transform(np.column_stack([x, y, np.cross(x, y)]), o)
+
+
+def l_frame_corners(points_ref_m: np.ndarray, camera_centre_ref_m: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(origin, x_end, z_end) for `world_from_l_frame` from an L-frame's three markers
+    (3, 3) in any order (module docstring), seen by a camera at ``camera_centre_ref_m``.
+    ValueError if no corner is within `L_FRAME_ANGLE_TOLERANCE_DEG` of a right angle or the
+    arms are of equal length (then +X is ambiguous)."""
+    pts = np.asarray(points_ref_m, dtype=float).reshape(3, 3)
+    cosines = []
+    for k in range(3):
+        a, b = (pts[(k + 1) % 3] - pts[k], pts[(k + 2) % 3] - pts[k])
+        cosines.append(abs(a @ b) / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12))
+    corner = int(np.argmin(cosines))
+    angle_off = 90.0 - np.degrees(np.arccos(min(cosines[corner], 1.0)))
+    if angle_off > L_FRAME_ANGLE_TOLERANCE_DEG:
+        raise ValueError(f"the three points do not form an L: the squarest corner is "
+                         f"{angle_off:.1f} degrees off a right angle")
+    origin = pts[corner]
+    ends = sorted((pts[(corner + 1) % 3], pts[(corner + 2) % 3]),
+                  key=lambda p: -np.linalg.norm(p - origin))
+    long_arm, short_arm = (np.linalg.norm(e - origin) for e in ends)
+    if long_arm - short_arm < 0.05 * long_arm:
+        raise ValueError(f"the L-frame's arms are of equal length ({long_arm:.3f} and "
+                         f"{short_arm:.3f} m): +X is the longer one")
+    x_end, z_end = ends
+    up = np.cross(z_end - origin, x_end - origin)
+    if up @ (np.asarray(camera_centre_ref_m, dtype=float) - origin) < 0:
+        z_end = 2 * origin - z_end                  # +Z to the other side: Y towards the camera
+    return origin, x_end, z_end
 
 
 def align_cameras(cameras: Sequence[CameraCalibration], world2ref: np.ndarray

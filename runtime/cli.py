@@ -166,6 +166,12 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_calibrate_l_frame(args) -> int:
+    from runtime.l_frame import run_calibrate_l_frame
+    run_calibrate_l_frame(args.calibration, args.videos, args.out, args.frames, args.quiet)
+    return 0
+
+
 def _add_board_options(q) -> None:
     """The board `calibrate board` prints and `calibrate cameras` looks for."""
     q.add_argument("--squares", default="7x5", metavar="COLSxROWS",
@@ -333,6 +339,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="search every K-th frame instead")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(run=cmd_calibrate)
+
+    q = calibrate.add_parser("l-frame", help="put calibrated cameras into the world from two "
+                             "videos of an L-frame (three markers on the floor): origin at its "
+                             "corner, +X along the longer arm, Y up")
+    q.add_argument("--calibration", type=Path, required=True,
+                   help="calibration.toml whose first two cameras filmed the videos")
+    q.add_argument("--videos", type=Path, nargs=2, required=True, metavar="VIDEO",
+                   help="cameras 0 and 1, recorded together")
+    q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
+    q.add_argument("--frames", type=_positive_int, default=30,
+                   help="frame pairs read from the start of the videos (default 30)")
+    q.add_argument("--quiet", action="store_true")
+    q.set_defaults(run=cmd_calibrate_l_frame)
 
     p = sub.add_parser("triangulate", help="two videos of the markers -> labelled 3D tracks "
                        "(C3D, mm, Y up) for replay:")
