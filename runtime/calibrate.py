@@ -22,7 +22,7 @@ from capture.charuco import (DEFAULT_BOARD, DEFAULT_DPI, BoardSpec, VideoScan, b
                              board_png, check_file, make_detector, scan_video)
 from capture.world_alignment import align_cameras, world_from_floor_board
 from solver.errors import InputError
-from solver.files import atomic_write_bytes
+from solver.files import atomic_write_bytes, check_output_path
 
 __all__ = ["board_spec", "run_calibrate_board", "run_calibrate_cameras", "CamerasResult",
            "cameras_summary"]
@@ -46,18 +46,10 @@ def board_spec(squares: str = "7x5", square_mm: float = 35.0, marker_mm: float =
         raise InputError("--squares/--square-mm/--marker-mm/--dictionary", str(exc)) from None
 
 
-def _check_output_folder(out: Path) -> None:
-    if not out.parent.is_dir():
-        raise InputError(out, f"the folder {out.parent} does not exist")
-    if out.is_dir():
-        raise InputError(out, "is a directory")
-
-
 def run_calibrate_board(out, spec: BoardSpec = DEFAULT_BOARD, dpi: float = DEFAULT_DPI
                         ) -> None:
     """Write the board as a PNG page (atomically) and say how to print it."""
-    out = Path(out)
-    _check_output_folder(out)
+    out = check_output_path(out)
     if not (math.isfinite(dpi) and dpi > 0):
         raise InputError("--dpi", f"must be positive, got {dpi}")
     image = board_image(spec, dpi)
@@ -111,8 +103,7 @@ def run_calibrate_cameras(videos: Sequence, out, spec: BoardSpec = DEFAULT_BOARD
                                      f"{len(paths)}")
     if len({p.resolve() for p in paths}) != len(paths):
         raise InputError("--videos", "the same video is given twice")
-    out = Path(out)
-    _check_output_folder(out)
+    out = check_output_path(out)
     if max_frames < 1 or (step is not None and step < 1):
         raise InputError("--max-frames/--every", "must be at least 1")
     for path in paths + ([Path(floor)] if floor is not None else []):

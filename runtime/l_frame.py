@@ -27,6 +27,7 @@ from capture.charuco import check_file
 from capture.stereo_pipeline import stereo_points
 from capture.world_alignment import align_cameras, l_frame_corners, world_from_l_frame
 from solver.errors import InputError
+from solver.files import check_output_path
 
 __all__ = ["run_calibrate_l_frame", "median_l_frame"]
 
@@ -80,9 +81,7 @@ def run_calibrate_l_frame(calibration, videos: Sequence, out, frames: int = DEFA
                                      f"{len(paths)}")
     for path in paths:
         check_file(path)
-    out = Path(out)
-    if not out.parent.is_dir():
-        raise InputError(out, f"folder {out.parent} does not exist")
+    out = check_output_path(out)
     if frames < 1:
         raise InputError("--frames", "must be at least 1")
     calib = read_calibration(calibration)

@@ -27,7 +27,7 @@ import numpy as np
 
 from runtime.clip import load_clip
 from solver.errors import InputError
-from solver.files import atomic_write, atomic_write_bytes
+from solver.files import atomic_write, atomic_write_bytes, check_output_path
 from viewer.context import create_context
 from viewer.hud import hud_lines
 from viewer.scene import SKY, Scene
@@ -128,8 +128,7 @@ def _output_kind(out: Path, frame, frames, sheet) -> str:
     if suffix not in (".png", ".mp4"):
         raise InputError(out, f"unknown output type {out.suffix or '(none)'!r}: use .png "
                          "(one frame, or a contact sheet with --sheet) or .mp4 (a range)")
-    if not out.parent.is_dir():
-        raise InputError(out, f"folder {out.parent} does not exist")
+    check_output_path(out)
     if sheet is not None:
         if suffix != ".png" or frame is not None:
             raise InputError("--sheet", "a contact sheet is a .png of --frames (not --frame)")

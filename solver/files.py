@@ -18,6 +18,19 @@ def _umask() -> int:
 _NEW_FILE_MODE = 0o666 & ~_umask()
 
 
+def check_output_path(path: str | Path) -> Path:
+    """``path`` as a Path, checked before any work is done for it: its folder exists and it
+    is not itself a directory (`solver.errors.InputError` otherwise)."""
+    from solver.errors import InputError
+
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise InputError(path, f"the folder {path.parent} does not exist")
+    if path.is_dir():
+        raise InputError(path, "is a directory")
+    return path
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over
     ``path`` (atomic on POSIX). The file gets the permissions an existing ``path`` had, else
