@@ -1,6 +1,7 @@
 """The constraint file: what the user asks of a synthesised motion, in TOML (paper §5.1).
 
-`load_constraints` reads a file, `parse_constraints` its text. The TOML is validated once, here
+`load_constraints` reads a file, `parse_constraints` its text (and
+`runtime.constraint_summary` says what came out, a line per constraint). The TOML is validated once, here
 at the edge, and comes out as a typed `solver.constraints.ConstraintSet`: joints as indices into
 the skeleton, frames as indices 0 .. frames-1 of the motion to synthesise, lengths in metres,
 angles in radians, rotations as 3x3 matrices, in the world frame of `solver.conventions` (Y up,
@@ -162,15 +163,14 @@ from runtime.markers import MarkerTrack
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
                                 Distance, JointAngle, KeyFrames, PartialPose, PinholeCamera,
                                 PointPosition, Projection, Retarget)
-from runtime.toml_table import (TomlTable, decode_toml, read_toml_text, describe, plural, point_text,
-                                 vector_text)
+from runtime.toml_table import TomlTable, decode_toml, describe, plural, read_toml_text
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
 from solver.resample import resample_motion, resample_points
 from solver.rotations import matrix_from_euler, matrix_from_quat, matrix_from_rotvec
 from solver.skeleton import Motion, Skeleton
 
-__all__ = ["load_constraints", "parse_constraints", "constraint_summary", "MAX_FRAMES",
+__all__ = ["load_constraints", "parse_constraints", "MAX_FRAMES",
            "MAX_FPS"]
 
 #: Longest motion a constraint file may ask for (over 9 hours at 30 fps).
@@ -228,60 +228,6 @@ def parse_constraints(text: str, skeleton: Skeleton, base_dir: Path, source: str
     source = str(source)
     doc = decode_toml(text, source)
     return _Parser(doc, skeleton, Path(base_dir), source).run()
-
-
-def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
-    """A short human-readable line per constraint (what `pantomap solve` prints)."""
-    name = _joint_namer(skeleton)
-    lines = [f"motion: {cs.num_frames} frames at {cs.fps:g} fps "
-             f"({cs.num_frames / cs.fps:.2f} s)"]
-    if cs.keyframes is not None:
-        k = cs.keyframes
-        lines.append(f"keyframes: {len(k.frames)} key poses at {_frames_text(k.frames)}"
-                     f"{_weight_text(k.weight, 'keyframe')}")
-    for c in cs.poses:
-        joints = ", ".join(name(j) for j in c.joints)
-        lines.append(f"pose: {joints} at {_frames_text(c.frames)}{_weight_text(c.weight, 'pose')}")
-    for c in cs.positions:
-        missing = int(np.sum(np.any(np.isnan(c.targets_world_m), axis=-1)))
-        extra = f", {missing} missing" if missing else ""
-        robust = ", robust" if c.robust else ""
-        if len(c.frames) == 1 and not missing:
-            what = f"at ({vector_text(c.targets_world_m[0])}) m"
-        else:
-            what = f"{len(c.frames)} targets{extra}"
-        lines.append(f"position: {point_text(name, c.joint, c.offset_m)} at "
-                     f"{_frames_text(c.frames)}, {what}{robust}"
-                     f"{_weight_text(c.weight, 'position')}")
-    for c in cs.orientations:
-        lines.append(f"orientation: {name(c.joint)} (world) at {_frames_text(c.frames)}"
-                     f"{_weight_text(c.weight, 'orientation')}")
-    for c in cs.joint_angles:
-        lines.append(f"joint_angle: {name(c.joint)} (local) at {_frames_text(c.frames)}"
-                     f"{_weight_text(c.weight, 'joint_angle')}")
-    for c in cs.distances:
-        d = c.distances_m
-        value = (f"{d[0]:g} m" if np.all(d == d[0])
-                 else f"{d.min():g}..{d.max():g} m")
-        lines.append(f"distance: {point_text(name, c.joint_a, c.offset_a_m)} to "
-                     f"{point_text(name, c.joint_b, c.offset_b_m)} at "
-                     f"{_frames_text(c.frames)}: {value}{_weight_text(c.weight, 'distance')}")
-    for c in cs.projections:
-        cam = c.camera
-        centre = -cam.world2cam_rot.T @ cam.world2cam_t_m
-        lines.append(f"projection: {point_text(name, c.joint, c.offset_m)} into the camera at "
-                     f"({vector_text(centre)}) m (f = {cam.intrinsics[0, 0]:g} px) at "
-                     f"{_frames_text(c.frames)}{_weight_text(c.weight, 'projection')}")
-    for c in cs.contacts:
-        ground = ("" if c.ground_height_m is None
-                  else f" on the ground at y = {c.ground_height_m:g} m")
-        lines.append(f"contact: {point_text(name, c.joint, c.offset_m)} stays put over frames "
-                     f"{c.start}..{c.end}{ground}{_weight_text(c.weight, 'contact')}")
-    if cs.retarget is not None:
-        lines.append(f"retarget: stay close to a source motion over all "
-                     f"{len(cs.retarget.rot_local)} frames"
-                     f"{_weight_text(cs.retarget.weight, 'retarget')}")
-    return "\n".join(lines)
 
 
 # --- messages ---------------------------------------------------------------------------------
@@ -833,25 +779,3 @@ def _short_list(names, limit: int = 8) -> str:
     names = list(names)
     shown = ", ".join(names[:limit])
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
-
-
-def _joint_namer(skeleton: Skeleton):
-    def name(j) -> str:
-        j = int(j)
-        return skeleton.names[j] if 0 <= j < skeleton.num_joints else f"joint {j}"
-    return name
-
-
-def _frames_text(frames) -> str:
-    f = np.asarray(frames, dtype=np.int64)
-    if len(f) == 1:
-        return f"frame {f[0]}"
-    if np.all(np.diff(f) == 1):
-        return f"frames {f[0]}..{f[-1]}"
-    if len(f) <= 8:
-        return "frames " + ", ".join(str(v) for v in f)
-    return f"{len(f)} frames in {f.min()}..{f.max()}"
-
-
-def _weight_text(weight: float, kind: str) -> str:
-    return "" if weight == DEFAULT_WEIGHTS[kind] else f" (weight {weight:g})"

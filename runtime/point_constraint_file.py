@@ -60,7 +60,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from runtime.constraint_file import _FRAME_SELECT, _Parser, _short_list, constraint_summary
+from runtime.constraint_file import _FRAME_SELECT, _Parser, _short_list
+from runtime.constraint_summary import constraint_summary
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
 from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text

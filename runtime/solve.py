@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from runtime.constraint_file import constraint_summary, load_constraints
+from runtime.constraint_file import load_constraints
+from runtime.constraint_summary import constraint_summary
 from runtime.formats.bvh import bvh_from_motion, write_bvh
 from runtime.skeleton_file import load_skeleton
 from solver.baselines import smoothness_model
