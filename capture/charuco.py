@@ -31,12 +31,14 @@ from tqdm import tqdm
 
 from solver.errors import InputError
 
-__all__ = ["BoardSpec", "BoardView", "VideoScan", "DEFAULT_BOARD", "DEFAULT_DPI",
+__all__ = ["BoardSpec", "BoardView", "VideoScan", "DEFAULT_BOARD", "DEFAULT_DPI", "DEFAULT_SCAN_FRAMES",
            "make_board", "make_detector", "board_image", "board_png", "detect_board",
            "scan_video", "usable", "check_file", "MIN_CORNERS"]
 
 #: Dots per inch of the printable image: 254 dpi is exactly 10 pixels per millimetre.
 DEFAULT_DPI = 254.0
+#: Frames of a calibration video searched for the board, spread evenly over it.
+DEFAULT_SCAN_FRAMES = 150
 #: A4 landscape, millimetres (width, height).
 A4_LANDSCAPE_MM = (297.0, 210.0)
 #: White paper around a board larger than A4, millimetres.
@@ -219,7 +221,7 @@ def check_file(path) -> str:
     return source
 
 
-def scan_video(path, detector: cv2.aruco.CharucoDetector, max_frames: int = 150,
+def scan_video(path, detector: cv2.aruco.CharucoDetector, max_frames: int = DEFAULT_SCAN_FRAMES,
                step: int | None = None, quiet: bool = False) -> VideoScan:
     """The board views of a video (or a single image), read with `cv2.VideoCapture`.
 

@@ -18,7 +18,7 @@ from capture.calibration import (IntrinsicsFit, StereoFit, calibrate_intrinsics,
                                  calibrate_stereo, camera_from_fits)
 from capture.calibration_file import write_calibration
 from capture.camera_model import CameraCalibration
-from capture.charuco import (DEFAULT_BOARD, DEFAULT_DPI, BoardSpec, VideoScan, board_image,
+from capture.charuco import (DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES, BoardSpec, VideoScan, board_image,
                              board_png, check_file, make_detector, scan_video)
 from capture.world_alignment import align_cameras, world_from_floor_board
 from solver.errors import InputError
@@ -31,8 +31,10 @@ __all__ = ["board_spec", "run_calibrate_board", "run_calibrate_cameras", "Camera
 _FLOOR_FRAMES = 30
 
 
-def board_spec(squares: str = "7x5", square_mm: float = 35.0, marker_mm: float = 26.0,
-               dictionary: str = "DICT_4X4_50") -> BoardSpec:
+def board_spec(squares: str = f"{DEFAULT_BOARD.squares_x}x{DEFAULT_BOARD.squares_y}",
+               square_mm: float = 1000 * DEFAULT_BOARD.square_m,
+               marker_mm: float = 1000 * DEFAULT_BOARD.marker_m,
+               dictionary: str = DEFAULT_BOARD.dictionary) -> BoardSpec:
     """A board from the command line's ``--squares 7x5 --square-mm 35 --marker-mm 26
     --dictionary DICT_4X4_50``; `InputError` naming the flag for a bad value."""
     try:
@@ -83,7 +85,7 @@ def _camera_names(videos: Sequence[Path]) -> list[str]:
 
 
 def run_calibrate_cameras(videos: Sequence, out, spec: BoardSpec = DEFAULT_BOARD,
-                          floor=None, max_frames: int = 150, step: int | None = None,
+                          floor=None, max_frames: int = DEFAULT_SCAN_FRAMES, step: int | None = None,
                           quiet: bool = False) -> CamerasResult:
     """Calibrate cameras from synchronised videos of the board and write ``out``.
 

@@ -8,7 +8,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from capture.charuco import DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES
+from runtime.l_frame import DEFAULT_FRAMES as L_FRAME_FRAMES
 from solver.errors import InputError
+from solver.horizon import HorizonSettings
 from solver.model import DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, TrainingSettings
 
 EXIT_BAD_INPUT = 2
@@ -38,7 +41,8 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
                    "data (C3D, AnimFace CSV) for a point model such as a face")
     p.add_argument("--asf", type=Path, help="ASF skeleton for AMC files (default: the "
                    "subject's .asf beside each AMC)")
-    p.add_argument("--fps", type=float, default=30.0, help="model frame rate (default 30)")
+    p.add_argument("--fps", type=float, default=TrainingSettings.fps,
+                   help=f"model frame rate (default {TrainingSettings.fps:g})")
     p.add_argument("--order", type=_positive_int, default=DEFAULT_ORDER,
                    help=f"dynamic order m (default {DEFAULT_ORDER})")
     p.add_argument("--controls", type=_positive_int, default=None,
@@ -90,7 +94,6 @@ def cmd_solve(args) -> int:
 
 def cmd_live(args) -> int:
     from runtime.live import run_live
-    from solver.horizon import HorizonSettings
     try:
         window = args.window if args.window is not None else max(
             HorizonSettings.window, args.lag + 1)
@@ -174,14 +177,17 @@ def cmd_calibrate_l_frame(args) -> int:
 
 def _add_board_options(q) -> None:
     """The board `calibrate board` prints and `calibrate cameras` looks for."""
-    q.add_argument("--squares", default="7x5", metavar="COLSxROWS",
-                   help="squares of the ChArUco board (default 7x5)")
-    q.add_argument("--square-mm", type=float, default=35.0,
-                   help="side of a square as printed, mm (default 35)")
-    q.add_argument("--marker-mm", type=float, default=26.0,
-                   help="side of an ArUco marker as printed, mm (default 26)")
-    q.add_argument("--dictionary", default="DICT_4X4_50",
-                   help="OpenCV ArUco dictionary (default DICT_4X4_50)")
+    b = DEFAULT_BOARD
+    squares, square_mm, marker_mm = (f"{b.squares_x}x{b.squares_y}", 1000 * b.square_m,
+                                     1000 * b.marker_m)
+    q.add_argument("--squares", default=squares, metavar="COLSxROWS",
+                   help=f"squares of the ChArUco board (default {squares})")
+    q.add_argument("--square-mm", type=float, default=square_mm,
+                   help=f"side of a square as printed, mm (default {square_mm:g})")
+    q.add_argument("--marker-mm", type=float, default=marker_mm,
+                   help=f"side of an ArUco marker as printed, mm (default {marker_mm:g})")
+    q.add_argument("--dictionary", default=b.dictionary,
+                   help=f"OpenCV ArUco dictionary (default {b.dictionary})")
 
 
 def cmd_triangulate(args) -> int:
@@ -277,9 +283,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--predict", type=_positive_int, default=0,
                    help="extrapolate K frames ahead (default 0)")
     p.add_argument("--window", type=_positive_int,
-                   help="free frames re-solved per new frame (default: 2, or lag + 1)")
-    p.add_argument("--iterations", type=_positive_int, default=1,
-                   help="Gauss-Newton iterations per frame (default 1)")
+                   help=f"free frames re-solved per new frame (default: {HorizonSettings.window}"
+                   ", or lag + 1)")
+    p.add_argument("--iterations", type=_positive_int, default=HorizonSettings.iterations,
+                   help=f"Gauss-Newton iterations per frame (default {HorizonSettings.iterations})")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_live)
 
@@ -321,8 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "7x5 squares of 35 mm on A4 landscape at 254 dpi)")
     _add_board_options(q)
     q.add_argument("--out", type=Path, required=True, help="PNG to write")
-    q.add_argument("--dpi", type=float, default=254.0,
-                   help="print resolution (default 254: 10 pixels per mm)")
+    q.add_argument("--dpi", type=float, default=DEFAULT_DPI,
+                   help=f"print resolution (default {DEFAULT_DPI:g}: 10 pixels per mm)")
     q.set_defaults(run=cmd_calibrate)
     q = calibrate.add_parser("cameras", help="calibrate cameras from synchronised videos of the "
                              "board; write an Anipose-layout calibration.toml (metres)")
@@ -333,8 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--floor", type=Path, metavar="VIDEO_OR_IMAGE", help="camera 0's view of "
                    "the board lying on the floor: sets the world (Y up, origin at the board's "
                    "centre); without it the world is camera 0's frame")
-    q.add_argument("--max-frames", type=_positive_int, default=150,
-                   help="frames searched per video, spread evenly over it (default 150)")
+    q.add_argument("--max-frames", type=_positive_int, default=DEFAULT_SCAN_FRAMES,
+                   help="frames searched per video, spread evenly over it (default "
+                   f"{DEFAULT_SCAN_FRAMES})")
     q.add_argument("--every", type=_positive_int, default=None, metavar="K",
                    help="search every K-th frame instead")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -348,8 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--videos", type=Path, nargs=2, required=True, metavar="VIDEO",
                    help="cameras 0 and 1, recorded together")
     q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
-    q.add_argument("--frames", type=_positive_int, default=30,
-                   help="frame pairs read from the start of the videos (default 30)")
+    q.add_argument("--frames", type=_positive_int, default=L_FRAME_FRAMES,
+                   help=f"frame pairs read from the start of the videos (default {L_FRAME_FRAMES})")
     q.add_argument("--quiet", action="store_true")
     q.set_defaults(run=cmd_calibrate_l_frame)
 
