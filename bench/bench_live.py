@@ -6,6 +6,7 @@ marker files through the live solver.
 
     .venv/bin/python -m bench.bench_live [--quick] [--max-frames 300] [--behaviours run,reach]
         [--methods live,offline,ik,pca-ik] [--shared ../shared/mocap]
+        [--damage noise,swap,dropout,blackout] [--horizon window=3,iterations=2]
         [--out bench/results/live.json]
 
 Writes the JSON (summary, targets, per-clip rows, live timing, C3D) and beside it a .txt with
@@ -160,6 +161,7 @@ DROPOUT = 0.20
 BLACKOUT_FRAMES = 30
 BLACKOUT_JOINT = "LeftHand"
 SWAP_FRACTION = 0.02
+DAMAGE_PARTS = ("noise", "swap", "dropout", "blackout")
 
 #: Offline: the live objective over the whole clip (module docstring).
 OFFLINE_SETTINGS = SolverSettings(prior=HorizonSettings().prior)
@@ -211,15 +213,22 @@ def blackout_frames(num_frames: int) -> np.ndarray:
     return np.arange(start, min(start + BLACKOUT_FRAMES, num_frames))
 
 
-def damage(markers: np.ndarray, hand: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The damaged copy of clean markers (T, M, 3): noise, swaps, dropout, hand blackout."""
+def damage(markers: np.ndarray, hand: np.ndarray, rng: np.random.Generator,
+           parts: tuple[str, ...] = DAMAGE_PARTS) -> np.ndarray:
+    """The damaged copy of clean markers (T, M, 3): noise, swaps, dropout, hand blackout, or
+    only the named ``parts`` of these (to measure what each costs)."""
     t, m, _ = markers.shape
-    out = markers + rng.normal(0.0, NOISE_M, markers.shape)
-    for f in rng.choice(t, size=int(round(SWAP_FRACTION * t)), replace=False):
-        a, b = rng.choice(m, size=2, replace=False)
-        out[f, [a, b]] = out[f, [b, a]]
-    out[rng.random((t, m)) < DROPOUT] = np.nan
-    out[np.ix_(blackout_frames(t), hand)] = np.nan
+    out = markers.copy()
+    if "noise" in parts:
+        out += rng.normal(0.0, NOISE_M, markers.shape)
+    if "swap" in parts:
+        for f in rng.choice(t, size=int(round(SWAP_FRACTION * t)), replace=False):
+            a, b = rng.choice(m, size=2, replace=False)
+            out[f, [a, b]] = out[f, [b, a]]
+    if "dropout" in parts:
+        out[rng.random((t, m)) < DROPOUT] = np.nan
+    if "blackout" in parts:
+        out[np.ix_(blackout_frames(t), hand)] = np.nan
     return out
 
 
@@ -254,18 +263,19 @@ def offset_ranges(marker_set: MarkerSet, skeleton) -> dict:
 
 # --- solvers ----------------------------------------------------------------------------------
 
-def marker_constraints(marker_set: MarkerSet, markers: np.ndarray) -> ConstraintSet:
+def marker_constraints(marker_set: MarkerSet, markers: np.ndarray,
+                       weight: float = HorizonSettings().marker_weight) -> ConstraintSet:
     t = len(markers)
-    weight = HorizonSettings().marker_weight
     return ConstraintSet(t, FPS, positions=tuple(
         PointPosition(int(j), off, np.arange(t), markers[:, i], weight, robust=True)
         for i, (j, off) in enumerate(zip(marker_set.joints, marker_set.offsets_m))))
 
 
-def solve_live(model, skeleton, marker_set, markers, fps: float = FPS) -> tuple:
+def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
+               settings: HorizonSettings = HorizonSettings()) -> tuple:
     """The emitted motion and each step's time (ns), one fresh solver."""
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
-                              HorizonSettings())
+                              settings)
     poses, step_ns = [], []
     for frame in markers:
         start = time.perf_counter_ns()
@@ -322,10 +332,12 @@ def solve_per_frame(model, skeleton, marker_set, markers, space: str):
     return motion_from_variables(setup, v)
 
 
-def solve(method: str, model, skeleton, marker_set, markers) -> tuple:
-    """The motion and per-frame step times (live only, else None)."""
+def solve(method: str, model, skeleton, marker_set, markers,
+          live: HorizonSettings = HorizonSettings()) -> tuple:
+    """The motion and per-frame step times (live only, else None); ``live`` is the live
+    solver's settings."""
     if method == "live":
-        return solve_live(model, skeleton, marker_set, markers)
+        return solve_live(model, skeleton, marker_set, markers, settings=live)
     if method == "offline":
         return solve_offline(model, skeleton, marker_set, markers), None
     return solve_per_frame(model, skeleton, marker_set, markers,
@@ -471,11 +483,11 @@ def cell(s: dict, key: str, fmt: str) -> str:
     return format(s[key], fmt) if key in s else "-"
 
 
-def markdown(summary, target_rows, c3d, timing, behaviours, command, frames) -> str:
-    live = HorizonSettings()
+def markdown(summary, target_rows, c3d, timing, behaviours, command, frames,
+             live: HorizonSettings) -> str:
     lines = ["### Live accuracy (issue 4)", "", f"    {command}", "",
              f"Held-out walking, {frames} frames at 30 fps (leave-subject-out, "
-             "module docstring of `bench/bench_live.py`); live: default `HorizonSettings` "
+             "module docstring of `bench/bench_live.py`); live: `HorizonSettings` "
              f"(window {live.window}, {live.iterations} iterations, lag {live.lag}).", "",
              "| markers | input | method | joint position | angle (moving) | angle (observable) "
              "| jitter / truth | toe skate (truth) | hand in blackout | marker residual | "
@@ -539,10 +551,12 @@ def solver_digest() -> dict:
     return {"solver": together[:16], "horizon": horizon[:16]}
 
 
-def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about: dict
-                  ) -> list[dict]:
-    """Rows for one held-out clip: every marker set, input and method. Live step times go to
-    ``step_ms``; the sets' observable joints and blackout markers to ``marker_sets``."""
+def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about: dict,
+                  live: HorizonSettings = HorizonSettings(),
+                  parts: tuple[str, ...] = DAMAGE_PARTS) -> list[dict]:
+    """Rows for one held-out clip: every marker set, input and method (``live``: the live
+    solver's settings; ``parts``: the damage's). Live step times go to ``step_ms``; the sets'
+    observable joints and blackout markers to ``marker_sets``."""
     skeleton = truth.skeleton
     layout = output_layout(model, skeleton)
     moving = np.flatnonzero(layout.modelled)
@@ -556,10 +570,10 @@ def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about
             blackout_markers=[marker_set.names[i] for i in hand])
         clean = marker_tracks(truth, marker_set)
         rng = np.random.default_rng([SEED, zlib.crc32(f"{about['clip']}/{set_name}".encode())])
-        for inp, markers in (("clean", clean), ("damaged", damage(clean, hand, rng))):
+        for inp, markers in (("clean", clean), ("damaged", damage(clean, hand, rng, parts))):
             for method in methods:
                 start = time.perf_counter()
-                motion, step_ns = solve(method, model, skeleton, marker_set, markers)
+                motion, step_ns = solve(method, model, skeleton, marker_set, markers, live)
                 seconds = time.perf_counter() - start
                 if step_ns is not None:
                     step_ms[f"{set_name} {inp}"] += [ns / 1e6 for ns in step_ns]
@@ -583,7 +597,28 @@ def extra_arguments(parser) -> None:
                         help="comma-separated behaviours to add to walk, e.g. run,reach")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated subset of {','.join(METHODS)}")
+    parser.add_argument("--damage", default=",".join(DAMAGE_PARTS),
+                        help="comma-separated parts of the damage to apply (default all: "
+                             f"{','.join(DAMAGE_PARTS)})")
+    parser.add_argument("--horizon", default="",
+                        help="live solver settings other than the defaults, e.g. "
+                             "window=3,iterations=2,pose_prior=0.1 (`HorizonSettings` fields)")
     add_training_arguments(parser)
+
+
+def horizon_settings(text: str) -> HorizonSettings:
+    """`HorizonSettings` from ``name=value,...`` (numbers only); unknown names are refused."""
+    defaults, values = HorizonSettings(), {}
+    for item in filter(None, text.split(",")):
+        name, _, value = item.partition("=")
+        if name not in {"window", "iterations", "lag", "predict", "marker_weight",
+                        "pose_prior", "anchor_s"} or not value:
+            raise SystemExit(f"--horizon: cannot set {item!r}")
+        values[name] = type(getattr(defaults, name))(value)
+    try:
+        return HorizonSettings(**values)
+    except ValueError as err:
+        raise SystemExit(f"--horizon: {err}") from None
 
 
 def main() -> None:
@@ -593,6 +628,10 @@ def main() -> None:
     max_frames = args.max_frames or (QUICK_FRAMES if args.quick else DEFAULT_MAX_FRAMES)
     behaviours = ["walk"] + [b for b in args.behaviours.split(",") if b and b != "walk"]
     methods = [m for m in args.methods.split(",") if m]
+    live = horizon_settings(args.horizon)
+    parts = tuple(p for p in args.damage.split(",") if p)
+    if set(parts) - set(DAMAGE_PARTS):
+        raise SystemExit(f"--damage: unknown {', '.join(sorted(set(parts) - set(DAMAGE_PARTS)))}")
     unknown = set(methods) - set(METHODS)
     if unknown:
         raise SystemExit(f"--methods: unknown {', '.join(sorted(unknown))}")
@@ -620,7 +659,7 @@ def main() -> None:
                 for name, truth in held_out_clips(clips, subject, behaviour, max_frames):
                     rows += evaluate_clip(model, truth, methods, step_ms, marker_sets,
                                           {"subject": subject, "behaviour": behaviour,
-                                           "clip": name})
+                                           "clip": name}, live, parts)
         c3d = run_c3d(args.shared / "c3d", max_frames)
     summary = summarise_weighted(rows, {"subject": ["all"] + held_out, "behaviour": behaviours,
                                         "markers": list(MARKER_SETS), "input": list(INPUTS),
@@ -640,14 +679,15 @@ def main() -> None:
         print(f"live step {k}: p50 {v['p50_ms']:.1f} ms, p99 {v['p99_ms']:.1f} ms")
     elapsed = time.perf_counter() - started
     print(f"total {elapsed:.0f} s")
-    text = markdown(summary, target_rows, c3d, timing, behaviours, command.strip(), walk_frames)
+    text = markdown(summary, target_rows, c3d, timing, behaviours, command.strip(), walk_frames,
+                    live)
     report = {"command": command.strip(), "seconds": elapsed, "held_out": held_out,
               "max_frames": max_frames, "marker_sets": marker_sets,
-              "horizon_settings": asdict(HorizonSettings()),
+              "horizon_settings": asdict(live),
               "training_settings": asdict(training_settings(args)), "sha256": digest,
               "damage": {"seed": SEED, "noise_m": NOISE_M, "dropout": DROPOUT,
                          "blackout_frames": BLACKOUT_FRAMES, "blackout_joint": BLACKOUT_JOINT,
-                         "swap_fraction": SWAP_FRACTION},
+                         "swap_fraction": SWAP_FRACTION, "parts": list(parts)},
               "summary": summary, "targets": target_rows, "live_timing": timing,
               "c3d": c3d, "rows": rows}
     write_report(args.out, report)

@@ -1,0 +1,247 @@
+"""What six joint-centre markers can tell (issue 4): bounds on the live benchmark's six-marker rows.
+
+The live benchmark (`bench.bench_live`) misses the six-clean targets (2.0 cm, 12 deg) on
+held-out subjects. This script measures how much of that error no solver of these markers can
+remove, on the same clips, models and markers (leave-subject-out, walks, clean six-marker
+tracks, one BLAS thread):
+
+live, offline
+    as `bench.bench_live` (the receding horizon; the offline MAP solve of the whole clip).
+offline-true-root
+    the offline solve given, besides the markers, the truth's root orientation at every frame
+    (a `BoneOrientation` on the body root, weight `ROOT_WEIGHT`): what the solve would reach if
+    the pelvis, which joint centres barely see, were known.
+truth-unseen-at-mean
+    no solve: the truth with every modelled joint the markers cannot see (`observable_joints`'
+    complement: head, hands, feet, toes, fingers, thumbs) set to the training set's mean
+    rotation (the layout's reference, the prior's centre). The issue's "holding those joints at
+    the prior's mean, with every visible joint exact, already costs about 7.6 deg".
+mean-pose
+    no solve: the training mean pose at the truth's root position and heading, the same at
+    every frame: what a model that ignored the limb markers would score. The root keeps the
+    truth's whole orientation, tilt included (the root is not in the angle error).
+
+Per clip it also splits the root's tilt error (the pelvis's rotation after the heading, the
+model's ``y[0:2]``) into its mean over the clip (``tilt_bias_deg``, the norm of the mean
+signed error) and what varies about that mean (``tilt_spread_deg``), and records the truth's
+and each solve's mean forward tilt: a constant offset is a property of the subject (how the
+root's axes sit in its pelvis), which the training subjects do not share and joint centres do
+not show.
+
+Last, the spread of walking styles: the pairwise distance between the held-out subjects' mean
+walking poses (chordal mean of each joint's local rotation over all their walks; geodesic,
+mean over the non-root joints), as the skeletons give them (``raw``) and with each subject's
+rest-pose differences absorbed into the rotations (``common_rest``: each joint's frame turned
+by the least rotation that takes the first subject's rest direction of its bone to its own,
+``R'_j = Q_parent^T R_j Q_j``), which would remove what is skeleton geometry and keep what is
+style.
+
+    .venv/bin/python -m bench.bench_live_bounds [--quick] [--shared ../shared/mocap]
+        [--out bench/results/live_bounds.json] [--control-energy E --components K --ridge R]
+
+Writes the JSON and a .txt with the markdown table for BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from bench.bench_live import (FPS, MARKER_SETS, MIN_CLIP, OFFLINE_SETTINGS, QUICK_FRAMES,
+                              DEFAULT_MAX_FRAMES, BLACKOUT_JOINT, held_out_clips,
+                              marker_constraints, marker_tracks, markers_below,
+                              observable_joints, score, solve)
+from bench.common import (add_training_arguments, bench_arguments, print_summary,
+                          summarise_weighted, training_settings, write_report)
+from runtime.marker_set import load_marker_set
+from runtime.training import load_clips, train_from_clips
+from solver.constraints import BoneOrientation
+from solver.rotations import (chordal_mean, geodesic_angle, heading_tilt_from_matrix,
+                              matrix_from_rotvec)
+from solver.skeleton import Motion
+from solver.synthesis import build_setup, minimise, motion_from_variables, output_layout
+
+METHODS = ("live", "offline", "offline-true-root", "truth-unseen-at-mean", "mean-pose")
+#: Weight (1/rad^2) of the true root orientation in ``offline-true-root``: 100x the default
+#: orientation weight, so the root follows the truth to well under a degree.
+ROOT_WEIGHT = 1e5
+METRICS = ("cm", "deg", "deg_obs", "tilt_bias_deg", "tilt_spread_deg", "tilt_fwd_deg",
+           "truth_tilt_fwd_deg")
+WEIGHTS = {m: "frames" for m in METRICS}
+#: Index of the forward (pitch) component in the tilt's two rotation-vector components.
+FORWARD = 0
+
+
+def solve_true_root(model, skeleton, marker_set, markers, truth) -> Motion:
+    cs = marker_constraints(marker_set, markers)
+    root = BoneOrientation(0, np.arange(truth.num_frames), truth.rot_local[:, 0], ROOT_WEIGHT)
+    setup, v0 = build_setup(model, skeleton, replace(cs, orientations=(root,)),
+                            OFFLINE_SETTINGS.prior)
+    v, _, _, _ = minimise(setup, v0, OFFLINE_SETTINGS)
+    return motion_from_variables(setup, v)
+
+
+def unseen_at_mean(layout, truth, unseen: np.ndarray) -> Motion:
+    rot = truth.rot_local.copy()
+    rot[:, unseen] = layout.reference_rot[unseen]
+    return Motion(truth.skeleton, rot, truth.pos_local_m, truth.fps)
+
+
+def mean_pose(layout, truth) -> Motion:
+    rot = np.broadcast_to(layout.reference_rot, truth.rot_local.shape).copy()
+    rot[:, 0] = truth.rot_local[:, 0]
+    return Motion(truth.skeleton, rot, truth.pos_local_m, truth.fps)
+
+
+def tilt_scores(motion, truth) -> dict:
+    _, tilt = heading_tilt_from_matrix(motion.rot_local[:, 0])
+    _, tilt_true = heading_tilt_from_matrix(truth.rot_local[:, 0])
+    axes = [a for a in range(3) if np.any(tilt_true[:, a]) or np.any(tilt[:, a])]
+    err = np.degrees(tilt - tilt_true)[:, axes]
+    bias = err.mean(axis=0)
+    return {"tilt_bias_deg": float(np.linalg.norm(bias)),
+            "tilt_spread_deg": float(np.linalg.norm(err - bias, axis=1).mean()),
+            "tilt_fwd_deg": float(np.degrees(tilt[:, axes[FORWARD]]).mean()),
+            "truth_tilt_fwd_deg": float(np.degrees(tilt_true[:, axes[FORWARD]]).mean())}
+
+
+def clip_rows(model, truth, about: dict) -> list[dict]:
+    skeleton = truth.skeleton
+    layout = output_layout(model, skeleton)
+    marker_set = load_marker_set(MARKER_SETS["six"], skeleton)
+    moving = np.flatnonzero(layout.modelled)
+    observable = observable_joints(layout, marker_set)
+    unseen = np.setdiff1d(moving, observable)
+    hand = markers_below(skeleton, marker_set, BLACKOUT_JOINT)
+    markers = marker_tracks(truth, marker_set)
+    rows = []
+    for method in METHODS:
+        if method in ("live", "offline"):
+            motion, _ = solve(method, model, skeleton, marker_set, markers)
+        elif method == "offline-true-root":
+            motion = solve_true_root(model, skeleton, marker_set, markers, truth)
+        elif method == "truth-unseen-at-mean":
+            motion = unseen_at_mean(layout, truth, unseen)
+        else:
+            motion = mean_pose(layout, truth)
+        s = score(motion, truth, marker_set, markers, markers, hand, moving, observable)
+        rows.append({**about, "method": method, "frames": s["frames"], "cm": s["cm"],
+                     "deg": s["deg"], "deg_obs": s["deg_obs"], **tilt_scores(motion, truth)})
+    print(f"{about['subject']} {about['clip']}: " + ", ".join(
+        f"{r['method']} {r['cm']:.2f} cm {r['deg']:.1f}° (obs {r['deg_obs']:.1f}°)"
+        for r in rows), flush=True)
+    return rows
+
+
+def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation by the smallest angle that takes direction a to direction b."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    sine = np.linalg.norm(axis)
+    if sine < 1e-12:
+        return np.eye(3)
+    return matrix_from_rotvec(axis / sine * np.arctan2(sine, a @ b))
+
+
+def to_common_rest(rot_local: np.ndarray, skeleton, reference) -> np.ndarray:
+    """Local rotations (T, J, 3, 3) re-expressed on the reference skeleton's rest directions
+    (module docstring)."""
+    turn = np.repeat(np.eye(3)[None], skeleton.num_joints, axis=0)
+    for j in range(skeleton.num_joints):
+        bones = [c for c in skeleton.children(j) if np.linalg.norm(reference.offsets_m[c]) > 0]
+        if bones:
+            turn[j] = least_rotation(reference.offsets_m[bones[0]], skeleton.offsets_m[bones[0]])
+    out = rot_local.copy()
+    for j in range(1, skeleton.num_joints):
+        out[:, j] = turn[skeleton.parents[j]].T @ rot_local[:, j] @ turn[j]
+    return out
+
+
+def walking_style_spread(clips, subjects) -> dict:
+    """Mean pairwise distance (degrees per non-root joint) of the subjects' mean walking poses,
+    raw and on a common rest pose, and the raw figure per joint."""
+    walks = {s: [c.motion for c in clips if c.subject == s and c.path.parent.name == "walk"]
+             for s in subjects}
+    reference = walks[subjects[0]][0].skeleton
+    means = {}
+    for s, motions in walks.items():
+        rot = np.concatenate([m.rot_local for m in motions])
+        common = to_common_rest(rot, motions[0].skeleton, reference)
+        means[s] = (chordal_mean(rot, axis=0), chordal_mean(common, axis=0))
+    pairs = [(a, b) for i, a in enumerate(subjects) for b in subjects[i + 1:]]
+    raw = np.array([np.degrees(geodesic_angle(means[a][0], means[b][0])) for a, b in pairs])
+    common = np.array([np.degrees(geodesic_angle(means[a][1], means[b][1])) for a, b in pairs])
+    return {"raw_deg": float(raw[:, 1:].mean()), "common_rest_deg": float(common[:, 1:].mean()),
+            "raw_per_joint_deg": dict(zip(reference.names[1:], raw[:, 1:].mean(0).round(1)
+                                          .tolist()))}
+
+
+def markdown(summary, held_out, spread, command) -> str:
+    def at(subject, method):
+        return next(s for s in summary if s["subject"] == subject and s["method"] == method)
+
+    lines = [f"Command: `{command}`", "",
+             "| method | joint position | angle, moving joints | angle, observable joints "
+             "| root tilt: constant part / varying part |",
+             "|---|---|---|---|---|"]
+    for m in METHODS:
+        s = at("all", m)
+        lines.append(f"| {m} | {s['cm']:.2f} cm | {s['deg']:.1f}° | {s['deg_obs']:.1f}° "
+                     f"| {s['tilt_bias_deg']:.1f}° / {s['tilt_spread_deg']:.1f}° |")
+    lines += ["", "Mean forward tilt of the pelvis (the root after its heading), per held-out "
+                  "subject:", "",
+              "| subject | truth | live | offline |", "|---|---|---|---|"]
+    for subject in held_out:
+        lines.append(f"| {subject} | {at(subject, 'live')['truth_tilt_fwd_deg']:+.1f}° "
+                     f"| {at(subject, 'live')['tilt_fwd_deg']:+.1f}° "
+                     f"| {at(subject, 'offline')['tilt_fwd_deg']:+.1f}° |")
+    widest = sorted(spread["raw_per_joint_deg"].items(), key=lambda kv: -kv[1])[:4]
+    lines += ["", f"Held-out subjects' mean walking poses, pairwise: {spread['raw_deg']:.1f}° per "
+                  f"joint as the skeletons give them (widest: "
+                  + ", ".join(f"{n} {v:.0f}°" for n, v in widest)
+                  + f"), {spread['common_rest_deg']:.1f}° on a common rest pose."]
+    return "\n".join(lines) + "\n"
+
+
+def extra_arguments(parser) -> None:
+    parser.add_argument("--quick", action="store_true",
+                        help=f"one subject, {QUICK_FRAMES} frames (smoke run)")
+    add_training_arguments(parser)
+
+
+def main() -> None:
+    args = bench_arguments(__doc__, "live_bounds", extra_arguments)
+    started = time.perf_counter()
+    max_frames = QUICK_FRAMES if args.quick else DEFAULT_MAX_FRAMES
+    clips = load_clips([Path(args.shared) / "body" / "cmu31"], FPS, quiet=True)
+    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
+                       and c.motion.num_frames >= MIN_CLIP})[:1 if args.quick else None]
+    rows = []
+    with threadpool_limits(limits=1):
+        for subject in held_out:
+            model = train_from_clips([c for c in clips if c.subject != subject],
+                                     training_settings(args), quiet=True)
+            for name, truth in held_out_clips(clips, subject, "walk", max_frames):
+                rows += clip_rows(model, truth, {"subject": subject, "clip": name})
+    summary = summarise_weighted(rows, {"subject": ["all"] + held_out, "method": list(METHODS)},
+                                 METRICS, WEIGHTS)
+    print_summary(summary)
+    command = ".venv/bin/python -m bench.bench_live_bounds " + " ".join(sys.argv[1:])
+    spread = walking_style_spread(clips, held_out)
+    text = markdown(summary, held_out, spread, command.strip())
+    write_report(args.out, {"command": command.strip(), "held_out": held_out,
+                            "training_settings": training_settings(args).__dict__,
+                            "root_weight": ROOT_WEIGHT, "walking_style_spread": spread,
+                            "summary": summary, "rows": rows,
+                            "seconds": time.perf_counter() - started})
+    args.out.with_suffix(".txt").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
