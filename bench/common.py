@@ -56,14 +56,17 @@ def bench_arguments(doc: str, result_name: str, extra=None):
 def add_training_arguments(parser) -> None:
     """Options for the training settings of the models a benchmark trains (the defaults are
     `solver.model.TrainingSettings`'s); `training_settings` reads them back."""
-    from solver.model import DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE
+    from solver.model import (DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE,
+                              RIDGE_TARGETS)
 
     parser.add_argument("--control-energy", type=float, default=DEFAULT_CONTROL_ENERGY,
                         help="share of the innovation energy the controls keep (1: du = dx)")
     parser.add_argument("--components", type=int, default=DEFAULT_COMPONENTS,
                         help="Gaussians in each mixture prior")
     parser.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
-                        help="pull of the transition towards constant velocity (0: plain LS)")
+                        help="pull of the transition towards its target (0: plain LS)")
+    parser.add_argument("--ridge-target", choices=RIDGE_TARGETS, default=RIDGE_TARGETS[0],
+                        help="what --ridge pulls towards: constant velocity or a random walk")
 
 
 def training_settings(args):
@@ -71,7 +74,7 @@ def training_settings(args):
     from solver.model import TrainingSettings
 
     return TrainingSettings(control_energy=args.control_energy, num_components=args.components,
-                            ridge=args.ridge)
+                            ridge=args.ridge, ridge_target=args.ridge_target)
 
 
 def write_report(path, report: dict) -> None:

@@ -12,7 +12,8 @@ from capture.charuco import DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES
 from runtime.l_frame import DEFAULT_FRAMES as L_FRAME_FRAMES
 from solver.errors import InputError
 from solver.horizon import HorizonSettings
-from solver.model import DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, TrainingSettings
+from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
+                          TrainingSettings)
 
 EXIT_BAD_INPUT = 2
 
@@ -52,8 +53,12 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--components", type=_positive_int, default=DEFAULT_COMPONENTS,
                    help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
     p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
-                   help="pull of the dynamics fit towards constant velocity, worth this many "
+                   help="pull of the dynamics fit towards its target, worth this many "
                    f"frames of data (default {DEFAULT_RIDGE:g}; 0: plain least squares)")
+    p.add_argument("--ridge-target", choices=RIDGE_TARGETS, default=RIDGE_TARGETS[0],
+                   help="what --ridge pulls the dynamics towards: motion that keeps its "
+                   "velocity (default) or a random walk (in-betweens tend to linear "
+                   "interpolation)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -61,7 +66,7 @@ def _settings(args) -> TrainingSettings:
     try:
         return TrainingSettings(fps=args.fps, order=args.order, num_controls=args.controls,
                                 num_states=args.states, num_components=args.components,
-                                ridge=args.ridge)
+                                ridge=args.ridge, ridge_target=args.ridge_target)
     except ValueError as exc:
         raise InputError("command line", str(exc)) from None
 

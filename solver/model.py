@@ -27,8 +27,11 @@ DEFAULT_VARIANCE_KEPT = 0.9995
 #: singular values) reaches this fraction of the total.
 DEFAULT_CONTROL_ENERGY = 0.80
 DEFAULT_ORDER = 3
-#: Strength of the dynamics fit's pull towards constant velocity, in frames (`fit_transition`).
+#: Strength of the dynamics fit's pull towards its target, in frames (`fit_transition`).
 DEFAULT_RIDGE = 300.0
+#: What the dynamics fit is pulled towards (`ridge_target`): motion that keeps its velocity,
+#: or a random walk (motion that keeps its pose, whose in-betweens are linear interpolation).
+RIDGE_TARGETS = ("constant-velocity", "random-walk")
 DEFAULT_COMPONENTS = 4
 #: What `train_model` reports to its progress callback, in order.
 TRAINING_STAGES = ("PCA and dynamics", "control prior (EM)", "initial-state prior (EM)")
@@ -52,6 +55,7 @@ class TrainingSettings:
     variance_kept: float = DEFAULT_VARIANCE_KEPT
     control_energy: float = DEFAULT_CONTROL_ENERGY
     ridge: float = DEFAULT_RIDGE
+    ridge_target: str = RIDGE_TARGETS[0]
     seed: int = 0
 
     def __post_init__(self):
@@ -67,6 +71,9 @@ class TrainingSettings:
             raise ValueError(f"--components must be >= 1, got {self.num_components}")
         if self.ridge < 0:
             raise ValueError(f"--ridge must be >= 0, got {self.ridge}")
+        if self.ridge_target not in RIDGE_TARGETS:
+            raise ValueError(f"--ridge-target must be one of {', '.join(RIDGE_TARGETS)}, got "
+                             f"{self.ridge_target!r}")
         if not (0 < self.variance_kept <= 1 and 0 < self.control_energy <= 1):
             raise ValueError("variance and energy fractions must lie in (0, 1]")
 
@@ -160,6 +167,15 @@ def lagged(states: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     return states[order:], past
 
 
+def ridge_target_transition(target: str, order: int, dim: int) -> np.ndarray:
+    """The transition (m, dx, dx) a dynamics fit is pulled towards (`RIDGE_TARGETS`)."""
+    if target == "random-walk":
+        transition = np.zeros((order, dim, dim))
+        transition[0] = np.eye(dim)
+        return transition
+    return smooth_motion_transition(order, dim)
+
+
 def smooth_motion_transition(order: int, dim: int) -> np.ndarray:
     """The dynamics of motion that keeps its velocity, ``x_n = 2 x_{n-1} - x_{n-2}`` (for
     m = 1: ``x_n = x_{n-1}``), as (m, dx, dx): what the fit shrinks towards."""
@@ -198,11 +214,12 @@ def stabilised_transition(transition: np.ndarray, max_radius: float = 1.0) -> np
     return np.stack([a * s ** (i + 1) for i, a in enumerate(transition)])
 
 
-def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0,
+                   ridge_target: str = RIDGE_TARGETS[0]) -> tuple[np.ndarray, np.ndarray]:
     """A_1..A_m by least squares over all clips (Eq. 6), each clip centred on its own mean.
 
-    ridge : strength of a Tikhonov prior pulling the fit towards `smooth_motion_transition`,
+    ridge : strength of a Tikhonov prior pulling the fit towards the ``ridge_target`` transition
+        (`ridge_target_transition`: constant velocity by default, or a random walk),
         counted in frames: the prior weighs as much as ``ridge`` typical frames of data (its
         weight is ``ridge`` times the normal matrix's mean diagonal per frame), so it matters
         on small training sets and fades on large ones. 0 is the paper's plain least squares.
@@ -222,7 +239,8 @@ def fit_transition(clip_states: list[np.ndarray], order: int, ridge: float = 0.0
     if ridge > 0:
         normal = past.T @ past
         weight = ridge * np.trace(normal) / (len(normal) * len(target))
-        prior = smooth_motion_transition(order, dx).transpose(0, 2, 1).reshape(order * dx, dx)
+        prior = ridge_target_transition(ridge_target, order, dx).transpose(0, 2, 1).reshape(
+            order * dx, dx)
         coef = np.linalg.solve(normal + weight * np.eye(len(normal)),
                                past.T @ target + weight * prior)
     else:
@@ -259,7 +277,8 @@ def fit_linear_system(clip_features: list[np.ndarray], settings: TrainingSetting
     """
     pca = fit_pca(np.concatenate(clip_features), settings.num_states, settings.variance_kept)
     clip_states = [pca.states_from_features(y) for y in clip_features]
-    transition, residuals = fit_transition(clip_states, settings.order, settings.ridge)
+    transition, residuals = fit_transition(clip_states, settings.order, settings.ridge,
+                                           settings.ridge_target)
     w, s, du = control_basis_from_residuals(residuals, settings.num_controls,
                                             settings.control_energy)
     return pca, transition, w, s, du, residuals

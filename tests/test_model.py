@@ -9,8 +9,8 @@ from scipy.stats import multivariate_normal
 
 from solver.errors import InputError
 from solver.gmm import GaussianMixture, fit_gaussian_mixture
-from solver.model import (TrainingSettings, control_basis_from_residuals, fit_pca,
-                          fit_transition, train_model)
+from solver.model import (RIDGE_TARGETS, TrainingSettings, control_basis_from_residuals,
+                          fit_pca, fit_transition, ridge_target_transition, train_model)
 from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model
 from solver.pose import features_from_motion, layout_from_motions
 from solver.reconstruction import control_projectors, reconstruct_states
@@ -49,6 +49,24 @@ def test_least_squares_recovers_the_true_system():
     fitted, residuals = fit_transition(clips, order=2)
     np.testing.assert_allclose(fitted, transition, atol=0.03)
     assert residuals.shape == (40 * 498, 6)
+
+
+@pytest.mark.parametrize("target", RIDGE_TARGETS)
+def test_ridge_pulls_the_fit_to_its_target(target):
+    transition, basis = stable_system(dx=6, du=6)
+    clips = simulate(transition, basis, 200, 5)
+    goal = ridge_target_transition(target, 2, 6)
+    free = np.abs(fit_transition(clips, order=2)[0] - goal).max()
+    pulled = np.abs(fit_transition(clips, order=2, ridge=1e6, ridge_target=target)[0] - goal).max()
+    assert free > 0.1 and pulled < 1e-3 * free
+
+
+def test_random_walk_target_keeps_the_pose():
+    goal = ridge_target_transition("random-walk", 3, 4)
+    np.testing.assert_array_equal(goal[0], np.eye(4))
+    assert not np.any(goal[1:])
+    with pytest.raises(ValueError, match="ridge-target"):
+        TrainingSettings(ridge_target="zero")
 
 
 def test_control_basis_is_the_span_of_the_residuals():
