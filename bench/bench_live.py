@@ -181,8 +181,9 @@ DEFAULT_MODEL = REPO / "runtime" / "data" / "default_model.npz"
 
 # --- test data --------------------------------------------------------------------------------
 
-def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list:
-    """(name, truth motion) of a subject's spans of one behaviour, cut to the frame budget."""
+def held_out_sources(clips, subject: str, behaviour: str, max_frames: int) -> list:
+    """(clip, frames taken from its start) of a subject's spans of one behaviour, within the
+    frame budget."""
     out, left = [], max_frames
     for c in clips:
         if c.subject != subject or c.path.parent.name != behaviour:
@@ -190,9 +191,15 @@ def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list
         take = min(c.motion.num_frames, left)
         if take < MIN_CLIP:
             continue
-        out.append((f"{c.path.stem}[{c.span[0]}:{c.span[0] + take}]", c.motion.frames(0, take)))
+        out.append((c, take))
         left -= take
     return out
+
+
+def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list:
+    """(name, truth motion) of a subject's spans of one behaviour, cut to the frame budget."""
+    return [(f"{c.path.stem}[{c.span[0]}:{c.span[0] + take}]", c.motion.frames(0, take))
+            for c, take in held_out_sources(clips, subject, behaviour, max_frames)]
 
 
 def marker_tracks(motion, marker_set: MarkerSet) -> np.ndarray:

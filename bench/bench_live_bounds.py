@@ -28,6 +28,11 @@ and each solve's mean forward tilt: a constant offset is a property of the subje
 root's axes sit in its pelvis), which the training subjects do not share and joint centres do
 not show.
 
+Own data: for a held-out subject with at least `MIN_OWN_FRAMES` frames left over once the
+test clips' spans are set aside (CMU 131 here), live and offline again with a model trained on
+every clip but those spans (``live-own-data``, ``offline-own-data``): does the performer's
+own capture help?
+
 Last, the spread of walking styles: the pairwise distance between the held-out subjects' mean
 walking poses (chordal mean of each joint's local rotation over all their walks; geodesic,
 mean over the non-root joints), as the skeletons give them (``raw``) and with each subject's
@@ -54,8 +59,8 @@ from threadpoolctl import threadpool_limits
 
 from bench.bench_live import (FPS, MARKER_SETS, MIN_CLIP, OFFLINE_SETTINGS, QUICK_FRAMES,
                               DEFAULT_MAX_FRAMES, BLACKOUT_JOINT, held_out_clips,
-                              marker_constraints, marker_tracks, markers_below,
-                              observable_joints, score, solve)
+                              held_out_sources, marker_constraints, marker_tracks,
+                              markers_below, observable_joints, score, solve)
 from bench.common import (add_training_arguments, bench_arguments, print_summary,
                           summarise_weighted, training_settings, write_report)
 from runtime.marker_set import load_marker_set
@@ -67,6 +72,9 @@ from solver.skeleton import Motion
 from solver.synthesis import build_setup, minimise, motion_from_variables, output_layout
 
 METHODS = ("live", "offline", "offline-true-root", "truth-unseen-at-mean", "mean-pose")
+OWN_DATA_METHODS = ("live-own-data", "offline-own-data")
+#: A held-out subject's frames outside the test clips needed for the own-data rows.
+MIN_OWN_FRAMES = 1000
 #: Weight (1/rad^2) of the true root orientation in ``offline-true-root``: 100x the default
 #: orientation weight, so the root follows the truth to well under a degree.
 ROOT_WEIGHT = 1e5
@@ -110,7 +118,8 @@ def tilt_scores(motion, truth) -> dict:
             "truth_tilt_fwd_deg": float(np.degrees(tilt_true[:, axes[FORWARD]]).mean())}
 
 
-def clip_rows(model, truth, about: dict) -> list[dict]:
+def clip_rows(model, truth, about: dict, methods=METHODS, own_model=None) -> list[dict]:
+    """One row per method; the own-data methods run on ``own_model``."""
     skeleton = truth.skeleton
     layout = output_layout(model, skeleton)
     marker_set = load_marker_set(MARKER_SETS["six"], skeleton)
@@ -120,8 +129,11 @@ def clip_rows(model, truth, about: dict) -> list[dict]:
     hand = markers_below(skeleton, marker_set, BLACKOUT_JOINT)
     markers = marker_tracks(truth, marker_set)
     rows = []
-    for method in METHODS:
-        if method in ("live", "offline"):
+    for method in methods:
+        if method in OWN_DATA_METHODS:
+            motion, _ = solve(method.removesuffix("-own-data"), own_model, skeleton, marker_set,
+                              markers)
+        elif method in ("live", "offline"):
             motion, _ = solve(method, model, skeleton, marker_set, markers)
         elif method == "offline-true-root":
             motion = solve_true_root(model, skeleton, marker_set, markers, truth)
@@ -200,6 +212,19 @@ def markdown(summary, held_out, spread, command) -> str:
         lines.append(f"| {subject} | {at(subject, 'live')['truth_tilt_fwd_deg']:+.1f}° "
                      f"| {at(subject, 'live')['tilt_fwd_deg']:+.1f}° "
                      f"| {at(subject, 'offline')['tilt_fwd_deg']:+.1f}° |")
+    own = [s for s in held_out
+           if any(r["subject"] == s and r["method"] in OWN_DATA_METHODS for r in summary)]
+    if own:
+        lines += ["", "With the subject's own other takes in the training data (the subjects that "
+                      f"have {MIN_OWN_FRAMES} frames or more of them: {', '.join(own)}), against the "
+                      "same subjects' rows without:", "",
+                  "| subject | live | live, own data | offline | offline, own data |",
+                  "|---|---|---|---|---|"]
+        for subject in ["own"] + own:
+            cells = [f"{at(subject, m)['cm']:.2f} cm / {at(subject, m)['deg']:.1f}°"
+                     for m in ("live", "live-own-data", "offline", "offline-own-data")]
+            name = "these subjects" if subject == "own" else subject
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
     widest = sorted(spread["raw_per_joint_deg"].items(), key=lambda kv: -kv[1])[:4]
     lines += ["", f"Held-out subjects' mean walking poses, pairwise: {spread['raw_deg']:.1f}° per "
                   f"joint as the skeletons give them (widest: "
@@ -226,10 +251,23 @@ def main() -> None:
         for subject in held_out:
             model = train_from_clips([c for c in clips if c.subject != subject],
                                      training_settings(args), quiet=True)
+            tests = [c for c, _ in held_out_sources(clips, subject, "walk", max_frames)]
+            own = [c for c in clips if c.subject == subject and c not in tests]
+            own_model, methods = None, METHODS
+            if sum(c.motion.num_frames for c in own) >= MIN_OWN_FRAMES:
+                own_model = train_from_clips([c for c in clips if c not in tests],
+                                             training_settings(args), quiet=True)
+                methods = METHODS + OWN_DATA_METHODS
             for name, truth in held_out_clips(clips, subject, "walk", max_frames):
-                rows += clip_rows(model, truth, {"subject": subject, "clip": name})
-    summary = summarise_weighted(rows, {"subject": ["all"] + held_out, "method": list(METHODS)},
+                rows += clip_rows(model, truth, {"subject": subject, "clip": name}, methods,
+                                  own_model)
+    summary = summarise_weighted(rows, {"subject": ["all"] + held_out,
+                                        "method": list(METHODS + OWN_DATA_METHODS)},
                                  METRICS, WEIGHTS)
+    with_own = {r["subject"] for r in rows if r["method"] in OWN_DATA_METHODS}
+    summary += [{**s, "subject": "own"} for s in summarise_weighted(
+        [r for r in rows if r["subject"] in with_own], {"subject": ["all"],
+         "method": ["live", "offline", *OWN_DATA_METHODS]}, METRICS, WEIGHTS)]
     print_summary(summary)
     command = ".venv/bin/python -m bench.bench_live_bounds " + " ".join(sys.argv[1:])
     spread = walking_style_spread(clips, held_out)
