@@ -24,7 +24,7 @@ mean-pose
 Per clip it also splits the root's tilt error (the pelvis's rotation after the heading, the
 model's ``y[0:2]``) into its mean over the clip (``tilt_bias_deg``, the norm of the mean
 signed error) and what varies about that mean (``tilt_spread_deg``), and records the truth's
-and each solve's mean forward tilt: a constant offset is a property of the subject (how the
+and each solve's mean pitch (the tilt about the heading frame's X axis): a constant offset is a property of the subject (how the
 root's axes sit in its pelvis), which the training subjects do not share and joint centres do
 not show.
 
@@ -68,6 +68,7 @@ from runtime.training import load_clips, train_from_clips
 from solver.constraints import BoneOrientation
 from solver.rotations import (chordal_mean, geodesic_angle, heading_tilt_from_matrix,
                               matrix_from_rotvec)
+from solver.pose import TILT_AXES
 from solver.skeleton import Motion
 from solver.synthesis import build_setup, minimise, motion_from_variables, output_layout
 
@@ -78,16 +79,16 @@ MIN_OWN_FRAMES = 1000
 #: Weight (1/rad^2) of the true root orientation in ``offline-true-root``: 100x the default
 #: orientation weight, so the root follows the truth to well under a degree.
 ROOT_WEIGHT = 1e5
-METRICS = ("cm", "deg", "deg_obs", "tilt_bias_deg", "tilt_spread_deg", "tilt_fwd_deg",
-           "truth_tilt_fwd_deg")
+METRICS = ("cm", "deg", "deg_obs", "tilt_bias_deg", "tilt_spread_deg", "tilt_pitch_deg",
+           "truth_tilt_pitch_deg")
 WEIGHTS = {m: "frames" for m in METRICS}
-#: Index of the forward (pitch) component in the tilt's two rotation-vector components.
-FORWARD = 0
 
 
 def solve_true_root(model, skeleton, marker_set, markers, truth) -> Motion:
     cs = marker_constraints(marker_set, markers)
-    root = BoneOrientation(0, np.arange(truth.num_frames), truth.rot_local[:, 0], ROOT_WEIGHT)
+    body_root = output_layout(model, skeleton).body_root
+    root = BoneOrientation(body_root, np.arange(truth.num_frames), truth.rot_local[:, body_root],
+                           ROOT_WEIGHT)
     setup, v0 = build_setup(model, skeleton, replace(cs, orientations=(root,)),
                             OFFLINE_SETTINGS.prior)
     v, _, _, _ = minimise(setup, v0, OFFLINE_SETTINGS)
@@ -109,13 +110,13 @@ def mean_pose(layout, truth) -> Motion:
 def tilt_scores(motion, truth) -> dict:
     _, tilt = heading_tilt_from_matrix(motion.rot_local[:, 0])
     _, tilt_true = heading_tilt_from_matrix(truth.rot_local[:, 0])
-    axes = [a for a in range(3) if np.any(tilt_true[:, a]) or np.any(tilt[:, a])]
-    err = np.degrees(tilt - tilt_true)[:, axes]
+    err = np.degrees(tilt - tilt_true)[:, list(TILT_AXES)]
     bias = err.mean(axis=0)
+    pitch = TILT_AXES[0]                     # about the heading frame's X axis
     return {"tilt_bias_deg": float(np.linalg.norm(bias)),
             "tilt_spread_deg": float(np.linalg.norm(err - bias, axis=1).mean()),
-            "tilt_fwd_deg": float(np.degrees(tilt[:, axes[FORWARD]]).mean()),
-            "truth_tilt_fwd_deg": float(np.degrees(tilt_true[:, axes[FORWARD]]).mean())}
+            "tilt_pitch_deg": float(np.degrees(tilt[:, pitch]).mean()),
+            "truth_tilt_pitch_deg": float(np.degrees(tilt_true[:, pitch]).mean())}
 
 
 def clip_rows(model, truth, about: dict, methods=METHODS, own_model=None) -> list[dict]:
@@ -205,13 +206,13 @@ def markdown(summary, held_out, spread, command) -> str:
         s = at("all", m)
         lines.append(f"| {m} | {s['cm']:.2f} cm | {s['deg']:.1f}° | {s['deg_obs']:.1f}° "
                      f"| {s['tilt_bias_deg']:.1f}° / {s['tilt_spread_deg']:.1f}° |")
-    lines += ["", "Mean forward tilt of the pelvis (the root after its heading), per held-out "
-                  "subject:", "",
+    lines += ["", "Mean pitch of the pelvis (its tilt about the heading frame's X axis), per "
+                  "held-out subject:", "",
               "| subject | truth | live | offline |", "|---|---|---|---|"]
     for subject in held_out:
-        lines.append(f"| {subject} | {at(subject, 'live')['truth_tilt_fwd_deg']:+.1f}° "
-                     f"| {at(subject, 'live')['tilt_fwd_deg']:+.1f}° "
-                     f"| {at(subject, 'offline')['tilt_fwd_deg']:+.1f}° |")
+        lines.append(f"| {subject} | {at(subject, 'live')['truth_tilt_pitch_deg']:+.1f}° "
+                     f"| {at(subject, 'live')['tilt_pitch_deg']:+.1f}° "
+                     f"| {at(subject, 'offline')['tilt_pitch_deg']:+.1f}° |")
     own = [s for s in held_out
            if any(r["subject"] == s and r["method"] in OWN_DATA_METHODS for r in summary)]
     if own:
