@@ -46,6 +46,18 @@ def test_train_writes_a_model_that_loads(tmp_path, capsys):
     assert "dx=" in capsys.readouterr().out
 
 
+def test_train_ridge_target_random_walk_keeps_the_pose(tmp_path):
+    out = tmp_path / "walk.npz"
+    assert main(["train", str(BUNDLED / "walk"), "--out", str(out), "--order", "2",
+                 "--components", "1", "--ridge", "1e7", "--ridge-target", "random-walk",
+                 "--quiet"]) == 0
+    model = load_model(out)
+    a1, a2 = model.dynamics.transition
+    np.testing.assert_allclose(a1, np.eye(len(a1)), atol=1e-3)
+    np.testing.assert_allclose(a2, 0.0, atol=1e-3)
+    assert model.training["settings"]["ridge_target"] == "random-walk"
+
+
 def test_crossval_json_and_plot(tmp_path):
     report_path, plot = tmp_path / "cv.json", tmp_path / "cv.png"
     data = [str(BUNDLED / "walk" / name) for name in
