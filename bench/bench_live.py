@@ -119,7 +119,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -616,12 +616,17 @@ def extra_arguments(parser) -> None:
 def horizon_settings(text: str) -> HorizonSettings:
     """`HorizonSettings` from ``name=value,...`` (numbers only); unknown names are refused."""
     defaults, values = HorizonSettings(), {}
+    numeric = {f.name for f in fields(HorizonSettings)
+               if isinstance(getattr(defaults, f.name), (int, float))}
     for item in filter(None, text.split(",")):
         name, _, value = item.partition("=")
-        if name not in {"window", "iterations", "lag", "predict", "marker_weight",
-                        "pose_prior", "anchor_s"} or not value:
-            raise SystemExit(f"--horizon: cannot set {item!r}")
-        values[name] = type(getattr(defaults, name))(value)
+        if name not in numeric or not value:
+            raise SystemExit(f"--horizon: cannot set {item!r} (numbers only: "
+                             f"{', '.join(sorted(numeric))})")
+        try:
+            values[name] = type(getattr(defaults, name))(value)
+        except ValueError:
+            raise SystemExit(f"--horizon: {name} takes a number, got {value!r}") from None
     try:
         return HorizonSettings(**values)
     except ValueError as err:
