@@ -29,16 +29,16 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_M, BOARD_SCAN_FRAMES,
+                              BOARD_SQUARE_M, BOARD_SQUARES)
 from solver.errors import InputError
 
 __all__ = ["BoardSpec", "BoardView", "VideoScan", "DEFAULT_BOARD", "DEFAULT_DPI", "DEFAULT_SCAN_FRAMES",
            "make_board", "make_detector", "board_image", "board_png", "detect_board",
            "scan_video", "usable", "check_file", "MIN_CORNERS"]
 
-#: Dots per inch of the printable image: 254 dpi is exactly 10 pixels per millimetre.
-DEFAULT_DPI = 254.0
-#: Frames of a calibration video searched for the board, spread evenly over it.
-DEFAULT_SCAN_FRAMES = 150
+DEFAULT_DPI = BOARD_DPI
+DEFAULT_SCAN_FRAMES = BOARD_SCAN_FRAMES
 #: A4 landscape, millimetres (width, height).
 A4_LANDSCAPE_MM = (297.0, 210.0)
 #: White paper around a board larger than A4, millimetres.
@@ -60,11 +60,11 @@ class BoardSpec:
     ValueError for an inconsistent spec.
     """
 
-    squares_x: int = 7
-    squares_y: int = 5
-    square_m: float = 0.035
-    marker_m: float = 0.026
-    dictionary: str = "DICT_4X4_50"
+    squares_x: int = BOARD_SQUARES[0]
+    squares_y: int = BOARD_SQUARES[1]
+    square_m: float = BOARD_SQUARE_M
+    marker_m: float = BOARD_MARKER_M
+    dictionary: str = BOARD_DICTIONARY
 
     def __post_init__(self):
         if min(self.squares_x, self.squares_y) < 2:

@@ -8,10 +8,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from capture.charuco import DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES
-from runtime.l_frame import DEFAULT_FRAMES as L_FRAME_FRAMES
+from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_M, BOARD_SCAN_FRAMES,
+                              BOARD_SQUARE_M, BOARD_SQUARES, L_FRAME_FRAMES)
 from solver.errors import InputError
-from solver.horizon import HorizonSettings
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
 
@@ -99,10 +98,12 @@ def cmd_solve(args) -> int:
 
 def cmd_live(args) -> int:
     from runtime.live import run_live
+    from solver.horizon import HorizonSettings
     try:
         window = args.window if args.window is not None else max(
             HorizonSettings.window, args.lag + 1)
-        settings = HorizonSettings(window=window, iterations=args.iterations,
+        iterations = HorizonSettings.iterations if args.iterations is None else args.iterations
+        settings = HorizonSettings(window=window, iterations=iterations,
                                    lag=args.lag, predict=args.predict)
     except ValueError as exc:
         raise InputError("command line", str(exc)) from None
@@ -182,17 +183,16 @@ def cmd_calibrate_l_frame(args) -> int:
 
 def _add_board_options(q) -> None:
     """The board `calibrate board` prints and `calibrate cameras` looks for."""
-    b = DEFAULT_BOARD
-    squares, square_mm, marker_mm = (f"{b.squares_x}x{b.squares_y}", 1000 * b.square_m,
-                                     1000 * b.marker_m)
+    squares, square_mm, marker_mm = ("x".join(map(str, BOARD_SQUARES)), 1000 * BOARD_SQUARE_M,
+                                     1000 * BOARD_MARKER_M)
     q.add_argument("--squares", default=squares, metavar="COLSxROWS",
                    help=f"squares of the ChArUco board (default {squares})")
     q.add_argument("--square-mm", type=float, default=square_mm,
                    help=f"side of a square as printed, mm (default {square_mm:g})")
     q.add_argument("--marker-mm", type=float, default=marker_mm,
                    help=f"side of an ArUco marker as printed, mm (default {marker_mm:g})")
-    q.add_argument("--dictionary", default=b.dictionary,
-                   help=f"OpenCV ArUco dictionary (default {b.dictionary})")
+    q.add_argument("--dictionary", default=BOARD_DICTIONARY,
+                   help=f"OpenCV ArUco dictionary (default {BOARD_DICTIONARY})")
 
 
 def cmd_triangulate(args) -> int:
@@ -288,10 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--predict", type=_positive_int, default=0,
                    help="extrapolate K frames ahead (default 0)")
     p.add_argument("--window", type=_positive_int,
-                   help=f"free frames re-solved per new frame (default: {HorizonSettings.window}"
-                   ", or lag + 1)")
-    p.add_argument("--iterations", type=_positive_int, default=HorizonSettings.iterations,
-                   help=f"Gauss-Newton iterations per frame (default {HorizonSettings.iterations})")
+                   help="free frames re-solved per new frame (default: the live solver's, "
+                   "`HorizonSettings.window`, or lag + 1)")
+    p.add_argument("--iterations", type=_positive_int,
+                   help="Gauss-Newton iterations per frame (default: the live solver's, "
+                   "`HorizonSettings.iterations`)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_live)
 
@@ -333,8 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "7x5 squares of 35 mm on A4 landscape at 254 dpi)")
     _add_board_options(q)
     q.add_argument("--out", type=Path, required=True, help="PNG to write")
-    q.add_argument("--dpi", type=float, default=DEFAULT_DPI,
-                   help=f"print resolution (default {DEFAULT_DPI:g}: 10 pixels per mm)")
+    q.add_argument("--dpi", type=float, default=BOARD_DPI,
+                   help=f"print resolution (default {BOARD_DPI:g}: 10 pixels per mm)")
     q.set_defaults(run=cmd_calibrate)
     q = calibrate.add_parser("cameras", help="calibrate cameras from synchronised videos of the "
                              "board; write an Anipose-layout calibration.toml (metres)")
@@ -345,9 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--floor", type=Path, metavar="VIDEO_OR_IMAGE", help="camera 0's view of "
                    "the board lying on the floor: sets the world (Y up, origin at the board's "
                    "centre); without it the world is camera 0's frame")
-    q.add_argument("--max-frames", type=_positive_int, default=DEFAULT_SCAN_FRAMES,
+    q.add_argument("--max-frames", type=_positive_int, default=BOARD_SCAN_FRAMES,
                    help="frames searched per video, spread evenly over it (default "
-                   f"{DEFAULT_SCAN_FRAMES})")
+                   f"{BOARD_SCAN_FRAMES})")
     q.add_argument("--every", type=_positive_int, default=None, metavar="K",
                    help="search every K-th frame instead")
     q.add_argument("--quiet", action="store_true", help="no progress bars")

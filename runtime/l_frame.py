@@ -24,6 +24,7 @@ import numpy as np
 
 from capture.calibration_file import read_calibration, write_calibration
 from capture.charuco import check_file
+from capture.defaults import L_FRAME_FRAMES
 from capture.stereo_pipeline import stereo_points
 from capture.world_alignment import align_cameras, l_frame_corners, world_from_l_frame
 from solver.errors import InputError
@@ -31,8 +32,7 @@ from solver.files import check_output_path
 
 __all__ = ["run_calibrate_l_frame", "median_l_frame"]
 
-#: Frame pairs read from the start of the videos (the L-frame lies still: a second is plenty).
-DEFAULT_FRAMES = 30
+DEFAULT_FRAMES = L_FRAME_FRAMES
 #: Frames with exactly the three points needed.
 MIN_FRAMES = 3
 

@@ -1,0 +1,15 @@
+"""Defaults of the camera commands (`pantomap calibrate`), in a module that imports nothing, so
+the command line can show them in its help without loading OpenCV."""
+
+#: The printable ChArUco board: squares (columns, rows), square and marker sides in metres,
+#: and the OpenCV ArUco dictionary (`capture.charuco.BoardSpec`).
+BOARD_SQUARES = (7, 5)
+BOARD_SQUARE_M = 0.035
+BOARD_MARKER_M = 0.026
+BOARD_DICTIONARY = "DICT_4X4_50"
+#: Dots per inch of the printable image: 254 dpi is exactly 10 pixels per millimetre.
+BOARD_DPI = 254.0
+#: Frames of a calibration video searched for the board, spread evenly over it.
+BOARD_SCAN_FRAMES = 150
+#: Frame pairs read from the start of the L-frame videos (it lies still: a second is plenty).
+L_FRAME_FRAMES = 30
