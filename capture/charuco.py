@@ -33,9 +33,9 @@ from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_M, BOARD
                               BOARD_SQUARE_M, BOARD_SQUARES)
 from solver.errors import InputError
 
-__all__ = ["BoardSpec", "BoardView", "VideoScan", "DEFAULT_BOARD", "DEFAULT_DPI", "DEFAULT_SCAN_FRAMES",
-           "make_board", "make_detector", "board_image", "board_png", "detect_board",
-           "scan_video", "usable", "check_file", "MIN_CORNERS"]
+__all__ = ["BoardSpec", "BoardView", "VideoScan", "DEFAULT_BOARD", "DEFAULT_DPI",
+           "DEFAULT_SCAN_FRAMES", "make_board", "make_detector", "board_image", "board_png",
+           "detect_board", "scan_video", "usable", "check_file", "MIN_CORNERS"]
 
 DEFAULT_DPI = BOARD_DPI
 DEFAULT_SCAN_FRAMES = BOARD_SCAN_FRAMES
@@ -221,8 +221,9 @@ def check_file(path) -> str:
     return source
 
 
-def scan_video(path, detector: cv2.aruco.CharucoDetector, max_frames: int = DEFAULT_SCAN_FRAMES,
-               step: int | None = None, quiet: bool = False) -> VideoScan:
+def scan_video(path, detector: cv2.aruco.CharucoDetector,
+               max_frames: int = DEFAULT_SCAN_FRAMES, step: int | None = None,
+               quiet: bool = False) -> VideoScan:
     """The board views of a video (or a single image), read with `cv2.VideoCapture`.
 
     max_frames : search at most this many frames, spread evenly over the video: every

@@ -7,6 +7,10 @@ BOARD_SQUARES = (7, 5)
 BOARD_SQUARE_M = 0.035
 BOARD_MARKER_M = 0.026
 BOARD_DICTIONARY = "DICT_4X4_50"
+#: The same as the command line's flags take them (``--squares 7x5 --square-mm 35 ...``).
+BOARD_SQUARES_FLAG = "x".join(map(str, BOARD_SQUARES))
+BOARD_SQUARE_MM = 1000 * BOARD_SQUARE_M
+BOARD_MARKER_MM = 1000 * BOARD_MARKER_M
 #: Dots per inch of the printable image: 254 dpi is exactly 10 pixels per millimetre.
 BOARD_DPI = 254.0
 #: Frames of a calibration video searched for the board, spread evenly over it.

@@ -18,8 +18,11 @@ from capture.calibration import (IntrinsicsFit, StereoFit, calibrate_intrinsics,
                                  calibrate_stereo, camera_from_fits)
 from capture.calibration_file import write_calibration
 from capture.camera_model import CameraCalibration
-from capture.charuco import (DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES, BoardSpec, VideoScan, board_image,
-                             board_png, check_file, make_detector, scan_video)
+from capture.charuco import (DEFAULT_BOARD, DEFAULT_DPI, DEFAULT_SCAN_FRAMES, BoardSpec,
+                             VideoScan, board_image, board_png, check_file, make_detector,
+                             scan_video)
+from capture.defaults import (BOARD_DICTIONARY, BOARD_MARKER_MM, BOARD_SQUARE_MM,
+                              BOARD_SQUARES_FLAG)
 from capture.world_alignment import align_cameras, world_from_floor_board
 from solver.errors import InputError
 from solver.files import atomic_write_bytes, check_output_path
@@ -31,10 +34,9 @@ __all__ = ["board_spec", "run_calibrate_board", "run_calibrate_cameras", "Camera
 _FLOOR_FRAMES = 30
 
 
-def board_spec(squares: str = f"{DEFAULT_BOARD.squares_x}x{DEFAULT_BOARD.squares_y}",
-               square_mm: float = 1000 * DEFAULT_BOARD.square_m,
-               marker_mm: float = 1000 * DEFAULT_BOARD.marker_m,
-               dictionary: str = DEFAULT_BOARD.dictionary) -> BoardSpec:
+def board_spec(squares: str = BOARD_SQUARES_FLAG, square_mm: float = BOARD_SQUARE_MM,
+               marker_mm: float = BOARD_MARKER_MM, dictionary: str = BOARD_DICTIONARY
+               ) -> BoardSpec:
     """A board from the command line's ``--squares 7x5 --square-mm 35 --marker-mm 26
     --dictionary DICT_4X4_50``; `InputError` naming the flag for a bad value."""
     try:
@@ -85,8 +87,8 @@ def _camera_names(videos: Sequence[Path]) -> list[str]:
 
 
 def run_calibrate_cameras(videos: Sequence, out, spec: BoardSpec = DEFAULT_BOARD,
-                          floor=None, max_frames: int = DEFAULT_SCAN_FRAMES, step: int | None = None,
-                          quiet: bool = False) -> CamerasResult:
+                          floor=None, max_frames: int = DEFAULT_SCAN_FRAMES,
+                          step: int | None = None, quiet: bool = False) -> CamerasResult:
     """Calibrate cameras from synchronised videos of the board and write ``out``.
 
     videos : two or more, one per camera, recorded together (frame i of each is the same

@@ -8,8 +8,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_M, BOARD_SCAN_FRAMES,
-                              BOARD_SQUARE_M, BOARD_SQUARES, L_FRAME_FRAMES)
+from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
+                              BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES)
 from solver.errors import InputError
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
@@ -183,14 +183,12 @@ def cmd_calibrate_l_frame(args) -> int:
 
 def _add_board_options(q) -> None:
     """The board `calibrate board` prints and `calibrate cameras` looks for."""
-    squares, square_mm, marker_mm = ("x".join(map(str, BOARD_SQUARES)), 1000 * BOARD_SQUARE_M,
-                                     1000 * BOARD_MARKER_M)
-    q.add_argument("--squares", default=squares, metavar="COLSxROWS",
-                   help=f"squares of the ChArUco board (default {squares})")
-    q.add_argument("--square-mm", type=float, default=square_mm,
-                   help=f"side of a square as printed, mm (default {square_mm:g})")
-    q.add_argument("--marker-mm", type=float, default=marker_mm,
-                   help=f"side of an ArUco marker as printed, mm (default {marker_mm:g})")
+    q.add_argument("--squares", default=BOARD_SQUARES_FLAG, metavar="COLSxROWS",
+                   help=f"squares of the ChArUco board (default {BOARD_SQUARES_FLAG})")
+    q.add_argument("--square-mm", type=float, default=BOARD_SQUARE_MM,
+                   help=f"side of a square as printed, mm (default {BOARD_SQUARE_MM:g})")
+    q.add_argument("--marker-mm", type=float, default=BOARD_MARKER_MM,
+                   help=f"side of an ArUco marker as printed, mm (default {BOARD_MARKER_MM:g})")
     q.add_argument("--dictionary", default=BOARD_DICTIONARY,
                    help=f"OpenCV ArUco dictionary (default {BOARD_DICTIONARY})")
 
@@ -363,7 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cameras 0 and 1, recorded together")
     q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
     q.add_argument("--frames", type=_positive_int, default=L_FRAME_FRAMES,
-                   help=f"frame pairs read from the start of the videos (default {L_FRAME_FRAMES})")
+                   help="frame pairs read from the start of the videos (default "
+                   f"{L_FRAME_FRAMES})")
     q.add_argument("--quiet", action="store_true")
     q.set_defaults(run=cmd_calibrate_l_frame)
 

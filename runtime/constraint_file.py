@@ -1,8 +1,8 @@
 """The constraint file: what the user asks of a synthesised motion, in TOML (paper §5.1).
 
-`load_constraints` reads a file, `parse_constraints` its text (and
-`runtime.constraint_summary` says what came out, a line per constraint). The TOML is validated once, here
-at the edge, and comes out as a typed `solver.constraints.ConstraintSet`: joints as indices into
+`load_constraints` reads a file, `parse_constraints` its text (`runtime.constraint_summary`
+says what came out, a line per constraint). The TOML is validated once, here at the edge, and
+comes out as a typed `solver.constraints.ConstraintSet`: joints as indices into
 the skeleton, frames as indices 0 .. frames-1 of the motion to synthesise, lengths in metres,
 angles in radians, rotations as 3x3 matrices, in the world frame of `solver.conventions` (Y up,
 right-handed). Every problem, in the file or in a file it refers to, is one
