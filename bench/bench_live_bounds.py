@@ -44,7 +44,8 @@ style.
     .venv/bin/python -m bench.bench_live_bounds [--quick] [--shared ../shared/mocap]
         [--out bench/results/live_bounds.json] [--control-energy E --components K --ridge R]
 
-Writes the JSON and a .txt with the markdown table for BENCHMARKS.md.
+Writes the JSON, a .txt with the markdown table for BENCHMARKS.md, and a .png of the angle
+error per joint.
 """
 
 from __future__ import annotations
@@ -143,12 +144,48 @@ def clip_rows(model, truth, about: dict, methods=METHODS, own_model=None) -> lis
         else:
             motion = mean_pose(layout, truth)
         s = score(motion, truth, marker_set, markers, markers, hand, moving, observable)
+        per_joint = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local)).mean(axis=0)
         rows.append({**about, "method": method, "frames": s["frames"], "cm": s["cm"],
-                     "deg": s["deg"], "deg_obs": s["deg_obs"], **tilt_scores(motion, truth)})
+                     "deg": s["deg"], "deg_obs": s["deg_obs"], **tilt_scores(motion, truth),
+                     "deg_per_joint": dict(zip((skeleton.names[j] for j in moving),
+                                               per_joint[moving].round(2).tolist())),
+                     "observable": [skeleton.names[j] for j in observable]})
     print(f"{about['subject']} {about['clip']}: " + ", ".join(
         f"{r['method']} {r['cm']:.2f} cm {r['deg']:.1f}° (obs {r['deg_obs']:.1f}°)"
         for r in rows), flush=True)
     return rows
+
+
+def plot_per_joint(rows: list[dict], path: Path) -> None:
+    """Mean angle error per moving joint (frames-weighted over all clips) of the plotted
+    methods, observable joints marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = ("live", "offline-true-root", "mean-pose", "truth-unseen-at-mean")
+    joints = list(rows[0]["deg_per_joint"])
+    observable = set(rows[0]["observable"])
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    width = 0.8 / len(shown)
+    for i, method in enumerate(shown):
+        sel = [r for r in rows if r["method"] == method]
+        w = np.array([r["frames"] for r in sel], float)
+        mean = np.array([[r["deg_per_joint"][j] for j in joints] for r in sel]).T @ w / w.sum()
+        ax.bar(np.arange(len(joints)) + (i - (len(shown) - 1) / 2) * width, mean, width,
+               label=method)
+    ax.set_xticks(np.arange(len(joints)),
+                  [f"{j} *" if j in observable else j for j in joints], rotation=60,
+                  ha="right", fontsize=8)
+    ax.set_ylabel("angle error, ° per frame")
+    ax.set_title("Six clean joint-centre markers, held-out walks: where the angle error is "
+                 "(* a joint whose rotation moves a marker)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
 
 
 def least_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -279,6 +316,7 @@ def main() -> None:
                             "summary": summary, "rows": rows,
                             "seconds": time.perf_counter() - started})
     args.out.with_suffix(".txt").write_text(text)
+    plot_per_joint(rows, args.out.with_suffix(".png"))
     print(text)
 
 
