@@ -60,7 +60,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from runtime.constraint_file import _FRAME_SELECT, _Parser, _short_list
+from runtime.constraint_file import _FRAME_SELECT, _Parser
+from runtime.constraint_sources import short_list
 from runtime.constraint_summary import constraint_summary
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
@@ -179,7 +180,7 @@ class _PointParser(_Parser):
                 missing = [n for n in subset if n not in track.labels]
                 if missing:
                     raise t.error(f"{kind} {written!r} lacks the alignment markers "
-                                  f"{_short_list(missing)} (needed to remove head motion)")
+                                  f"{short_list(missing)} (needed to remove head motion)")
                 cols = [track.labels.index(n) for n in subset]
                 _, rot, trans = head_from_world(positions[:, cols],
                                                 self.layout.neutral_head_m[self.layout.alignment],
@@ -195,7 +196,7 @@ class _PointParser(_Parser):
         label = t.string("marker") if t.has("marker") else t.string("point")
         if label not in labels:
             raise t.error(f"{kind} {written!r} has no marker {label!r}; it has: "
-                          f"{_short_list(labels, 40)}")
+                          f"{short_list(labels, 40)}")
         return self._track_span(t, positions[:, labels.index(label)], fps,
                                 f"{kind} {written!r} marker {label!r}", source_start, count)
 
@@ -208,7 +209,7 @@ class _PointParser(_Parser):
         positions, labels, _, written = self._point_track(t, kind)
         missing = [n for n in self.layout.names if n not in labels]
         if missing:
-            raise t.error(f"{kind} {written!r} lacks the model points {_short_list(missing)}")
+            raise t.error(f"{kind} {written!r} lacks the model points {short_list(missing)}")
         cols = [labels.index(n) for n in self.layout.names]
         src = self._source_frames(t, len(frames), len(positions), written)
         points = positions[src][:, cols]
