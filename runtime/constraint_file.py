@@ -195,7 +195,6 @@ _CONTACT_KEYS = ("joint", "offset", "start", "end", "ground", "weight")
 _RETARGET_KEYS = ("bvh", "source_start", "weight")
 
 
-
 # --- public API -------------------------------------------------------------------------------
 
 def load_constraints(path, skeleton: Skeleton) -> ConstraintSet:
