@@ -39,8 +39,16 @@ NaN (a wrong label costs the solver more than a missing one). Errors are rare on
 was right in the last frame (0.03 % of those labels on the benchmark's damaged images, against
 13 % of the markers found again after being lost); they start where a lost marker is found
 again, and without this check they carry on, the labeller's and the solver's predictions
-following them. The bounds come from the marker set's offsets, so the tolerance must cover
-how far those are from the performer's markers.
+following them.
+
+Bounds calibrated at the bootstrap. The bounds come from the marker set's offsets, and a
+performer never wears the markers exactly there: 1 cm off per axis breaks many bounds by more
+than the tolerance. So when tracking starts, the bounds are measured against the bootstrap
+(`calibrated_bounds`): two markers on one bone keep the distance they had in the rest-pose
+frames (their median); a pair across a joint keeps its range, widened at both ends by how far
+its rest-pose distance was from the marker set's. Pairs not seen at the bootstrap keep the
+marker set's bounds. (Repairing the rigid groups against the shapes seen at the bootstrap,
+too, was tried and did not help.)
 """
 
 from __future__ import annotations
@@ -60,8 +68,8 @@ from capture.rest_pose_fit import (align_rest_pose, place_rest_markers, rest_pos
 from solver.conventions import NS_PER_S
 
 __all__ = ["LabellerSettings", "LabelResult", "Labeller", "assign", "rigid_groups_from_joints",
-           "repair_rigid_groups", "marker_distance_bounds", "distance_bounds_from_joints", "inconsistent_markers",
-           "assign_consistent"]
+           "repair_rigid_groups", "marker_distance_bounds", "distance_bounds_from_joints",
+           "calibrated_bounds", "inconsistent_markers", "assign_consistent"]
 
 _FORBIDDEN = 1e6
 
@@ -94,6 +102,36 @@ def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
     bounds = np.stack([np.abs(r - c), r + c], axis=1)
     out[a, b] = bounds
     out[b, a] = bounds
+    return out
+
+
+def calibrated_bounds(bounds_m: np.ndarray, rest_world_m: np.ndarray,
+                      observed_rest_m: np.ndarray) -> np.ndarray:
+    """The distance bounds (M, M, 2) measured against rest-pose frames of the performer.
+
+    bounds_m : the marker set's bounds (`marker_distance_bounds`); NaN pairs are not checked
+    rest_world_m : (M, 3) the marker set's rest-pose markers
+    observed_rest_m : (F, M, 3) the labelled markers of F rest-pose frames, NaN where unseen
+    A pair with a fixed distance (lower = upper bound: one bone) takes its median observed
+    distance; a pair with a range is widened at both ends by the gap between its median
+    observed and its marker-set rest distance (the lower end not below 0); a pair seen in no
+    frame keeps its bounds.
+    """
+    observed = np.asarray(observed_rest_m, dtype=float)
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(observed[:, :, None] - observed[:, None], axis=-1)     # (F, M, M)
+    seen = ~np.isnan(d).all(axis=0)
+    measured = np.full(d.shape[1:], np.nan)
+    measured[seen] = np.nanmedian(d[:, seen], axis=0)
+    nominal = np.sqrt(squared_distances(rest_world_m, rest_world_m))
+    out = np.array(bounds_m, dtype=float)
+    use = seen & ~np.isnan(out[..., 0])
+    fixed = use & (out[..., 0] == out[..., 1])
+    out[fixed] = measured[fixed][:, None]
+    ranged = use & ~fixed
+    gap = np.abs(measured - nominal)[ranged]
+    out[ranged, 0] = np.maximum(out[ranged, 0] - gap, 0.0)
+    out[ranged, 1] = out[ranged, 1] + gap
     return out
 
 
@@ -306,7 +344,8 @@ class Labeller:
     settings : `LabellerSettings`
     rigid_groups : marker index arrays of markers on one bone (`rigid_groups_from_joints`)
     distance_bounds_m : (M, M, 2) the distances markers keep (`marker_distance_bounds`), or
-        None (no check)
+        None (no check); recalibrated at each bootstrap (`calibrated_bounds`), the active
+        ones in `bounds_m`
     Call `predict` for a frame's expected markers (for the correspondence step), then `label`
     with the frame's points; `reset` starts a new take (bootstrap again).
     """
@@ -323,7 +362,7 @@ class Labeller:
         self.rest_world_m = rest
         self.settings = settings
         self.rigid_groups = tuple(np.asarray(g, dtype=np.int64) for g in rigid_groups)
-        self.distance_bounds_m = None
+        self.distance_bounds_m = None                      # the marker set's
         if distance_bounds_m is not None:
             bounds = np.array(distance_bounds_m, dtype=float)
             if bounds.shape != (len(self.names), len(self.names), 2):
@@ -351,6 +390,8 @@ class Labeller:
         self._others_at_last = np.full((m, m, 3), np.nan)  # [i]: all markers when i was seen
         self._frame_s = None                     # typical frame interval, seconds
         self._own_at: tuple[int, np.ndarray] | None = None  # `_own_prediction`'s last
+        self._rest_frames: list[np.ndarray] = []  # labelled markers of the bootstrap frames
+        self.bounds_m = self.distance_bounds_m    # the active bounds (`calibrated_bounds`)
 
     @property
     def bootstrapping(self) -> bool:
@@ -419,6 +460,7 @@ class Labeller:
         if (not self._tracking and self._start_ns is not None and self._fit is not None
                 and stamp - self._start_ns >= self.settings.bootstrap_s * NS_PER_S):
             self._tracking = True
+            self._calibrate()
         if self._tracking:
             expected = self.predict(stamp)
             if predicted_world_m is not None:       # the solver's, or else the labeller's
@@ -428,15 +470,24 @@ class Labeller:
             of = self._bootstrap(points)
         positions = _labelled_positions(of, points)
         found = of >= 0
+        if not self._tracking and found.any():
+            self._rest_frames.append(positions)
         self._update(positions, found, stamp)
         ghosts = len(points) - int(found.sum())
         return LabelResult(positions, of, ghosts, not self._tracking)
+
+    def _calibrate(self) -> None:
+        """The distance bounds measured on the bootstrap frames (`calibrated_bounds`)."""
+        if self._rest_frames and self.distance_bounds_m is not None:
+            self.bounds_m = calibrated_bounds(self.distance_bounds_m, self.rest_world_m,
+                                              np.stack(self._rest_frames))
+        self._rest_frames = []
 
     def _track(self, expected: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Labels (M,) of a tracking frame (`assign_consistent`)."""
         s = self.settings
         return assign_consistent(expected, points, self.gates(), self.rest_world_m,
-                                 self.rigid_groups, self.distance_bounds_m,
+                                 self.rigid_groups, self.bounds_m,
                                  s.pair_tolerance_m, s.consistency_passes)
 
     def _bootstrap(self, points: np.ndarray) -> np.ndarray:

@@ -235,3 +235,46 @@ def test_align_rest_pose_all_starts_at_once_as_one_at_a_time(cmu):
         np.testing.assert_allclose(got[0], want[0], atol=1e-12)
         np.testing.assert_allclose(got[1], want[1], atol=1e-12)
         np.testing.assert_allclose(got[2], want[2], atol=1e-12)
+
+
+def test_calibrated_bounds_take_the_performers_distances():
+    from capture.labelling import calibrated_bounds
+    rest = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.0, 0.3, 0], [1.0, 1, 1]])
+    bounds = np.full((4, 4, 2), np.nan)
+    bounds[0, 1] = bounds[1, 0] = 0.1                      # one bone: fixed
+    bounds[0, 2] = bounds[2, 0] = [0.1, 0.5]               # across a joint: a range
+    worn = rest + [[0.0, 0, 0], [0.02, 0, 0], [0.0, 0.05, 0], [0.0, 0, 0]]
+    observed = np.stack([worn + d for d in (0.0, 0.001, -0.001)])
+    observed[:, 3] = np.nan                                # never seen at the bootstrap
+    out = calibrated_bounds(bounds, rest, observed)
+    np.testing.assert_allclose(out[0, 1], [0.12, 0.12], atol=1e-12)    # worn 2 cm further
+    np.testing.assert_allclose(out[0, 2], [0.05, 0.55], atol=1e-12)    # widened by the 5 cm gap
+    np.testing.assert_array_equal(out[1, 0], out[0, 1])
+    assert np.isnan(out[0, 3]).all() and np.isnan(out[1, 2]).all()    # unbounded stay so
+    partial = observed.copy()
+    partial[:, 1] = np.nan                                 # the pair not seen: unchanged
+    np.testing.assert_array_equal(calibrated_bounds(bounds, rest, partial)[0, 1], bounds[0, 1])
+
+
+def test_markers_worn_off_their_offsets_keep_their_labels(cmu):
+    """Markers worn 2 cm from where the marker set says break the set's distance bounds; the
+    labeller measures the bounds at the bootstrap and keeps every label."""
+    from capture.labelling import marker_distance_bounds
+    skeleton, markers = cmu
+    rest = rest_pose_markers(skeleton, markers)
+    bounds = marker_distance_bounds(skeleton, markers)
+    worn = rest + np.random.default_rng(11).normal(0.0, 0.02, rest.shape)
+    truth = _placed(worn, 0.4, [0.2, 0.9, -0.3])
+    velocity = np.array([0.02, 0.0, 0.01])
+    labeller = Labeller(markers.names, rest, distance_bounds_m=bounds)
+    for frame in range(30):
+        pts = truth + velocity * frame + RNG.normal(0, 0.001, truth.shape)
+        result = labeller.label(pts[RNG.permutation(len(pts))], _ns(frame))
+        if not result.bootstrapping:
+            np.testing.assert_allclose(result.positions_world_m, pts, atol=1e-12)
+    stale = Labeller(markers.names, rest, distance_bounds_m=bounds)
+    stale._calibrate = lambda: None                        # the marker set's bounds only
+    for frame in range(30):
+        pts = truth + velocity * frame + RNG.normal(0, 0.001, truth.shape)
+        result = stale.label(pts[RNG.permutation(len(pts))], _ns(frame))
+    assert np.isnan(result.positions_world_m[:, 0]).sum() > 3          # the check drops them
