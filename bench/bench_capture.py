@@ -82,11 +82,26 @@ MODEL = REPO / "runtime" / "data" / "default_model.npz"
 SEGMENT_FRAMES = 90
 CORRECT_WITHIN_M = 0.02
 TARGETS = {"marker_rms_mm": 2.0, "label_accuracy": 0.99, "ms_per_pair": 5.0}
+PLACEMENT_SEED = 7
 
 
 def _extra(parser):
     parser.add_argument("--segments", type=int, default=24,
                         help="overlapping segments of the take (default 24)")
+    parser.add_argument("--placement-error-m", type=float, default=0.0,
+                        help="std (m, per axis) of a fixed random error of each marker's "
+                             "placement on the body against the marker set (default 0)")
+
+
+def placed_markers(marker_set, error_m: float, seed: int = PLACEMENT_SEED):
+    """The marker set as a performer wears it: every offset moved by a fixed random vector
+    (``error_m`` std per axis). The rig renders these; the pipeline and solver keep the
+    nominal set."""
+    if error_m <= 0:
+        return marker_set
+    rng = np.random.default_rng(seed)
+    return replace(marker_set, offsets_m=marker_set.offsets_m
+                   + rng.normal(0.0, error_m, marker_set.offsets_m.shape))
 
 
 def _segments(num_frames: int, count: int) -> list[tuple[int, int]]:
@@ -213,7 +228,8 @@ def main() -> None:
         for condition in ("clean", "damaged"):
             base = RigSettings()
             settings = base if condition == "clean" else base.damaged()
-            takes = [take_from_motion(motion.frames(a, b), marker_set,
+            worn = placed_markers(marker_set, args.placement_error_m)
+            takes = [take_from_motion(motion.frames(a, b), worn,
                                       replace(settings, seed=settings.seed + k))
                      for k, (a, b) in enumerate(_segments(motion.num_frames, args.segments))]
             for mode in ("own", "solver"):
@@ -227,6 +243,7 @@ def main() -> None:
           f"{load[0]:.1f} -> {load[1]:.1f})")
     write_report(args.out, {"take": str(TAKE.relative_to(REPO)), "load_average": load,
                             "marker_set": str(MARKERS.relative_to(REPO)),
+                            "placement_error_m": args.placement_error_m,
                             "segments": _segments(motion.num_frames, args.segments),
                             "rig": {k: v for k, v in vars(RigSettings()).items()},
                             "targets": TARGETS, "results": results})
