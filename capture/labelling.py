@@ -149,8 +149,8 @@ class LabellerSettings:
     lost_gate_growth_m : gate growth per frame a marker has been lost
     max_gate_m : cap of the gate
     neighbour_radius_m : rest-pose distance within which markers predict each other
-    pair_tolerance_m : slack of the distance bounds (`inconsistent_markers`); the marker
-        set's offsets must fit the performer's markers at least this well
+    pair_tolerance_m : slack of the distance bounds (`inconsistent_markers`), as measured at
+        the bootstrap (`calibrated_bounds`)
     consistency_passes : assignments per frame at most, each barring the pairs the last one
         left inconsistent (module docstring)
     """
