@@ -15,6 +15,7 @@ from runtime.formats.c3d import write_c3d
 from runtime.markers import MarkerTrack
 from runtime.point_constraint_file import load_point_constraints, point_constraint_summary
 from runtime.point_training import read_point_file
+from runtime.solve import record_result
 from solver.baselines import smoothness_model
 from solver.constraints import PointKeyFrames
 from solver.errors import InputError
@@ -72,11 +73,7 @@ def run_point_solve(model: StatisticalModel, constraints_path: Path, out: Path,
         except ValueError as exc:
             raise InputError(constraints_path, str(exc)) from None
         points = result.points_head_m
-        log.update(iterations=result.iterations, seconds=result.seconds,
-                   converged=result.converged, objective=result.objective)
-        if not quiet:
-            print(f"{method}: {result.iterations} iterations, {result.seconds:.2f} s, "
-                  f"objective {result.objective[0]:.4g} -> {result.objective[-1]:.4g}")
+        record_result(log, method, result, quiet)
     if transforms is not None:
         points = world_from_head(points, *transforms)
     track = MarkerTrack(layout.names, points, constraints.fps, str(out))

@@ -19,6 +19,16 @@ from solver.synthesis import SolverSettings, interpolate_keys, output_layout, sy
 METHODS = ("map", "interp", "ik", "pca-ik", "per-frame")
 
 
+def record_result(log: dict, method: str, result, quiet: bool) -> None:
+    """Put an optimiser's iterations, time, convergence and objective per iteration into the
+    ``--log`` dict, and say them in one line unless quiet (body and point solves alike)."""
+    log.update(iterations=result.iterations, seconds=result.seconds,
+               converged=result.converged, objective=result.objective)
+    if not quiet:
+        print(f"{method}: {result.iterations} iterations, {result.seconds:.2f} s, "
+              f"objective {result.objective[0]:.4g} -> {result.objective[-1]:.4g}")
+
+
 def run_solve(model_path: Path, skeleton_path: Path | None, constraints_path: Path, out: Path,
               method: str = "map", log_path: Path | None = None, quiet: bool = False,
               spline_spacing: int | None = None, head: Path | None = None) -> None:
@@ -61,11 +71,7 @@ def run_solve(model_path: Path, skeleton_path: Path | None, constraints_path: Pa
         except ValueError as exc:          # e.g. a constraint on a joint the model holds fixed
             raise InputError(constraints_path, str(exc)) from None
         motion = result.motion
-        log.update(iterations=result.iterations, seconds=result.seconds,
-                   converged=result.converged, objective=result.objective)
-        if not quiet:
-            print(f"{method}: {result.iterations} iterations, {result.seconds:.2f} s, "
-                  f"objective {result.objective[0]:.4g} -> {result.objective[-1]:.4g}")
+        record_result(log, method, result, quiet)
     write_bvh(out, bvh_from_motion(motion, template, unit_m))
     if log_path is not None:
         atomic_write_text(log_path, json.dumps(log, indent=1) + "\n")
