@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.common import (add_training_arguments, bench_arguments, print_summary, summarise,
+from bench.bandai_walks import train_fold
+from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments, print_summary, summarise,
                           training_settings, write_report)
 from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
@@ -131,13 +132,14 @@ def window_rows(model, truth, base: dict) -> list[dict]:
     return rows
 
 
-def leave_subject_out(clips, walks, settings: TrainingSettings) -> tuple[list[dict], list]:
-    """For each walking subject, a model on every other subject's data (module docstring)."""
+def leave_subject_out(clips, walks, settings: TrainingSettings, bandai: Path | None = None
+                      ) -> tuple[list[dict], list]:
+    """For each walking subject, a model on every other subject's data (module docstring),
+    and on the Bandai walks too when ``bandai`` names the shared data (`--bandai-walks`)."""
     held_out = sorted({c.subject for c in walks if c.motion.num_frames >= MIN_CLIP})
     rows = []
     for subject in held_out:
-        model = train_from_clips([c for c in clips if c.subject != subject], settings,
-                                 quiet=True)
+        model = train_fold([c for c in clips if c.subject != subject], settings, bandai)
         windows = [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
                    for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
                    for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
@@ -176,14 +178,20 @@ def main() -> None:
         p.add_argument("--data", choices=("all", "walk"), default="all",
                        help="train on every behaviour, or on the walks only")
         add_training_arguments(p)
+        add_bandai_argument(p)
     args = bench_arguments(__doc__, "keyframes", extra)
     settings = training_settings(args)
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     walks = [c for c in clips if "/walk/" in c.path.as_posix()]
     training = walks if args.data == "walk" else clips
-    protocol = leave_subject_out if args.protocol == "leave-subject-out" else within_take
+    if args.bandai_walks and args.protocol != "leave-subject-out":
+        raise SystemExit("--bandai-walks goes with --protocol leave-subject-out")
     with threadpool_limits(limits=1):
-        rows, subjects = protocol(training, walks, settings)
+        if args.protocol == "leave-subject-out":
+            rows, subjects = leave_subject_out(training, walks, settings,
+                                               args.shared if args.bandai_walks else None)
+        else:
+            rows, subjects = within_take(training, walks, settings)
     metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm"))) + (
         "seconds", "iterations")
     summary = summarise(rows, {"subject": ["all"] + subjects, "keys": list(KEY_COUNTS),
@@ -191,6 +199,7 @@ def main() -> None:
                                           "pca-ik"]}, metrics)
     print_summary(summary)
     write_report(args.out, {"protocol": args.protocol, "data": args.data,
+                            "bandai_walks": args.bandai_walks,
                             "settings": settings.__dict__, "summary": summary, "rows": rows})
 
 

@@ -126,12 +126,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bench_keyframes import foot_contacts
-from bench.common import (add_training_arguments, bench_arguments, print_summary,
-                          summarise_weighted, training_settings, write_report)
+from bench.bandai_walks import train_fold
+from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments,
+                          print_summary, summarise_weighted, training_settings, write_report)
 from capture.replay import open_source
 from runtime.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
-from runtime.training import load_clips, train_from_clips
+from runtime.training import load_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, PointPosition
 from solver.conventions import UP_AXIS_INDEX
@@ -611,6 +612,7 @@ def extra_arguments(parser) -> None:
                         help="live solver settings other than the defaults, e.g. "
                              "window=3,iterations=2,pose_prior=0.1 (`HorizonSettings` fields)")
     add_training_arguments(parser)
+    add_bandai_argument(parser)
 
 
 def horizon_settings(text: str) -> HorizonSettings:
@@ -665,8 +667,8 @@ def main() -> None:
               f"({r['from_bone_3_8cm']} within 3-8 cm)")
     with threadpool_limits(limits=1):
         for subject in held_out:
-            model = train_from_clips([c for c in clips if c.subject != subject],
-                                     training_settings(args), quiet=True)
+            model = train_fold([c for c in clips if c.subject != subject],
+                               training_settings(args), args.shared if args.bandai_walks else None)
             for behaviour in behaviours:
                 for name, truth in held_out_clips(clips, subject, behaviour, max_frames):
                     rows += evaluate_clip(model, truth, methods, step_ms, marker_sets,
@@ -696,7 +698,8 @@ def main() -> None:
     report = {"command": command.strip(), "seconds": elapsed, "held_out": held_out,
               "max_frames": max_frames, "marker_sets": marker_sets,
               "horizon_settings": asdict(live),
-              "training_settings": asdict(training_settings(args)), "sha256": digest,
+              "training_settings": asdict(training_settings(args)),
+              "bandai_walks": args.bandai_walks, "sha256": digest,
               "damage": {"seed": SEED, "noise_m": NOISE_M, "dropout": DROPOUT,
                          "blackout_frames": BLACKOUT_FRAMES, "blackout_joint": BLACKOUT_JOINT,
                          "swap_fraction": SWAP_FRACTION, "parts": list(parts)},

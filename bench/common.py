@@ -69,6 +69,13 @@ def add_training_arguments(parser) -> None:
                         help="what --ridge pulls towards: constant velocity or a random walk")
 
 
+def add_bandai_argument(parser) -> None:
+    """``--bandai-walks``: `bench.bandai_walks.train_fold` adds them to every fold."""
+    parser.add_argument("--bandai-walks", action="store_true",
+                        help="add the Bandai Namco walks, retargeted, to every fold's training "
+                        "data (bench only: CC BY-NC, read from --shared, never bundled)")
+
+
 def training_settings(args):
     """The `solver.model.TrainingSettings` of `add_training_arguments`' options."""
     from solver.model import TrainingSettings
