@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.rest_pose_fit import rest_pose
 from runtime.dataset import Clip
 from runtime.formats.bvh import load_bvh_motion
 from solver.constraints import ConstraintSet, PointPosition
@@ -105,12 +106,6 @@ def _polyline_point(points: np.ndarray, fraction: float) -> np.ndarray:
     return out
 
 
-def _rest_positions(skeleton: Skeleton) -> np.ndarray:
-    j = skeleton.num_joints
-    return forward_kinematics(skeleton.parents, np.broadcast_to(np.eye(3), (j, 3, 3)),
-                              skeleton.offsets_m)[1]
-
-
 def _chain_fraction(cmu: Skeleton, rest: np.ndarray, chain: tuple[str, ...], joint: str) -> float:
     idx = [cmu.index(n) for n in chain]
     seg = np.linalg.norm(np.diff(rest[idx], axis=0), axis=-1)
@@ -127,8 +122,8 @@ def direction_targets(bandai: Motion, cmu: Skeleton) -> list[Target]:
     """The CMU skeleton's IK targets for a Bandai motion (module docstring, step 2)."""
     b_skel = bandai.skeleton
     b_rot, b_pos = forward_kinematics(b_skel.parents, bandai.rot_local, bandai.pos_local_m)
-    rest = _rest_positions(cmu)
-    b_rest = _rest_positions(b_skel)
+    rest = rest_pose(cmu)[1]
+    b_rest = rest_pose(b_skel)[1]
     scale = leg_length(cmu, rest, tuple("Left" + n for n in LEG)) / leg_length(
         b_skel, b_rest, BANDAI_LEG)
 

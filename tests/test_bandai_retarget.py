@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.bandai_walks import (CMU_FROM_BANDAI, CMU_TIPS, _polyline_point, _rest_positions,
+from bench.bandai_walks import (CMU_FROM_BANDAI, CMU_TIPS, _polyline_point,
                                 direction_targets, world_positions)
+from capture.rest_pose_fit import rest_pose
 from runtime.skeleton_file import load_skeleton
 from solver.kinematics import forward_kinematics
 from solver.rotations import matrix_from_rotvec
@@ -50,7 +51,7 @@ def test_targets_keep_the_cmu_bone_lengths_along_the_source_directions():
     source = bandai_like_motion()
     b_pos, b_names = world_positions(source), source.skeleton.names
     targets = {t.joint: t for t in direction_targets(source, CMU) if not np.any(t.offset_m)}
-    rest = _rest_positions(CMU)
+    rest = rest_pose(CMU)[1]
     assert set(targets) == set(CMU_FROM_BANDAI)
     for joint, bandai_joint in (("LeftForeArm", "LowerArm_L"), ("RightLeg", "LowerLeg_R"),
                                 ("LeftFoot", "Foot_L"), ("Head", "Head")):
@@ -96,7 +97,7 @@ def test_the_extra_cmu_spine_joint_sits_on_the_source_spine_at_the_cmu_fraction(
     source = bandai_like_motion()
     b_pos, b = world_positions(source), source.skeleton.index
     targets = {t.joint: t for t in direction_targets(source, CMU) if not np.any(t.offset_m)}
-    rest = _rest_positions(CMU)
+    rest = rest_pose(CMU)[1]
     chain = [CMU.index(n) for n in ("Hips", "Spine", "Spine1", "Neck")]
     lengths = np.linalg.norm(np.diff(rest[chain], axis=0), axis=-1)
     fraction = lengths[0] / lengths.sum()
