@@ -13,6 +13,9 @@ Writes the JSON (summary, targets, per-clip rows, live timing, C3D) and beside i
 the summary and a markdown snippet for BENCHMARKS.md. One BLAS thread. The per-frame timing
 here is a side figure; the speed benchmark of the live solver is elsewhere.
 
+Code: the markers and their damage in `bench.live_markers`, the methods in `bench.live_solves`,
+the metrics in `bench.live_scores`, the report in `bench.live_report`; the rest here.
+
 Held-out data. Leave-subject-out over the CMU-skeleton subjects with walking takes (as
 `bench.bench_keyframes`): for each, the default model (`TrainingSettings()`, or the settings of
 ``--control-energy``, ``--components``, ``--ridge``) is trained on every
@@ -125,55 +128,27 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.bench_keyframes import foot_contacts
 from bench.bandai_walks import train_fold
 from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments,
                           print_summary, summarise_weighted, training_settings, write_report)
+from bench.live_markers import (BLACKOUT_FRAMES, BLACKOUT_JOINT, DAMAGE_PARTS, DROPOUT, INPUTS,
+                                MARKER_SETS, NOISE_M, REPO, SEED, SWAP_FRACTION, damage,
+                                marker_tracks, markers_below, offset_ranges)
+from bench.live_report import markdown, targets
+from bench.live_scores import METRICS, WEIGHTS, observable_joints, score
+from bench.live_solves import FPS, METHODS, solve, solve_live
 from capture.replay import open_source
-from runtime.marker_set import MarkerSet, load_marker_set
+from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
-from solver.baselines import smoothness_model
-from solver.constraints import ConstraintSet, PointPosition
-from solver.conventions import UP_AXIS_INDEX
-from solver.horizon import HorizonSettings, RecedingHorizon
-from solver.kinematics import ancestor_mask, forward_kinematics, points_world
+from solver.horizon import HorizonSettings
 from solver.model_file import load_model
-from solver.objective import FRAME_HEADING, FRAME_POS, PriorWeights
-from solver.pose import PoseFeatures, motion_from_features
-from solver.rotations import geodesic_angle
-from solver.synthesis import (SolverSettings, build_setup, heading_from_points, minimise,
-                              motion_from_variables, output_layout)
+from solver.synthesis import output_layout
 
-REPO = Path(__file__).resolve().parents[1]
-FPS = 30.0
 #: Shorter spans are not used (the blackout needs room on both sides).
 MIN_CLIP = 50
 DEFAULT_MAX_FRAMES = 300
 QUICK_FRAMES = 120
-MARKER_SETS = {"six": REPO / "recordings" / "markersets" / "six_joint_centres.toml",
-               "dense": REPO / "recordings" / "markersets" / "cmu41.toml"}
-METHODS = ("live", "offline", "ik", "pca-ik")
-INPUTS = ("clean", "damaged")
-
-SEED = 4
-NOISE_M = 0.005
-DROPOUT = 0.20
-BLACKOUT_FRAMES = 30
-BLACKOUT_JOINT = "LeftHand"
-SWAP_FRACTION = 0.02
-DAMAGE_PARTS = ("noise", "swap", "dropout", "blackout")
-
-#: Offline: the live objective over the whole clip (module docstring).
-OFFLINE_SETTINGS = SolverSettings(prior=HorizonSettings().prior)
-#: Per-frame baselines: no term couples frames.
-NO_PRIOR = PriorWeights(dynamics=0.0, root_acceleration=0.0, root_velocity=0.0)
-
-METRICS = ("cm", "deg", "deg_obs", "jitter", "skate_cm", "skate_truth_cm", "hand_cm",
-           "marker_cm", "ms_per_frame")
-WEIGHTS = {"cm": "frames", "deg": "frames", "deg_obs": "frames", "jitter": "frames",
-           "skate_cm": "contact_steps", "skate_truth_cm": "contact_steps",
-           "hand_cm": "blackout_frames", "marker_cm": "frames", "ms_per_frame": "frames"}
 
 C3D_FILES = ("cmu_02_05.c3d", "cmu_dribble_shoot_basketball.c3d")
 BUNDLED_SKELETON = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
@@ -201,201 +176,6 @@ def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list
     """(name, truth motion) of a subject's spans of one behaviour, cut to the frame budget."""
     return [(f"{c.path.stem}[{c.span[0]}:{c.span[0] + take}]", c.motion.frames(0, take))
             for c, take in held_out_sources(clips, subject, behaviour, max_frames)]
-
-
-def marker_tracks(motion, marker_set: MarkerSet) -> np.ndarray:
-    """World marker positions (T, M, 3) by forward kinematics."""
-    rot_w, pos_w = forward_kinematics(motion.skeleton.parents, motion.rot_local,
-                                      motion.pos_local_m)
-    return points_world(rot_w, pos_w, marker_set.joints, marker_set.offsets_m)
-
-
-def markers_below(skeleton, marker_set: MarkerSet, joint_name: str) -> np.ndarray:
-    """Indices of the markers on a joint or any joint below it."""
-    below = ancestor_mask(skeleton.parents)[:, skeleton.index(joint_name)]
-    return np.flatnonzero(below[marker_set.joints])
-
-
-def blackout_frames(num_frames: int) -> np.ndarray:
-    start = max((num_frames - BLACKOUT_FRAMES) // 2, 0)
-    return np.arange(start, min(start + BLACKOUT_FRAMES, num_frames))
-
-
-def damage(markers: np.ndarray, hand: np.ndarray, rng: np.random.Generator,
-           parts: tuple[str, ...] = DAMAGE_PARTS) -> np.ndarray:
-    """The damaged copy of clean markers (T, M, 3): noise, swaps, dropout, hand blackout, or
-    only the named ``parts`` of these (to measure what each costs)."""
-    t, m, _ = markers.shape
-    out = markers.copy()
-    if "noise" in parts:
-        out += rng.normal(0.0, NOISE_M, markers.shape)
-    if "swap" in parts:
-        for f in rng.choice(t, size=int(round(SWAP_FRACTION * t)), replace=False):
-            a, b = rng.choice(m, size=2, replace=False)
-            out[f, [a, b]] = out[f, [b, a]]
-    if "dropout" in parts:
-        out[rng.random((t, m)) < DROPOUT] = np.nan
-    if "blackout" in parts:
-        out[np.ix_(blackout_frames(t), hand)] = np.nan
-    return out
-
-
-def observable_joints(layout, marker_set: MarkerSet) -> np.ndarray:
-    """Modelled joints whose rotation moves at least one marker (module docstring)."""
-    chain = ancestor_mask(layout.skeleton.parents)[marker_set.joints].copy()   # (M, J)
-    on_centre = ~np.any(marker_set.offsets_m, axis=1)
-    chain[np.flatnonzero(on_centre), marker_set.joints[on_centre]] = False
-    return np.flatnonzero(chain.any(axis=0) & layout.modelled)
-
-
-def offset_ranges(marker_set: MarkerSet, skeleton) -> dict:
-    """Offsets' distance from their joint and from the bone (nearest segment from the joint to
-    a child or end site, rest pose), metres."""
-    to_bone = []
-    for j, off in zip(marker_set.joints, marker_set.offsets_m):
-        ends = [skeleton.offsets_m[c] for c in skeleton.children(int(j))]
-        if np.any(skeleton.end_sites_m[j]):
-            ends.append(skeleton.end_sites_m[j])
-        dist = [np.linalg.norm(off)]
-        for e in ends:
-            s = np.clip(off @ e / max(e @ e, 1e-12), 0.0, 1.0)
-            dist.append(np.linalg.norm(off - s * e))
-        to_bone.append(min(dist))
-    norm = np.linalg.norm(marker_set.offsets_m, axis=1)
-    to_bone = np.array(to_bone)
-    return {"markers": marker_set.num_markers,
-            "from_joint_m": [float(norm.min()), float(norm.max())],
-            "from_bone_m": [float(to_bone.min()), float(to_bone.max())],
-            "from_bone_3_8cm": int(np.sum((to_bone >= 0.03) & (to_bone <= 0.08)))}
-
-
-# --- solvers ----------------------------------------------------------------------------------
-
-def marker_constraints(marker_set: MarkerSet, markers: np.ndarray,
-                       weight: float = HorizonSettings().marker_weight) -> ConstraintSet:
-    t = len(markers)
-    return ConstraintSet(t, FPS, positions=tuple(
-        PointPosition(int(j), off, np.arange(t), markers[:, i], weight, robust=True)
-        for i, (j, off) in enumerate(zip(marker_set.joints, marker_set.offsets_m))))
-
-
-def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
-               settings: HorizonSettings = HorizonSettings()) -> tuple:
-    """The emitted motion and each step's time (ns), one fresh solver."""
-    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
-                              settings)
-    poses, step_ns = [], []
-    for frame in markers:
-        start = time.perf_counter_ns()
-        poses.append(horizon.step(frame))
-        step_ns.append(time.perf_counter_ns() - start)
-    feats = PoseFeatures(np.concatenate([p.root_pos_world_m for p in poses]),
-                         np.concatenate([p.heading_rad for p in poses]),
-                         np.concatenate([p.y for p in poses]))
-    return motion_from_features(output_layout(model, skeleton), feats, fps), step_ns
-
-
-def solve_offline(model, skeleton, marker_set, markers):
-    """`synthesise`'s own steps, except that without a root marker the start's root and
-    heading come from the markers (`per_frame_roots`; module docstring)."""
-    cs = marker_constraints(marker_set, markers)
-    setup, v0 = build_setup(model, skeleton, cs, OFFLINE_SETTINGS.prior)
-    if not np.any(on_root_centre(setup.layout, marker_set)):
-        v0[:, FRAME_POS] = per_frame_roots(setup.layout, marker_set, markers)
-        v0[:, FRAME_HEADING] = heading_from_points(setup.layout, model, cs, v0[:, FRAME_POS])
-    v, _, _, _ = minimise(setup, v0, OFFLINE_SETTINGS)
-    return motion_from_variables(setup, v)
-
-
-def on_root_centre(layout, marker_set: MarkerSet) -> np.ndarray:
-    """(M,) bool: markers on the body root's centre (a root track)."""
-    return (marker_set.joints == layout.body_root) & ~np.any(marker_set.offsets_m, axis=1)
-
-
-def per_frame_roots(layout, marker_set: MarkerSet, markers: np.ndarray) -> np.ndarray:
-    """Each frame's start root position: its root marker if seen, else its seen markers'
-    centre; frames with no marker interpolated."""
-    seen = ~np.isnan(markers[..., 0])                                   # (T, M)
-    on_root = on_root_centre(layout, marker_set)
-    root = np.full((len(markers), 3), np.nan)
-    for t in range(len(markers)):
-        pick = seen[t] & on_root if np.any(seen[t] & on_root) else seen[t]
-        if pick.any():
-            root[t] = markers[t, pick].mean(axis=0)
-    known = np.flatnonzero(~np.isnan(root[:, 0]))
-    if not len(known):
-        return np.zeros_like(root)
-    return np.stack([np.interp(np.arange(len(root)), known, root[known, a]) for a in range(3)],
-                    axis=1)
-
-
-def solve_per_frame(model, skeleton, marker_set, markers, space: str):
-    baseline = smoothness_model(model, space)
-    cs = marker_constraints(marker_set, markers)
-    setup, v0 = build_setup(baseline, skeleton, cs, NO_PRIOR)
-    # build_setup starts every frame at the mean pose (states 0); place and turn it.
-    v0[:, FRAME_POS] = per_frame_roots(setup.layout, marker_set, markers)
-    v0[:, FRAME_HEADING] = heading_from_points(setup.layout, baseline, cs, v0[:, FRAME_POS])
-    v, _, _, _ = minimise(setup, v0, SolverSettings())
-    return motion_from_variables(setup, v)
-
-
-def solve(method: str, model, skeleton, marker_set, markers,
-          live: HorizonSettings = HorizonSettings()) -> tuple:
-    """The motion and per-frame step times (live only, else None); ``live`` is the live
-    solver's settings."""
-    if method == "live":
-        return solve_live(model, skeleton, marker_set, markers, settings=live)
-    if method == "offline":
-        return solve_offline(model, skeleton, marker_set, markers), None
-    return solve_per_frame(model, skeleton, marker_set, markers,
-                           {"ik": "pose", "pca-ik": "pca"}[method]), None
-
-
-# --- scores -----------------------------------------------------------------------------------
-
-def toe_skate(pos_world: np.ndarray, contacts) -> tuple[float, int]:
-    """Total horizontal travel (m) of the contacts' joints between consecutive contact frames,
-    and the number of such steps."""
-    ground = [a for a in range(3) if a != UP_AXIS_INDEX]
-    total, steps = 0.0, 0
-    for c in contacts:
-        p = pos_world[c.start:c.end + 1, c.joint][:, ground]
-        total += float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
-        steps += len(p) - 1
-    return total, steps
-
-
-def mean_acceleration(pos_world: np.ndarray) -> float:
-    return float(np.linalg.norm(pos_world[2:] - 2 * pos_world[1:-1] + pos_world[:-2],
-                                axis=-1).mean())
-
-
-def score(motion, truth, marker_set, inputs, clean, hand, moving, observable) -> dict:
-    parents = truth.skeleton.parents
-    rot_w, pos_w = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)
-    _, pos_t = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
-    angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))   # (T, J)
-    solved = points_world(rot_w, pos_w, marker_set.joints, marker_set.offsets_m)
-    seen = ~np.isnan(inputs[..., 0])
-    contacts = foot_contacts(truth)
-    skate, steps = toe_skate(pos_w, contacts)
-    skate_truth, _ = toe_skate(pos_t, contacts)
-    frames = blackout_frames(truth.num_frames)
-    hand_err = np.linalg.norm(solved[np.ix_(frames, hand)] - clean[np.ix_(frames, hand)],
-                              axis=-1)
-    out = {"frames": truth.num_frames,
-           "cm": float(100 * np.linalg.norm(pos_w - pos_t, axis=-1).mean()),
-           "deg": float(angle[:, moving].mean()),
-           "deg_obs": float(angle[:, observable].mean()),
-           "jitter": mean_acceleration(pos_w) / mean_acceleration(pos_t),
-           "contact_steps": steps, "blackout_frames": len(frames),
-           "hand_cm": float(100 * hand_err.mean()),
-           "marker_cm": float(100 * np.median(np.linalg.norm(solved - inputs, axis=-1)[seen]))}
-    if steps:
-        out["skate_cm"] = 100 * skate / steps
-        out["skate_truth_cm"] = 100 * skate_truth / steps
-    return out
 
 
 # --- real markers -----------------------------------------------------------------------------
@@ -431,119 +211,6 @@ def run_c3d(folder: Path, max_frames: int) -> list[dict]:
               f"{out[-1]['residual_cm_p90']:.2f} cm, ran through: {out[-1]['ran_through']}",
               flush=True)
     return out
-
-
-# --- report -----------------------------------------------------------------------------------
-
-def pick(summary: list[dict], **keys) -> dict:
-    for s in summary:
-        if all(s.get(k) == v for k, v in keys.items()):
-            return s
-    return {}
-
-
-def targets(summary: list[dict]) -> list[dict]:
-    """Issue 4's accuracy targets on held-out walking (subject and behaviour "all" = walk)."""
-    def at(markers, inp, method):
-        return pick(summary, subject="all", behaviour="walk", markers=markers, input=inp,
-                    method=method)
-
-    out = []
-
-    def check(text, value, met):
-        out.append({"target": text, "value": value, "met": None if met is None else bool(met)})
-
-    clean, pca = at("six", "clean", "live"), at("six", "clean", "pca-ik")
-    if clean:
-        check("six clean: joint position <= 2.0 cm", f"{clean['cm']:.2f} cm", clean["cm"] <= 2.0)
-        check("six clean: angle (moving joints) <= 12 deg", f"{clean['deg']:.1f} deg "
-              f"(observable joints {clean['deg_obs']:.1f} deg)", clean["deg"] <= 12.0)
-        check("six clean: jitter 0.7-1.2 x truth", f"{clean['jitter']:.2f}",
-              0.7 <= clean["jitter"] <= 1.2)
-        if pca:
-            check("six clean: angle below pca-ik's", f"{clean['deg']:.1f} vs {pca['deg']:.1f} deg",
-                  clean["deg"] < pca["deg"])
-    for markers in ("six", "dense"):
-        c, d = at(markers, "clean", "live"), at(markers, "damaged", "live")
-        if not (c and d):
-            continue
-        check(f"{markers} damaged: joint position <= 1.5 x clean",
-              f"{d['cm']:.2f} vs 1.5 x {c['cm']:.2f} cm", d["cm"] <= 1.5 * c["cm"])
-        check(f"{markers} damaged: angle <= 1.5 x clean",
-              f"{d['deg']:.1f} vs 1.5 x {c['deg']:.1f} deg", d["deg"] <= 1.5 * c["deg"])
-        p = at(markers, "damaged", "pca-ik")
-        if p:
-            check(f"{markers} damaged: joint position below pca-ik's",
-                  f"{d['cm']:.2f} vs {p['cm']:.2f} cm", d["cm"] < p["cm"])
-            check(f"{markers} damaged: angle below pca-ik's",
-                  f"{d['deg']:.1f} vs {p['deg']:.1f} deg", d["deg"] < p["deg"])
-        per_frame = [m for m in ("ik", "pca-ik") if at(markers, "damaged", m)]
-        if per_frame:
-            others = ", ".join(f"{m} {at(markers, 'damaged', m)['hand_cm']:.1f}"
-                               for m in per_frame)
-            check(f"{markers} damaged: blacked-out hand (cm, reported; below per-frame's)",
-                  f"live {d['hand_cm']:.1f} vs {others}",
-                  all(d["hand_cm"] < at(markers, "damaged", m)["hand_cm"] for m in per_frame))
-    return out
-
-
-def cell(s: dict, key: str, fmt: str) -> str:
-    return format(s[key], fmt) if key in s else "-"
-
-
-def markdown(summary, target_rows, c3d, timing, behaviours, command, frames,
-             live: HorizonSettings) -> str:
-    lines = ["### Live accuracy (issue 4)", "", f"    {command}", "",
-             f"Held-out walking, {frames} frames at 30 fps (leave-subject-out, "
-             "module docstring of `bench/bench_live.py`); live: `HorizonSettings` "
-             f"(window {live.window}, {live.iterations} iterations, lag {live.lag}).", "",
-             "| markers | input | method | joint position | angle (moving) | angle (observable) "
-             "| jitter / truth | toe skate (truth) | hand in blackout | marker residual | "
-             "time/frame |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for behaviour in behaviours:
-        if behaviour != "walk":
-            lines.append(f"| **{behaviour}** | | | | | | | | | | |")
-        for s in summary:
-            if s["subject"] != "all" or s["behaviour"] != behaviour:
-                continue
-            lines.append(
-                f"| {s['markers']} | {s['input']} | {s['method']} | {cell(s, 'cm', '.2f')} cm "
-                f"| {cell(s, 'deg', '.1f')}° | {cell(s, 'deg_obs', '.1f')}° "
-                f"| {cell(s, 'jitter', '.2f')} | {cell(s, 'skate_cm', '.2f')} "
-                f"({cell(s, 'skate_truth_cm', '.2f')}) cm | {cell(s, 'hand_cm', '.1f')} cm "
-                f"| {cell(s, 'marker_cm', '.2f')} cm | {cell(s, 'ms_per_frame', '.0f')} ms |")
-    lines += ["", "Live step time (one core; the speed benchmark is elsewhere): " + "; ".join(
-        f"{k} p50 {v['p50_ms']:.1f} ms, p99 {v['p99_ms']:.1f} ms" for k, v in timing.items()),
-        "", "Per held-out subject, live (joint position / angle moving / observable):", "",
-        "| subject | six clean | six damaged | dense clean | dense damaged |",
-        "|---|---|---|---|---|"]
-    for subject in sorted({s["subject"] for s in summary} - {"all"}):
-        cells = []
-        for markers in MARKER_SETS:
-            for inp in INPUTS:
-                s = pick(summary, subject=subject, behaviour="walk", markers=markers,
-                         input=inp, method="live")
-                cells.append(f"{s['cm']:.2f} cm / {s['deg']:.1f}° / {s['deg_obs']:.1f}°"
-                             if s else "-")
-        lines.append(f"| {subject} | " + " | ".join(cells) + " |")
-    lines += ["", "Targets (held-out walking, live):", "", "| target | measured | met |",
-              "|---|---|---|"]
-    for t in target_rows:
-        met = "-" if t["met"] is None else ("yes" if t["met"] else "**no**")
-        lines.append(f"| {t['target']} | {t['value']} | {met} |")
-    if c3d:
-        lines += ["", "Real C3D through the live solver (cmu41.toml, bundled skeleton, default "
-                  "model; no ground truth):", "",
-                  "| file | frames fed | observed markers | residual p50 | residual p90 "
-                  "| step p50 / p99 | ran through |", "|---|---|---|---|---|---|---|"]
-        for r in c3d:
-            lines.append(f"| {r['file']} | {r['frames']} (every {r['every']}th of "
-                         f"{r['source_frames']} at {r['source_fps']:g} Hz) "
-                         f"| {100 * r['observed']:.0f} % | {r['residual_cm_p50']:.2f} cm "
-                         f"| {r['residual_cm_p90']:.2f} cm | {r['live_ms_p50']:.0f} / "
-                         f"{r['live_ms_p99']:.0f} ms | {'yes' if r['ran_through'] else 'no'} |")
-    return "\n".join(lines) + "\n"
 
 
 # --- main -------------------------------------------------------------------------------------

@@ -58,10 +58,11 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.bench_live import (FPS, MARKER_SETS, MIN_CLIP, OFFLINE_SETTINGS, QUICK_FRAMES,
-                              DEFAULT_MAX_FRAMES, BLACKOUT_JOINT, held_out_clips,
-                              held_out_sources, marker_constraints, marker_tracks,
-                              markers_below, observable_joints, score, solve)
+from bench.bench_live import (MIN_CLIP, QUICK_FRAMES, DEFAULT_MAX_FRAMES, held_out_clips,
+                              held_out_sources)
+from bench.live_markers import MARKER_SETS, BLACKOUT_JOINT, marker_tracks, markers_below
+from bench.live_scores import observable_joints, score
+from bench.live_solves import FPS, OFFLINE_SETTINGS, marker_constraints, solve
 from bench.common import (add_training_arguments, bench_arguments, print_summary,
                           summarise_weighted, training_settings, write_report)
 from runtime.marker_set import load_marker_set
