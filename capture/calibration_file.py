@@ -32,15 +32,14 @@ Every problem is one `InputError` naming the file, the table and the key.
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from capture.camera_model import CameraCalibration
-from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text
+from runtime.toml_table import (TomlTable, decode_toml, describe, read_toml_text, toml_key,
+                                toml_value)
 from solver.errors import InputError
 from solver.files import atomic_write_text
 
@@ -82,32 +81,6 @@ class CalibrationFile:
 
 # --- writing --------------------------------------------------------------------------------
 
-def _value(value) -> str:
-    """A TOML value in aniposelib's (python ``toml``) style: ``[ 1.0, 2.0,]``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write the non-finite number {value}")
-        return repr(float(value))
-    if isinstance(value, str):
-        # JSON's escapes are TOML's; DEL is a control character to TOML only
-        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if isinstance(value, (list, tuple)):
-        return "[ " + "".join(f"{_value(v)}, " for v in value).rstrip(" ") + "]"
-    raise ValueError(f"cannot write {type(value).__name__} to the calibration file")
-
-
-def _key(key: str) -> str:
-    if key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key):
-        return key
-    return _value(key)
-
-
 def calibration_text(cameras: Sequence[CameraCalibration], metadata: dict | None = None
                      ) -> str:
     """The file's text: the cameras as ``[cam_0]``, ``[cam_1]``, ... and ``[metadata]``
@@ -125,12 +98,12 @@ def calibration_text(cameras: Sequence[CameraCalibration], metadata: dict | None
     extra.pop("pantomap_format", None)
     lines = [_HEADER]
     for i, cam in enumerate(cameras):
-        lines += [f"[cam_{i}]", f"name = {_value(cam.name)}", f"size = {_value(list(cam.size))}",
-                  f"matrix = {_value(cam.matrix)}", f"distortions = {_value(cam.distortions)}",
-                  f"rotation = {_value(cam.rotation)}",
-                  f"translation = {_value(cam.translation)}", ""]
+        lines += [f"[cam_{i}]", f"name = {toml_value(cam.name)}", f"size = {toml_value(list(cam.size))}",
+                  f"matrix = {toml_value(cam.matrix)}", f"distortions = {toml_value(cam.distortions)}",
+                  f"rotation = {toml_value(cam.rotation)}",
+                  f"translation = {toml_value(cam.translation)}", ""]
     lines += ["[metadata]", 'units = "m"', f"pantomap_format = {FORMAT_VERSION}"]
-    lines += [f"{_key(k)} = {_value(v)}" for k, v in extra.items()]
+    lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in extra.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -1,10 +1,11 @@
 """Reading a TOML configuration at the edge: decoding with line numbers, and a table reader
 that rejects unknown keys and reads typed values, every problem one `InputError` naming the
-file and the table. Shared by the constraint file and the marker set."""
+file and the table. Shared by the constraint file and the marker set. And writing: `toml_value`, `toml_key`."""
 
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import re
 import tomllib
@@ -196,3 +197,31 @@ def point_text(name, joint, offset) -> str:
     if np.allclose(offset, 0.0):
         return name(joint)
     return f"{name(joint)} + ({vector_text(offset)}) m"
+
+
+# --- writing --------------------------------------------------------------------------------------
+
+def toml_value(value) -> str:
+    """A TOML value in aniposelib's (python ``toml``) style: ``[ 1.0, 2.0,]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write the non-finite number {value}")
+        return repr(float(value))
+    if isinstance(value, str):
+        # JSON's escapes are TOML's; DEL is a control character to TOML only
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return "[ " + "".join(f"{toml_value(v)}, " for v in value).rstrip(" ") + "]"
+    raise ValueError(f"cannot write {type(value).__name__} to TOML")
+
+
+def toml_key(key: str) -> str:
+    if key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key):
+        return key
+    return toml_value(key)
