@@ -17,3 +17,6 @@ BOARD_DPI = 254.0
 BOARD_SCAN_FRAMES = 150
 #: Frame pairs read from the start of the L-frame videos (it lies still: a second is plenty).
 L_FRAME_FRAMES = 30
+
+#: ``calibrate markers``: how long the performer stands in the rest pose at the source's start.
+MARKER_CALIBRATION_SECONDS = 1.0

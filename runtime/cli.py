@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
-                              BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES)
+                              BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES,
+                              MARKER_CALIBRATION_SECONDS)
 from solver.errors import InputError
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
@@ -172,6 +173,15 @@ def cmd_calibrate(args) -> int:
     else:
         run_calibrate_cameras(args.videos, args.out, spec, floor=args.floor,
                               max_frames=args.max_frames, step=args.every, quiet=args.quiet)
+    return 0
+
+
+def cmd_calibrate_markers(args) -> int:
+    from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
+    calibration, measured = run_calibrate_markers(args.source, args.markers, args.skeleton,
+                                                  args.out, args.seconds, args.up)
+    print(calibration_summary(calibration, measured.names))
+    print(f"wrote {args.out}")
     return 0
 
 
@@ -365,6 +375,21 @@ def build_parser() -> argparse.ArgumentParser:
                    f"{L_FRAME_FRAMES})")
     q.add_argument("--quiet", action="store_true")
     q.set_defaults(run=cmd_calibrate_l_frame)
+
+    q = calibrate.add_parser("markers", help="measure the marker set's offsets on the "
+                             "performer, from a source's first seconds of the rest pose; write "
+                             "the performer's marker set (.toml)")
+    q.add_argument("--source", required=True, help="as pantomap live's: replay:FILE.c3d|.npz, "
+                   "stereo:... or depthai:")
+    q.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
+    q.add_argument("--skeleton", type=Path, required=True,
+                   help="the performer's skeleton (.bvh or .asf)")
+    q.add_argument("--out", type=Path, required=True, help="marker set to write (.toml)")
+    q.add_argument("--seconds", type=float, default=MARKER_CALIBRATION_SECONDS,
+                   help="how long the performer stands in the rest pose at the start "
+                   f"(default {MARKER_CALIBRATION_SECONDS:g})")
+    q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
+    q.set_defaults(run=cmd_calibrate_markers)
 
     p = sub.add_parser("triangulate", help="two videos of the markers -> labelled 3D tracks "
                        "(C3D, mm, Y up) for replay:")

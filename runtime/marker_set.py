@@ -24,11 +24,13 @@ import numpy as np
 
 # The constraint file's TOML edge helpers: syntax errors with their line, unknown keys with a
 # suggestion, typed getters whose errors name the file and the table.
-from runtime.toml_table import TomlTable, decode_toml, describe, point_text, read_toml_text
+from runtime.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
+                                toml_key, toml_value)
 from solver.errors import InputError
 from solver.skeleton import Skeleton
 
-__all__ = ["MarkerSet", "load_marker_set", "parse_marker_set", "marker_set_summary"]
+__all__ = ["MarkerSet", "load_marker_set", "parse_marker_set", "marker_set_summary",
+           "marker_set_text"]
 
 _TOP_KEYS = ("markers",)
 _MARKER_KEYS = ("joint", "offset")
@@ -148,3 +150,14 @@ def marker_set_summary(marker_set: MarkerSet, skeleton: Skeleton) -> str:
                                      marker_set.offsets_m):
         lines.append(f"  {marker:<{width}}  {point_text(name, joint, offset)}")
     return "\n".join(lines)
+
+
+def marker_set_text(marker_set: MarkerSet, skeleton: Skeleton, comment: str = "") -> str:
+    """The marker set as a file of the module docstring's form (offsets to 0.01 mm), which
+    `parse_marker_set` reads back; ``comment``'s lines head it as TOML comments."""
+    lines = [f"# {line}".rstrip() for line in comment.splitlines()]
+    for name, joint, offset in zip(marker_set.names, marker_set.joints, marker_set.offsets_m):
+        lines += ["", f"[markers.{toml_key(name)}]",
+                  f"joint = {toml_value(skeleton.names[int(joint)])}",
+                  "offset = [" + ", ".join(f"{v:.5f}" for v in offset) + "]"]
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -1,0 +1,83 @@
+"""``pantomap calibrate markers``: the marker set's offsets measured on the performer.
+
+The performer stands in the skeleton's rest pose for the first ``--seconds`` of a source (a
+replayed track, or the cameras, whose labeller bootstraps from the same rest pose). The
+labelled markers of those frames go to `solver.marker_calibration.calibrate_marker_offsets`,
+and the marker set is written again with the measured offsets: ``pantomap live --markers`` then
+takes the performer's own marker set.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from capture.defaults import MARKER_CALIBRATION_SECONDS
+from runtime.marker_set import MarkerSet, load_marker_set, marker_set_text
+from runtime.skeleton_file import load_skeleton
+from solver.conventions import NS_PER_S
+from solver.errors import InputError
+from solver.files import atomic_write_text, check_output_path
+from solver.marker_calibration import MarkerCalibration, calibrate_marker_offsets
+
+__all__ = ["DEFAULT_SECONDS", "rest_frames", "run_calibrate_markers", "calibration_summary"]
+
+DEFAULT_SECONDS = MARKER_CALIBRATION_SECONDS
+
+
+def rest_frames(source, seconds: float) -> np.ndarray:
+    """(F, M, 3) the source's frames within ``seconds`` of its first."""
+    frames, start = [], None
+    for frame in source:
+        start = frame.timestamp_ns if start is None else start
+        if frame.timestamp_ns - start >= seconds * NS_PER_S:
+            break
+        frames.append(frame.positions_world_m)
+    return np.array(frames).reshape(-1, len(source.labels), 3)
+
+
+def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
+                          seconds: float = DEFAULT_SECONDS, up: str | None = None
+                          ) -> tuple[MarkerCalibration, MarkerSet]:
+    """Measure the offsets and write the marker set ``out`` (module docstring); returns the
+    calibration and the measured marker set. InputError for bad input, before anything is
+    written."""
+    from capture.replay import open_source
+
+    if not seconds > 0:
+        raise InputError("--seconds", f"must be positive, got {seconds}")
+    out = check_output_path(out)
+    skeleton = load_skeleton(skeleton_path)[0]
+    marker_set = load_marker_set(markers, skeleton)
+    with open_source(source_spec, marker_set, pace="none", up=up, skeleton=skeleton) as source:
+        frames = rest_frames(source, seconds)
+    if not len(frames):
+        raise InputError(source_spec, "has no frames")
+    try:
+        calibration = calibrate_marker_offsets(skeleton, marker_set.joints,
+                                               marker_set.offsets_m, frames)
+    except ValueError as exc:
+        raise InputError(source_spec, f"in its first {seconds:g} s: {exc}") from None
+    measured = MarkerSet(marker_set.names, marker_set.joints, calibration.offsets_m, str(out))
+    atomic_write_text(out, marker_set_text(measured, skeleton, (
+        f"{Path(markers).name} with its offsets measured on the performer by pantomap\n"
+        f"calibrate markers, from the first {seconds:g} s ({len(frames)} frames) of "
+        f"{source_spec}")))
+    return calibration, measured
+
+
+def calibration_summary(calibration: MarkerCalibration, names) -> str:
+    """How far the offsets moved and how well the standing pose fits, with the markers that
+    moved most and those not seen."""
+    seen = calibration.seen
+    shift, residual = 100 * calibration.shift_m, 100 * calibration.residual_m
+    order = np.argsort(-np.where(seen, shift, -1.0))[:3]
+    lines = [f"{int(seen.sum())} of {len(names)} markers seen; offsets moved "
+             f"{np.mean(shift[seen]):.1f} cm on average (most: " + ", ".join(
+                 f"{names[i]} {shift[i]:.1f} cm" for i in order if seen[i]) + "); fit "
+             f"residual {np.nanmean(residual):.2f} cm, {calibration.iterations} iterations"]
+    if not seen.all():
+        lines.append("not seen, offsets kept: " + ", ".join(
+            n for n, s in zip(names, seen) if not s))
+    return "\n".join(lines)

@@ -1,0 +1,183 @@
+"""Marker offsets measured on the performer (`solver.marker_calibration`): synthetic rest-pose
+frames of markers worn off the marker set's offsets, on a standing pose a few degrees off the
+rest pose."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.marker_set import load_marker_set
+from runtime.skeleton_file import load_skeleton
+from solver.kinematics import forward_kinematics, points_world
+from solver.marker_calibration import CalibrationSettings, calibrate_marker_offsets
+from solver.rotations import matrix_from_rotvec
+
+REPO = Path(__file__).resolve().parents[1]
+SKELETON = load_skeleton(REPO / "recordings" / "takes" / "cmu_05_01.bvh")[0]
+MARKERS = load_marker_set(REPO / "recordings" / "markersets" / "cmu41.toml", SKELETON)
+
+
+def standing_frames(worn_offsets_m, pose_deg, seed=0, frames=15, noise_m=0.001):
+    """Frames of the markers at ``worn_offsets_m`` on a pose ``pose_deg`` (per joint and
+    axis, random) off the rest pose, turned and moved in the world."""
+    rng = np.random.default_rng(seed)
+    rotvecs = rng.normal(0, np.radians(pose_deg), (SKELETON.num_joints, 3))
+    rotvecs[0] = [0.0, 0.7, 0.0]
+    pos = SKELETON.offsets_m.copy()
+    pos[0] = [0.3, 0.95, -0.2]
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, matrix_from_rotvec(rotvecs), pos)
+    markers = points_world(rot_w, pos_w, MARKERS.joints, worn_offsets_m)
+    return markers[None] + rng.normal(0, noise_m, (frames,) + markers.shape)
+
+
+def worn(error_m, seed=1):
+    return MARKERS.offsets_m + np.random.default_rng(seed).normal(0, error_m,
+                                                                 MARKERS.offsets_m.shape)
+
+
+def offset_error_m(offsets, truth):
+    return float(np.linalg.norm(offsets - truth, axis=1).mean())
+
+
+def test_markers_on_their_offsets_keep_them():
+    cal = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m,
+                                   standing_frames(MARKERS.offsets_m, 0.0))
+    assert cal.seen.all()
+    assert offset_error_m(cal.offsets_m, MARKERS.offsets_m) < 0.002
+    assert np.nanmax(cal.residual_m) < 0.003
+
+
+@pytest.mark.parametrize("error_m, pose_deg", [(0.01, 0.0), (0.02, 0.0), (0.02, 4.0)])
+def test_worn_offsets_are_recovered_better_than_the_marker_sets(error_m, pose_deg):
+    truth = worn(error_m)
+    cal = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m,
+                                   standing_frames(truth, pose_deg))
+    before = offset_error_m(MARKERS.offsets_m, truth)
+    after = offset_error_m(cal.offsets_m, truth)
+    assert after < 0.6 * before, (before, after)
+    assert np.nanmean(cal.residual_m) < 0.005
+
+
+def test_a_turned_limb_is_taken_as_a_pose_not_as_offsets():
+    """The left arm 8 degrees off the rest pose: its markers all move one way, which the
+    rotation explains; the offsets stay near the marker set's."""
+    rng = np.random.default_rng(3)
+    rotvecs = np.zeros((SKELETON.num_joints, 3))
+    rotvecs[SKELETON.index("LeftArm")] = [0.0, 0.0, np.radians(8.0)]
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, matrix_from_rotvec(rotvecs),
+                                      SKELETON.offsets_m)
+    frames = points_world(rot_w, pos_w, MARKERS.joints, MARKERS.offsets_m)[None] + rng.normal(
+        0, 0.001, (10, MARKERS.num_markers, 3))
+    cal = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m, frames)
+    below = np.isin(MARKERS.joints, [SKELETON.index(n) for n in (
+        "LeftArm", "LeftForeArm", "LeftHand", "LeftFingerBase", "LeftHandIndex1", "LThumb")])
+    assert below.sum() >= 3
+    moved = np.linalg.norm(frames.mean(axis=0) - points_world(*forward_kinematics(
+        SKELETON.parents, np.broadcast_to(np.eye(3), rot_w.shape), SKELETON.offsets_m),
+        MARKERS.joints, MARKERS.offsets_m), axis=1)
+    assert moved[below].mean() > 0.03                    # the arm's markers moved 3+ cm
+    assert cal.shift_m[below].mean() < 0.3 * moved[below].mean()
+
+
+def test_unseen_markers_keep_the_marker_sets_offsets():
+    truth = worn(0.02)
+    frames = standing_frames(truth, 0.0)
+    frames[:, :5] = np.nan
+    cal = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m, frames)
+    assert not cal.seen[:5].any() and cal.seen[5:].all()
+    np.testing.assert_array_equal(cal.offsets_m[:5], MARKERS.offsets_m[:5])
+    assert np.isnan(cal.residual_m[:5]).all()
+
+
+def test_too_few_markers_is_an_error():
+    frames = np.full((3, MARKERS.num_markers, 3), np.nan)
+    frames[:, :2] = 0.0
+    with pytest.raises(ValueError, match="needs at least 3"):
+        calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m, frames)
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError):
+        CalibrationSettings(sigma_offset_m=0.0)
+    with pytest.raises(ValueError):
+        CalibrationSettings(max_iterations=0)
+
+
+# --- pantomap calibrate markers -------------------------------------------------------------
+
+def run_cli(*argv):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "runtime.cli", "calibrate", "markers", *argv],
+                          cwd=REPO, capture_output=True, text=True)
+
+
+def write_rest_track(path, frames_world_m, fps=30.0, moving_frames=0):
+    """A track of the standing frames, then ``moving_frames`` of markers far away (the
+    performer walked off: not the rest pose)."""
+    from runtime.formats.track import write_track
+
+    moved = frames_world_m[:1] + np.array([2.0, 0.0, 0.0])
+    positions = np.concatenate([frames_world_m, np.repeat(moved, moving_frames, axis=0)])
+    stamps = (np.arange(len(positions)) * 1e9 / fps).astype(np.int64)
+    write_track(path, MARKERS.names, stamps, positions, fps)
+
+
+def test_cli_writes_the_performers_marker_set(tmp_path):
+    truth = worn(0.02)
+    track = tmp_path / "rest.npz"
+    write_rest_track(track, standing_frames(truth, 0.0, frames=30), moving_frames=30)
+    out = tmp_path / "mine.toml"
+    proc = run_cli("--source", f"replay:{track}", "--markers",
+                   "recordings/markersets/cmu41.toml", "--skeleton",
+                   "recordings/takes/cmu_05_01.bvh", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "41 of 41 markers seen" in proc.stdout and "wrote" in proc.stdout
+    mine = load_marker_set(out, SKELETON)
+    assert mine.names == MARKERS.names
+    np.testing.assert_array_equal(mine.joints, MARKERS.joints)
+    # The frames after the first second (markers 2 m away) are not used.
+    assert offset_error_m(mine.offsets_m, truth) < 0.6 * offset_error_m(MARKERS.offsets_m, truth)
+    assert out.read_text().startswith("# cmu41.toml with its offsets measured")
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--seconds", "0"], "--seconds: must be positive"),
+    (["--markers", "missing.toml"], "missing.toml: no such file"),
+    (["--out", "nowhere/mine.toml"], "does not exist"),
+])
+def test_cli_bad_input_fails_with_one_message_and_writes_nothing(tmp_path, args, words):
+    track = tmp_path / "rest.npz"
+    write_rest_track(track, standing_frames(MARKERS.offsets_m, 0.0))
+    argv = {"--source": f"replay:{track}", "--markers": "recordings/markersets/cmu41.toml",
+            "--skeleton": "recordings/takes/cmu_05_01.bvh", "--out": str(tmp_path / "o.toml")}
+    argv.update(dict(zip(args[::2], args[1::2])))
+    proc = run_cli(*[x for kv in argv.items() for x in kv])
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], proc.stderr
+    assert not (tmp_path / "o.toml").exists()
+
+
+def test_cli_too_few_markers_seen_is_an_error(tmp_path):
+    frames = standing_frames(MARKERS.offsets_m, 0.0)
+    frames[:, 2:] = np.nan
+    track = tmp_path / "rest.npz"
+    write_rest_track(track, frames)
+    out = tmp_path / "o.toml"
+    proc = run_cli("--source", f"replay:{track}", "--markers", "recordings/markersets/cmu41.toml",
+                   "--skeleton", "recordings/takes/cmu_05_01.bvh", "--out", str(out))
+    assert proc.returncode == 2 and "2 markers seen" in proc.stderr
+    assert not out.exists()
+
+
+def test_marker_set_text_reads_back():
+    from runtime.marker_set import marker_set_text, parse_marker_set
+
+    text = marker_set_text(MARKERS, SKELETON, "a comment\nsecond line")
+    back = parse_marker_set(text, SKELETON)
+    assert back.names == MARKERS.names
+    np.testing.assert_array_equal(back.joints, MARKERS.joints)
+    np.testing.assert_allclose(back.offsets_m, MARKERS.offsets_m, atol=5e-6)
+    assert text.startswith("# a comment\n# second line\n")
