@@ -1,0 +1,137 @@
+"""Markers worn off the marker set's offsets, with and without `pantomap calibrate markers`:
+the live solve's accuracy on held-out walks.
+
+    .venv/bin/python -m bench.bench_marker_calibration [--shared ../shared/mocap]
+        [--out bench/results/marker_calibration.json]
+
+Leave-subject-out as `bench.bench_live` (its held-out walks, up to 300 frames per subject, the
+default training settings). Each walk is preceded by a second of standing in the rest pose and
+a second blending into the walk (`capture.synthetic_rig.with_rest_pose`), as a performer
+starts a take. The dense marker set (`recordings/markersets/cmu41.toml`) is worn with every
+marker moved from its offset by a fixed random error (``PLACEMENT_ERRORS_M`` per axis); the
+standing pose is off the rest pose by a random rotation of every joint (``STANDING_DEG`` per
+axis), blended out over the second of transition. Markers carry 1 mm of noise. Each clip
+draws its own errors (seeded by `SEED` and the clip's name).
+
+The offsets are measured on the standing second (`solver.marker_calibration`), then the whole
+take goes through the live solver (`bench.live_solves.solve_live`) three times: with the
+marker set's offsets, with the measured ones, and with the true worn ones (the bound). Scored
+on the walk's frames: joint position error (cm) and geodesic angle error over the moving
+joints (°/joint/frame); also the offsets' error before and after the calibration.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import zlib
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from bench.bandai_walks import train_fold
+from bench.bench_live import held_out_clips
+from bench.common import bench_arguments, print_summary, summarise, write_report
+from bench.live_markers import MARKER_SETS, marker_tracks
+from bench.live_solves import FPS, solve_live
+from capture.synthetic_rig import with_rest_pose
+from runtime.marker_set import MarkerSet, load_marker_set
+from runtime.training import load_clips
+from solver.kinematics import forward_kinematics
+from solver.marker_calibration import calibrate_marker_offsets
+from solver.model import TrainingSettings
+from solver.rotations import geodesic_angle, matrix_from_rotvec
+from solver.skeleton import Motion
+
+PLACEMENT_ERRORS_M = (0.01, 0.02)
+STANDING_DEG = (0.0, 4.0)
+REST_S = TRANSITION_S = 1.0
+NOISE_M = 0.001
+MAX_FRAMES = 300
+SEED = 11
+OFFSETS = ("marker set", "measured", "worn")
+
+
+def standing_off_rest(motion: Motion, n_rest: int, lead: int, rotvecs: np.ndarray) -> Motion:
+    """The motion with every joint but the root turned by ``rotvecs`` (J, 3) over the first
+    ``n_rest`` frames, the turn fading out (smoothstep) by frame ``lead``."""
+    weight = np.ones(motion.num_frames)
+    x = np.arange(lead - n_rest) / max(lead - n_rest, 1)
+    weight[n_rest:lead] = 1 - x * x * (3 - 2 * x)
+    weight[lead:] = 0.0
+    turn = matrix_from_rotvec(weight[:, None, None] * rotvecs[None])       # (T, J, 3, 3)
+    turn[:, 0] = np.eye(3)
+    return Motion(motion.skeleton, motion.rot_local @ turn, motion.pos_local_m, motion.fps)
+
+
+def errors(motion: Motion, truth: Motion, moving: np.ndarray) -> dict:
+    parents = truth.skeleton.parents
+    pos = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)[1]
+    pos_t = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)[1]
+    angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))
+    return {"cm": float(100 * np.linalg.norm(pos - pos_t, axis=-1).mean()),
+            "deg": float(angle[:, moving].mean())}
+
+
+def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> list[dict]:
+    skeleton = truth.skeleton
+    moving = model.layout.modelled_joints
+    take, lead = with_rest_pose(truth, REST_S, TRANSITION_S)
+    n_rest = int(round(REST_S * FPS))
+    rows = []
+    for error_m in PLACEMENT_ERRORS_M:
+        worn = MarkerSet(nominal.names, nominal.joints,
+                         nominal.offsets_m + rng.normal(0, error_m, nominal.offsets_m.shape))
+        for standing_deg in STANDING_DEG:
+            turned = standing_off_rest(take, n_rest, lead, rng.normal(
+                0, np.radians(standing_deg), (skeleton.num_joints, 3)))
+            markers = marker_tracks(turned, worn)
+            markers = markers + rng.normal(0, NOISE_M, markers.shape)
+            cal = calibrate_marker_offsets(skeleton, nominal.joints, nominal.offsets_m,
+                                           markers[:n_rest])
+            sets = {"marker set": nominal, "worn": worn,
+                    "measured": MarkerSet(nominal.names, nominal.joints, cal.offsets_m)}
+            base = {**about, "error_cm": 100 * error_m, "standing_deg": standing_deg,
+                    "offset_cm_before": float(100 * np.linalg.norm(
+                        nominal.offsets_m - worn.offsets_m, axis=1).mean()),
+                    "offset_cm_after": float(100 * np.linalg.norm(
+                        cal.offsets_m - worn.offsets_m, axis=1).mean())}
+            for name in OFFSETS:
+                motion, _ = solve_live(model, skeleton, sets[name], markers, FPS)
+                rows.append({**base, "offsets": name, "frames": truth.num_frames,
+                             **errors(motion.frames(lead, take.num_frames),
+                                      take.frames(lead, take.num_frames), moving)})
+            print(f"{about['clip']} error {100 * error_m:.0f} cm, standing {standing_deg:g} deg: "
+                  + ", ".join(f"{r['offsets']} {r['cm']:.2f} cm {r['deg']:.1f} deg"
+                              for r in rows[-3:])
+                  + f"; offsets {base['offset_cm_before']:.2f} -> "
+                  f"{base['offset_cm_after']:.2f} cm", flush=True)
+    return rows
+
+
+def main() -> None:
+    args = bench_arguments(__doc__, "marker_calibration")
+    started = time.perf_counter()
+    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
+    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
+                       and c.motion.num_frames >= 50})
+    rows = []
+    with threadpool_limits(limits=1):
+        for subject in held_out:
+            model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
+            for name, truth in held_out_clips(clips, subject, "walk", MAX_FRAMES):
+                nominal = load_marker_set(MARKER_SETS["dense"], truth.skeleton)
+                rows += clip_rows(model, truth, nominal,
+                                  np.random.default_rng([SEED, zlib.crc32(name.encode())]),
+                                  {"subject": subject, "clip": name})
+    summary = summarise(rows, {"error_cm": [100 * e for e in PLACEMENT_ERRORS_M],
+                               "standing_deg": list(STANDING_DEG), "offsets": list(OFFSETS)},
+                        ("cm", "deg", "offset_cm_before", "offset_cm_after"))
+    print_summary(summary)
+    write_report(args.out, {"command": ".venv/bin/python -m bench.bench_marker_calibration "
+                            + " ".join(sys.argv[1:]), "seconds": time.perf_counter() - started,
+                            "held_out": held_out, "summary": summary, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
