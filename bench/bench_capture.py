@@ -49,6 +49,11 @@ joint_cm
     the blend); ``joint_cm_truth_markers`` is the same solver on the ground-truth markers
     visible in both views (the solver's share of the error).
 
+``--placement-error-m E`` renders the markers as a performer wears them, each moved from the
+marker set's offset by a fixed random error (E per axis); ``--calibrate-markers`` then measures
+the offsets on each segment's rest-pose frames (`measured_marker_set`) and labels and solves
+with the measured set, as ``pantomap calibrate markers`` does.
+
 Targets (issue 7), printed beside the numbers and stored; nothing is tuned to them:
 <= 2 mm RMS, >= 99 % labels right, <= 5 ms per frame pair on one core.
 """
@@ -72,6 +77,7 @@ from runtime.formats.bvh import load_bvh_motion
 from runtime.marker_set import load_marker_set
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
+from solver.marker_calibration import calibrate_marker_offsets
 from solver.model_file import load_model
 from solver.pose import motion_from_features
 
@@ -91,6 +97,9 @@ def _extra(parser):
     parser.add_argument("--placement-error-m", type=float, default=0.0,
                         help="std (m, per axis) of a fixed random error of each marker's "
                              "placement on the body against the marker set (default 0)")
+    parser.add_argument("--calibrate-markers", action="store_true",
+                        help="measure the offsets on each segment's rest pose first "
+                             "(`measured_marker_set`) and label and solve with them")
 
 
 def placed_markers(marker_set, error_m: float, seed: int = PLACEMENT_SEED):
@@ -114,13 +123,32 @@ def _joints_world(motion) -> np.ndarray:
     return forward_kinematics(motion.skeleton.parents, motion.rot_local, motion.pos_local_m)[1]
 
 
+def _pipeline(take, marker_set, skeleton) -> StereoMarkerPipeline:
+    return StereoMarkerPipeline(*take.cameras, marker_set.names,
+                                rest_pose_markers(skeleton, marker_set), take.fps,
+                                marker_joints=marker_set.joints,
+                                distance_bounds_m=marker_distance_bounds(skeleton, marker_set))
+
+
+def measured_marker_set(take, marker_set, skeleton):
+    """The marker set with its offsets measured on the segment's rest-pose frames, labelled by
+    the pipeline (`solver.marker_calibration`, as ``pantomap calibrate markers --source
+    stereo:...`` does); the frames render as `run_take` renders them."""
+    pipeline = _pipeline(take, marker_set, skeleton)
+    rng = np.random.default_rng(take.settings.seed + 1)
+    frames = []
+    for i in range(int(round(take.settings.rest_s * take.fps))):
+        images, _ = render_views(take, i, rng)
+        frames.append(pipeline.process(images[0], images[1], int(take.timestamps_ns[i]),
+                                       i).positions_world_m)
+    calibration = calibrate_marker_offsets(skeleton, marker_set.joints, marker_set.offsets_m,
+                                           np.array(frames))
+    return replace(marker_set, offsets_m=calibration.offsets_m)
+
+
 def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
     """One segment through the pipeline (and the solver); per-frame arrays for the metrics."""
-    pipeline = StereoMarkerPipeline(*take.cameras, marker_set.names,
-                                    rest_pose_markers(skeleton, marker_set), take.fps,
-                                    marker_joints=marker_set.joints,
-                                    distance_bounds_m=marker_distance_bounds(skeleton,
-                                                                             marker_set))
+    pipeline = _pipeline(take, marker_set, skeleton)
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
                               take.fps, HorizonSettings())
     truth_horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
@@ -232,8 +260,10 @@ def main() -> None:
             takes = [take_from_motion(motion.frames(a, b), worn,
                                       replace(settings, seed=settings.seed + k))
                      for k, (a, b) in enumerate(_segments(motion.num_frames, args.segments))]
+            sets = [measured_marker_set(t, marker_set, skeleton) if args.calibrate_markers
+                    else marker_set for t in takes]
             for mode in ("own", "solver"):
-                runs = [run_take(t, marker_set, skeleton, model, mode) for t in takes]
+                runs = [run_take(t, m, skeleton, model, mode) for t, m in zip(takes, sets)]
                 summary = {"condition": condition, "labelling": mode, **summarise_runs(runs)}
                 results.append(summary)
                 print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -244,6 +274,7 @@ def main() -> None:
     write_report(args.out, {"take": str(TAKE.relative_to(REPO)), "load_average": load,
                             "marker_set": str(MARKERS.relative_to(REPO)),
                             "placement_error_m": args.placement_error_m,
+                            "calibrate_markers": args.calibrate_markers,
                             "segments": _segments(motion.num_frames, args.segments),
                             "rig": {k: v for k, v in vars(RigSettings()).items()},
                             "targets": TARGETS, "results": results})
