@@ -88,3 +88,41 @@ def test_triangulate_refuses_bad_input(rig, tmp_path, capsys):
                  "--skeleton", str(TAKE), "--out", str(tmp_path / "m.c3d")]) == 2
     assert "no.mkv: no such file" in capsys.readouterr().err
     assert not (tmp_path / "m.c3d").exists()
+
+
+@pytest.fixture(scope="module")
+def worn_rig(tmp_path_factory):
+    """The rig's rest pose and the start of the walk, markers worn 2 cm (per axis) off the
+    marker set's offsets."""
+    out = tmp_path_factory.mktemp("worn_rig")
+    motion, _, _ = load_bvh_motion(TAKE)
+    markers = load_marker_set(CMU41, motion.skeleton)
+    worn = replace(markers, offsets_m=markers.offsets_m + np.random.default_rng(5).normal(
+        0, 0.02, markers.offsets_m.shape))
+    take = take_from_motion(motion.frames(0, 10), worn, replace(RigSettings(), transition_s=0.3))
+    fourcc = cv2.VideoWriter_fourcc(*"FFV1")
+    writers = [cv2.VideoWriter(str(out / f"cam{i}.mkv"), fourcc, take.fps,
+                               take.cameras[i].size, isColor=False) for i in range(2)]
+    rng = np.random.default_rng(0)
+    for i in range(take.num_frames):
+        for writer, image in zip(writers, render_views(take, i, rng)[0]):
+            writer.write(image)
+    for writer in writers:
+        writer.release()
+    write_calibration(out / "calibration.toml", take.cameras)
+    return out, markers, worn
+
+
+def test_calibrate_markers_from_the_cameras_measures_the_worn_offsets(worn_rig, tmp_path):
+    folder, nominal, worn = worn_rig
+    out = tmp_path / "mine.toml"
+    source = (f"stereo:{folder / 'cam0.mkv'},{folder / 'cam1.mkv'}"
+              f"?calibration={folder / 'calibration.toml'}")
+    assert main(["calibrate", "markers", "--source", source, "--markers", str(CMU41),
+                 "--skeleton", str(TAKE), "--out", str(out), "--seconds", "0.5"]) == 0
+    mine = load_marker_set(out, load_bvh_motion(TAKE)[0].skeleton)
+    moved = np.linalg.norm(mine.offsets_m - nominal.offsets_m, axis=1) > 1e-9
+    assert moved.mean() > 0.6                          # the markers both cameras saw
+    before = np.linalg.norm(nominal.offsets_m - worn.offsets_m, axis=1)[moved].mean()
+    after = np.linalg.norm(mine.offsets_m - worn.offsets_m, axis=1)[moved].mean()
+    assert after < 0.7 * before, (before, after)
