@@ -150,7 +150,6 @@ MIN_CLIP = 50
 DEFAULT_MAX_FRAMES = 300
 QUICK_FRAMES = 120
 
-C3D_FILES = ("cmu_02_05.c3d", "cmu_dribble_shoot_basketball.c3d")
 BUNDLED_SKELETON = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
 DEFAULT_MODEL = REPO / "runtime" / "data" / "default_model.npz"
 
@@ -185,8 +184,8 @@ def run_c3d(folder: Path, max_frames: int) -> list[dict]:
     skeleton, _, _ = load_skeleton(BUNDLED_SKELETON)
     marker_set = load_marker_set(MARKER_SETS["dense"], skeleton)
     out = []
-    for name in C3D_FILES:
-        path = folder / name
+    for path in sorted(folder.glob("*.c3d")):
+        name = path.name
         with open_source("replay:" + str(path), marker_set) as source:
             step = max(int(round(source.fps / model.fps)), 1)
             frames = [f.positions_world_m for f in source][::step][:max_frames]
