@@ -20,10 +20,14 @@ from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
 from solver.marker_calibration import MarkerCalibration, calibrate_marker_offsets
+from solver.rotations import geodesic_angle
+from solver.skeleton import Skeleton
 
 __all__ = ["DEFAULT_SECONDS", "rest_frames", "run_calibrate_markers", "calibration_summary"]
 
 DEFAULT_SECONDS = MARKER_CALIBRATION_SECONDS
+#: A joint this far from the rest pose in the fitted standing pose is reported.
+OFF_REST_DEG = 15.0
 
 
 def rest_frames(source, seconds: float) -> np.ndarray:
@@ -39,10 +43,10 @@ def rest_frames(source, seconds: float) -> np.ndarray:
 
 def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
                           seconds: float = DEFAULT_SECONDS, up: str | None = None
-                          ) -> tuple[MarkerCalibration, MarkerSet]:
+                          ) -> tuple[MarkerCalibration, MarkerSet, Skeleton]:
     """Measure the offsets and write the marker set ``out`` (module docstring); returns the
-    calibration and the measured marker set. InputError for bad input, before anything is
-    written."""
+    calibration, the measured marker set and the skeleton. InputError for bad input, before
+    anything is written."""
     from capture.replay import open_source
 
     if not seconds > 0:
@@ -64,12 +68,13 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
         f"{Path(markers).name} with its offsets measured on the performer by pantomap\n"
         f"calibrate markers, from the first {seconds:g} s ({len(frames)} frames) of "
         f"{source_spec}")))
-    return calibration, measured
+    return calibration, measured, skeleton
 
 
-def calibration_summary(calibration: MarkerCalibration, names) -> str:
+def calibration_summary(calibration: MarkerCalibration, names, joint_names) -> str:
     """How far the offsets moved and how well the standing pose fits, with the markers that
-    moved most and those not seen."""
+    moved most and those not seen; a warning when a joint stood more than `OFF_REST_DEG` off
+    the rest pose."""
     seen = calibration.seen
     shift, residual = 100 * calibration.shift_m, 100 * calibration.residual_m
     order = np.argsort(-np.where(seen, shift, -1.0))[:3]
@@ -80,4 +85,11 @@ def calibration_summary(calibration: MarkerCalibration, names) -> str:
     if not seen.all():
         lines.append("not seen, offsets kept: " + ", ".join(
             n for n, s in zip(names, seen) if not s))
+    turned = np.degrees(geodesic_angle(calibration.rot_local[1:], np.eye(3)))
+    worst = int(np.argmax(turned))
+    if turned[worst] > OFF_REST_DEG:
+        lines.append(f"warning: {joint_names[worst + 1]} stood {turned[worst]:.0f} degrees off "
+                     "the skeleton's rest pose; the offsets near it may have taken some of "
+                     "that. Stand in the rest pose (as the skeleton's zero pose) and "
+                     "calibrate again.")
     return "\n".join(lines)

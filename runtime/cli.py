@@ -178,9 +178,9 @@ def cmd_calibrate(args) -> int:
 
 def cmd_calibrate_markers(args) -> int:
     from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
-    calibration, measured = run_calibrate_markers(args.source, args.markers, args.skeleton,
-                                                  args.out, args.seconds, args.up)
-    print(calibration_summary(calibration, measured.names))
+    calibration, measured, skeleton = run_calibrate_markers(
+        args.source, args.markers, args.skeleton, args.out, args.seconds, args.up)
+    print(calibration_summary(calibration, measured.names, skeleton.names))
     print(f"wrote {args.out}")
     return 0
 

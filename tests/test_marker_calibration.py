@@ -181,3 +181,20 @@ def test_marker_set_text_reads_back():
     np.testing.assert_array_equal(back.joints, MARKERS.joints)
     np.testing.assert_allclose(back.offsets_m, MARKERS.offsets_m, atol=5e-6)
     assert text.startswith("# a comment\n# second line\n")
+
+
+def test_summary_warns_when_the_performer_was_not_in_the_rest_pose():
+    from runtime.calibrate_markers import calibration_summary
+
+    rotvecs = np.zeros((SKELETON.num_joints, 3))
+    for arm, sign in (("LeftArm", -1), ("RightArm", 1)):     # arms down: an A-pose, not a T
+        rotvecs[SKELETON.index(arm)] = [0.0, 0.0, sign * np.radians(60.0)]
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, matrix_from_rotvec(rotvecs),
+                                      SKELETON.offsets_m)
+    frames = points_world(rot_w, pos_w, MARKERS.joints, MARKERS.offsets_m)[None]
+    cal = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m, frames)
+    straight = calibrate_marker_offsets(SKELETON, MARKERS.joints, MARKERS.offsets_m,
+                                        standing_frames(worn(0.02), 0.0))
+    warned = calibration_summary(cal, MARKERS.names, SKELETON.names)
+    assert "warning: LeftArm stood" in warned or "warning: RightArm stood" in warned, warned
+    assert "warning" not in calibration_summary(straight, MARKERS.names, SKELETON.names)
