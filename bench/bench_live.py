@@ -179,35 +179,47 @@ def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list
 
 # --- real markers -----------------------------------------------------------------------------
 
+def c3d_markers(path: Path, marker_set, model_fps: float, max_frames: int
+                ) -> tuple[np.ndarray, float, dict]:
+    """A C3D's markers (T, M, 3) for the marker set, every k-th frame to come near the model's
+    rate and at most ``max_frames`` of them; their rate and what the file held."""
+    with open_source("replay:" + str(path), marker_set) as source:
+        step = max(int(round(source.fps / model_fps)), 1)
+        frames = [f.positions_world_m for f in source][::step][:max_frames]
+        info = {"file": path.name, "source_frames": source.num_frames,
+                "source_fps": source.fps, "every": step,
+                "missing_labels": list(source.missing_labels)}
+    return np.stack(frames), source.fps / step, info
+
+
+def marker_residuals_cm(motion, marker_set, markers: np.ndarray) -> np.ndarray:
+    """Distances (cm) from the observed markers to the solved ones, over the observed."""
+    solved = marker_tracks(motion, marker_set)
+    seen = ~np.isnan(markers[..., 0])
+    return 100 * np.linalg.norm(solved - markers, axis=-1)[seen]
+
+
 def run_c3d(folder: Path, max_frames: int) -> list[dict]:
     model = load_model(DEFAULT_MODEL)
     skeleton, _, _ = load_skeleton(BUNDLED_SKELETON)
     marker_set = load_marker_set(MARKER_SETS["dense"], skeleton)
     out = []
     for path in sorted(folder.glob("*.c3d")):
-        name = path.name
-        with open_source("replay:" + str(path), marker_set) as source:
-            step = max(int(round(source.fps / model.fps)), 1)
-            frames = [f.positions_world_m for f in source][::step][:max_frames]
-            info = {"file": name, "source_frames": source.num_frames,
-                    "source_fps": source.fps, "every": step,
-                    "missing_labels": list(source.missing_labels)}
-        markers = np.stack(frames)
-        motion, step_ns = solve_live(model, skeleton, marker_set, markers, source.fps / step)
-        solved = marker_tracks(motion, marker_set)
-        seen = ~np.isnan(markers[..., 0])
-        residual = 100 * np.linalg.norm(solved - markers, axis=-1)[seen]
-        finite = bool(np.all(np.isfinite(motion.rot_local)) and np.all(np.isfinite(solved)))
+        markers, fps, info = c3d_markers(path, marker_set, model.fps, max_frames)
+        motion, step_ns = solve_live(model, skeleton, marker_set, markers, fps)
+        residual = marker_residuals_cm(motion, marker_set, markers)
+        finite = bool(np.all(np.isfinite(motion.rot_local)) and np.all(np.isfinite(residual)))
         ms = np.asarray(step_ns) / 1e6
-        out.append({**info, "frames": len(markers), "observed": float(seen.mean()),
+        out.append({**info, "frames": len(markers),
+                    "observed": float((~np.isnan(markers[..., 0])).mean()),
                     "residual_cm_p50": float(np.median(residual)),
                     "residual_cm_p90": float(np.percentile(residual, 90)),
                     "live_ms_p50": float(np.median(ms)),
                     "live_ms_p99": float(np.percentile(ms, 99)),
                     "ran_through": finite and motion.num_frames == len(markers)})
-        print(f"c3d {name}: {len(markers)} frames (every {step}th of {source.num_frames}), "
-              f"residual p50 {out[-1]['residual_cm_p50']:.2f} cm, p90 "
-              f"{out[-1]['residual_cm_p90']:.2f} cm, ran through: {out[-1]['ran_through']}",
+        print(f"c3d {path.name}: {len(markers)} frames (every {info['every']}th of "
+              f"{info['source_frames']}), residual p50 {out[-1]['residual_cm_p50']:.2f} cm, "
+              f"p90 {out[-1]['residual_cm_p90']:.2f} cm, ran through: {out[-1]['ran_through']}",
               flush=True)
     return out
 

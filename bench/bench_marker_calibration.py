@@ -18,6 +18,12 @@ take goes through the live solver (`bench.live_solves.solve_live`) three times: 
 marker set's offsets, with the measured ones, and with the true worn ones (the bound). Scored
 on the walk's frames: joint position error (cm) and geodesic angle error over the moving
 joints (°/joint/frame); also the offsets' error before and after the calibration.
+
+Then the real CMU C3D files (`../shared/mocap/c3d`, no ground truth, as in `bench.bench_live`:
+the bundled skeleton and default model, up to 300 frames near 30 fps): the offsets measured
+on each file's first second (the subject is not in the skeleton's rest pose there, which the
+calibration's warning says), and the live solve's marker residuals over the frames after it,
+with the marker set's offsets and with the measured ones.
 """
 
 from __future__ import annotations
@@ -30,16 +36,20 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bandai_walks import train_fold
-from bench.bench_live import held_out_clips
+from bench.bench_live import (BUNDLED_SKELETON, DEFAULT_MODEL, c3d_markers, held_out_clips,
+                              marker_residuals_cm)
 from bench.common import bench_arguments, print_summary, summarise, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, solve_live
 from capture.synthetic_rig import with_rest_pose
+from runtime.calibrate_markers import calibration_summary
 from runtime.marker_set import MarkerSet, load_marker_set
+from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
 from solver.kinematics import forward_kinematics
 from solver.marker_calibration import calibrate_marker_offsets
 from solver.model import TrainingSettings
+from solver.model_file import load_model
 from solver.rotations import geodesic_angle, matrix_from_rotvec
 from solver.skeleton import Motion
 
@@ -109,6 +119,35 @@ def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> lis
     return rows
 
 
+def real_c3d_rows(folder) -> list[dict]:
+    """Marker residuals on the real C3D files with the marker set's and the measured offsets
+    (module docstring)."""
+    model = load_model(DEFAULT_MODEL)
+    skeleton = load_skeleton(BUNDLED_SKELETON)[0]
+    nominal = load_marker_set(MARKER_SETS["dense"], skeleton)
+    rows = []
+    for path in sorted(folder.glob("*.c3d")):
+        markers, fps, info = c3d_markers(path, nominal, model.fps, MAX_FRAMES)
+        first = int(round(fps))
+        cal = calibrate_marker_offsets(skeleton, nominal.joints, nominal.offsets_m,
+                                       markers[:first])
+        print(f"{path.name}: " + calibration_summary(cal, nominal.names, skeleton.names))
+        measured = MarkerSet(nominal.names, nominal.joints, cal.offsets_m)
+        row = {"file": path.name, "frames": len(markers), "calibration_frames": first,
+               "mean_shift_cm": float(100 * cal.shift_m[cal.seen].mean())}
+        for name, marker_set in (("marker set", nominal), ("measured", measured)):
+            motion, _ = solve_live(model, skeleton, marker_set, markers, fps)
+            after = marker_residuals_cm(motion.frames(first, len(markers)), marker_set,
+                                        markers[first:])
+            row[f"{name} residual_cm_p50"] = float(np.median(after))
+            row[f"{name} residual_cm_p90"] = float(np.percentile(after, 90))
+        print("  residuals after the first second, p50 / p90: " + ", ".join(
+            f"{n} {row[f'{n} residual_cm_p50']:.2f} / {row[f'{n} residual_cm_p90']:.2f} cm"
+            for n in ("marker set", "measured")), flush=True)
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     args = bench_arguments(__doc__, "marker_calibration")
     started = time.perf_counter()
@@ -124,13 +163,15 @@ def main() -> None:
                 rows += clip_rows(model, truth, nominal,
                                   np.random.default_rng([SEED, zlib.crc32(name.encode())]),
                                   {"subject": subject, "clip": name})
+        c3d = real_c3d_rows(args.shared / "c3d")
     summary = summarise(rows, {"error_cm": [100 * e for e in PLACEMENT_ERRORS_M],
                                "standing_deg": list(STANDING_DEG), "offsets": list(OFFSETS)},
                         ("cm", "deg", "offset_cm_before", "offset_cm_after"))
     print_summary(summary)
     write_report(args.out, {"command": ".venv/bin/python -m bench.bench_marker_calibration "
                             + " ".join(sys.argv[1:]), "seconds": time.perf_counter() - started,
-                            "held_out": held_out, "summary": summary, "rows": rows})
+                            "held_out": held_out, "summary": summary, "rows": rows,
+                            "c3d": c3d})
 
 
 if __name__ == "__main__":
