@@ -55,7 +55,7 @@ def test_worn_offsets_are_recovered_better_than_the_marker_sets(error_m, pose_de
                                    standing_frames(truth, pose_deg))
     before = offset_error_m(MARKERS.offsets_m, truth)
     after = offset_error_m(cal.offsets_m, truth)
-    assert after < 0.6 * before, (before, after)
+    assert after < 0.6 * before, f"offset error {before:.4f} -> {after:.4f} m"
     assert np.nanmean(cal.residual_m) < 0.005
 
 

@@ -125,4 +125,4 @@ def test_calibrate_markers_from_the_cameras_measures_the_worn_offsets(worn_rig, 
     assert moved.mean() > 0.6                          # the markers both cameras saw
     before = np.linalg.norm(nominal.offsets_m - worn.offsets_m, axis=1)[moved].mean()
     after = np.linalg.norm(mine.offsets_m - worn.offsets_m, axis=1)[moved].mean()
-    assert after < 0.7 * before, (before, after)
+    assert after < 0.7 * before, f"offset error {before:.4f} -> {after:.4f} m"
