@@ -29,8 +29,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bandai_walks import train_fold
-from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments, print_summary, summarise,
-                          training_settings, write_report)
+from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments,
+                          print_summary, summarise, training_settings, write_report)
 from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, Contact, KeyFrames

@@ -98,8 +98,9 @@ def calibration_text(cameras: Sequence[CameraCalibration], metadata: dict | None
     extra.pop("pantomap_format", None)
     lines = [_HEADER]
     for i, cam in enumerate(cameras):
-        lines += [f"[cam_{i}]", f"name = {toml_value(cam.name)}", f"size = {toml_value(list(cam.size))}",
-                  f"matrix = {toml_value(cam.matrix)}", f"distortions = {toml_value(cam.distortions)}",
+        lines += [f"[cam_{i}]", f"name = {toml_value(cam.name)}",
+                  f"size = {toml_value(list(cam.size))}", f"matrix = {toml_value(cam.matrix)}",
+                  f"distortions = {toml_value(cam.distortions)}",
                   f"rotation = {toml_value(cam.rotation)}",
                   f"translation = {toml_value(cam.translation)}", ""]
     lines += ["[metadata]", 'units = "m"', f"pantomap_format = {FORMAT_VERSION}"]

@@ -23,9 +23,8 @@ from solver.marker_calibration import MarkerCalibration, calibrate_marker_offset
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton
 
-__all__ = ["DEFAULT_SECONDS", "rest_frames", "run_calibrate_markers", "calibration_summary"]
+__all__ = ["rest_frames", "run_calibrate_markers", "calibration_summary"]
 
-DEFAULT_SECONDS = MARKER_CALIBRATION_SECONDS
 #: A joint this far from the rest pose in the fitted standing pose is reported.
 OFF_REST_DEG = 15.0
 
@@ -42,7 +41,7 @@ def rest_frames(source, seconds: float) -> np.ndarray:
 
 
 def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
-                          seconds: float = DEFAULT_SECONDS, up: str | None = None
+                          seconds: float = MARKER_CALIBRATION_SECONDS, up: str | None = None
                           ) -> tuple[MarkerCalibration, MarkerSet, Skeleton]:
     """Measure the offsets and write the marker set ``out`` (module docstring); returns the
     calibration, the measured marker set and the skeleton. InputError for bad input, before

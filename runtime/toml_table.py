@@ -1,6 +1,7 @@
 """Reading a TOML configuration at the edge: decoding with line numbers, and a table reader
 that rejects unknown keys and reads typed values, every problem one `InputError` naming the
-file and the table. Shared by the constraint file and the marker set. And writing: `toml_value`, `toml_key`."""
+file and the table. Shared by the constraint file and the marker set. And the writers of TOML
+values and keys (`toml_value`, `toml_key`), shared by the files pantomap writes."""
 
 from __future__ import annotations
 
