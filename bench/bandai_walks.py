@@ -113,19 +113,12 @@ def _chain_fraction(cmu: Skeleton, rest: np.ndarray, chain: tuple[str, ...], joi
     return float(cum[chain.index(joint)] / cum[-1])
 
 
-def leg_length(skeleton: Skeleton, rest: np.ndarray, names: tuple[str, ...]) -> float:
-    idx = [skeleton.index(n) for n in names]
-    return float(np.sum(np.linalg.norm(np.diff(rest[idx], axis=0), axis=-1)))
-
-
 def direction_targets(bandai: Motion, cmu: Skeleton) -> list[Target]:
     """The CMU skeleton's IK targets for a Bandai motion (module docstring, step 2)."""
     b_skel = bandai.skeleton
     b_rot, b_pos = forward_kinematics(b_skel.parents, bandai.rot_local, bandai.pos_local_m)
     rest = rest_pose(cmu)[1]
-    b_rest = rest_pose(b_skel)[1]
-    scale = leg_length(cmu, rest, tuple("Left" + n for n in LEG)) / leg_length(
-        b_skel, b_rest, BANDAI_LEG)
+    scale = cmu.chain_length_m(["Left" + n for n in LEG]) / b_skel.chain_length_m(BANDAI_LEG)
 
     def bandai_point(cmu_name: str) -> np.ndarray:
         source = CMU_FROM_BANDAI[cmu_name]

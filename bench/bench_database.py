@@ -71,11 +71,8 @@ def retargeting(clips) -> dict:
     src_skel = source.skeleton
     _, pos = forward_kinematics(src_skel.parents, source.rot_local, source.pos_local_m)
 
-    def leg_length(skel):
-        chain = ["LeftUpLeg", "LeftLeg", "LeftFoot"]
-        return sum(np.linalg.norm(skel.offsets_m[skel.index(n)]) for n in chain[1:])
-
-    scale = leg_length(target_skel) / leg_length(src_skel)
+    leg = ["LeftUpLeg", "LeftLeg", "LeftFoot"]
+    scale = target_skel.chain_length_m(leg) / src_skel.chain_length_m(leg)
     root = pos[:, 0] * [1.0, scale, 1.0]
     feet = []
     for name in ("LeftFoot", "RightFoot"):

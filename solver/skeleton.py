@@ -63,6 +63,14 @@ class Skeleton:
     def children(self, joint: int) -> list[int]:
         return [int(c) for c in np.flatnonzero(self.parents == joint)]
 
+    def chain_length_m(self, names) -> float:
+        """The rest length of a chain of joints, each the parent of the next (e.g. a leg:
+        hip, knee, ankle): the sum of the offsets after the first. ValueError otherwise."""
+        idx = [self.index(n) for n in names]
+        if any(self.parents[b] != a for a, b in zip(idx, idx[1:])):
+            raise ValueError(f"{', '.join(names)} is not a chain of parents and children")
+        return float(np.sum(np.linalg.norm(self.offsets_m[idx[1:]], axis=1)))
+
     def scaled(self, factor: float) -> "Skeleton":
         return Skeleton(self.names, self.parents, self.offsets_m * factor,
                         self.end_sites_m * factor)

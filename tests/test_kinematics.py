@@ -2,6 +2,7 @@
 differences."""
 
 import numpy as np
+import pytest
 
 from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
 from solver.rotations import matrix_about_axis, matrix_from_rotvec, right_jacobian
@@ -75,3 +76,13 @@ def test_point_jacobian_matches_finite_differences():
     np.testing.assert_allclose(jac, numeric, atol=1e-7)
     # Joint 4 is not on joint 3's chain: exactly zero.
     np.testing.assert_array_equal(jac[0, :, 4, :], 0.0)
+
+
+def test_chain_length_sums_the_offsets_below_the_first_joint():
+    from solver.skeleton import Skeleton
+
+    skel = Skeleton(("a", "b", "c", "d"), np.array([-1, 0, 1, 0]),
+                    np.array([[0, 1, 0], [0, -3, 0], [0, 0, 4], [1, 0, 0]], float))
+    assert skel.chain_length_m(["a", "b", "c"]) == 7.0
+    with pytest.raises(ValueError, match="not a chain"):
+        skel.chain_length_m(["a", "b", "d"])
