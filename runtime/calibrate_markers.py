@@ -9,11 +9,15 @@ takes the performer's own marker set.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from capture.defaults import MARKER_CALIBRATION_SECONDS
+from runtime.frames import MarkerFrame
 from runtime.marker_set import MarkerSet, load_marker_set, marker_set_text
 from runtime.skeleton_file import load_skeleton
 from solver.conventions import NS_PER_S
@@ -23,21 +27,38 @@ from solver.marker_calibration import MarkerCalibration, calibrate_marker_offset
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton
 
-__all__ = ["rest_frames", "run_calibrate_markers", "calibration_summary"]
+__all__ = ["split_rest", "measure_marker_set", "run_calibrate_markers", "check_seconds",
+           "calibration_report", "calibration_summary"]
 
 #: A joint this far from the rest pose in the fitted standing pose is reported.
 OFF_REST_DEG = 15.0
 
 
-def rest_frames(source, seconds: float) -> np.ndarray:
-    """(F, M, 3) the source's frames within ``seconds`` of its first."""
-    frames, start = [], None
-    for frame in source:
-        start = frame.timestamp_ns if start is None else start
-        if frame.timestamp_ns - start >= seconds * NS_PER_S:
-            break
-        frames.append(frame.positions_world_m)
-    return np.array(frames).reshape(-1, len(source.labels), 3)
+def split_rest(frames: Iterable[MarkerFrame], seconds: float
+               ) -> tuple[list[MarkerFrame], Iterator[MarkerFrame]]:
+    """The frames within ``seconds`` of the first, and an iterator over the rest (the first
+    frame after them included); reads no further than that one frame."""
+    it, head = iter(frames), []
+    for frame in it:
+        if head and frame.timestamp_ns - head[0].timestamp_ns >= seconds * NS_PER_S:
+            return head, itertools.chain([frame], it)
+        head.append(frame)
+    return head, iter(())
+
+
+def measure_marker_set(marker_set: MarkerSet, skeleton: Skeleton, head: list[MarkerFrame],
+                       source: str, seconds: float) -> tuple[MarkerSet, MarkerCalibration]:
+    """The marker set with its offsets measured on the rest-pose frames ``head``;
+    InputError naming ``source`` when they cannot be (no frames, too few markers)."""
+    if not head:
+        raise InputError(source, "has no frames")
+    positions = np.stack([f.positions_world_m for f in head])
+    try:
+        calibration = calibrate_marker_offsets(skeleton, marker_set.joints,
+                                               marker_set.offsets_m, positions)
+    except ValueError as exc:
+        raise InputError(source, f"in its first {seconds:g} s: {exc}") from None
+    return replace(marker_set, offsets_m=calibration.offsets_m), calibration
 
 
 def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
@@ -48,26 +69,32 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     anything is written."""
     from capture.replay import open_source
 
-    if not seconds > 0:
-        raise InputError("--seconds", f"must be positive, got {seconds}")
+    check_seconds(seconds)
     out = check_output_path(out)
     skeleton = load_skeleton(skeleton_path)[0]
     marker_set = load_marker_set(markers, skeleton)
     with open_source(source_spec, marker_set, pace="none", up=up, skeleton=skeleton) as source:
-        frames = rest_frames(source, seconds)
-    if not len(frames):
-        raise InputError(source_spec, "has no frames")
-    try:
-        calibration = calibrate_marker_offsets(skeleton, marker_set.joints,
-                                               marker_set.offsets_m, frames)
-    except ValueError as exc:
-        raise InputError(source_spec, f"in its first {seconds:g} s: {exc}") from None
-    measured = MarkerSet(marker_set.names, marker_set.joints, calibration.offsets_m, str(out))
+        head, _ = split_rest(source, seconds)
+    measured, calibration = measure_marker_set(marker_set, skeleton, head, source_spec,
+                                               seconds)
     atomic_write_text(out, marker_set_text(measured, skeleton, (
         f"{Path(markers).name} with its offsets measured on the performer by pantomap\n"
-        f"calibrate markers, from the first {seconds:g} s ({len(frames)} frames) of "
+        f"calibrate markers, from the first {seconds:g} s ({len(head)} frames) of "
         f"{source_spec}")))
     return calibration, measured, skeleton
+
+
+def check_seconds(seconds: float, option: str = "--seconds") -> None:
+    if not seconds > 0:
+        raise InputError(option, f"must be positive, got {seconds}")
+
+
+def calibration_report(calibration: MarkerCalibration, seconds: float, frames: int) -> dict:
+    """The calibration's figures for ``live --stats``."""
+    seen = calibration.seen
+    return {"seconds": seconds, "frames": frames, "markers_seen": int(seen.sum()),
+            "mean_shift_cm": float(100 * calibration.shift_m[seen].mean()),
+            "residual_cm": float(100 * np.nanmean(calibration.residual_m))}
 
 
 def calibration_summary(calibration: MarkerCalibration, names, joint_names) -> str:

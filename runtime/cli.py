@@ -114,7 +114,8 @@ def cmd_live(args) -> int:
         viewer.append(ViewerSink())
     run_live(args.model, args.skeleton, args.markers, args.source, args.pace, args.record,
              args.stats, settings, args.up, args.quiet, sinks=args.sink, loop=args.loop,
-             extra_sinks=viewer, record_raw=args.record_raw)
+             extra_sinks=viewer, record_raw=args.record_raw,
+             calibrate_s=args.calibrate_markers)
     return 0
 
 
@@ -291,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an output, repeatable: vmc://HOST:PORT (default 127.0.0.1:39539), "
                    "serial://DEVICE?protocol=maestro|ssc32&map=SERVOS.toml[&baud=N], "
                    "bvh://FILE, c3d://FILE")
+    p.add_argument("--calibrate-markers", type=float, metavar="SECONDS",
+                   help="the performer stands in the rest pose for the first SECONDS: measure "
+                   "the marker offsets on them before solving (as calibrate markers)")
     p.add_argument("--stats", type=Path, help="frame counts and timings (.json)")
     p.add_argument("--lag", type=_positive_int, default=0, help="emit frame t-L (default 0)")
     p.add_argument("--predict", type=_positive_int, default=0,

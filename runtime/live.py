@@ -7,6 +7,7 @@ and checked before the first frame; a bad one is one `InputError` and nothing st
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from capture.replay import open_source
+from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
+                                       measure_marker_set, split_rest)
 from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_set import load_marker_set
 from runtime.pose_frame import PoseFrame, SessionInfo
@@ -73,30 +76,29 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
              pace: str = "none", record: Path | None = None, stats: Path | None = None,
              settings: HorizonSettings = HorizonSettings(), up: str | None = None,
              quiet: bool = False, sinks: Sequence[str] = (), loop: int = 1,
-             extra_sinks: Sequence = (), record_raw: Path | None = None) -> dict:
+             extra_sinks: Sequence = (), record_raw: Path | None = None,
+             calibrate_s: float | None = None) -> dict:
     """Run the live loop; returns the statistics (also written to ``stats``).
 
     sinks : sink URLs (`runtime.sinks.url`); ``record`` adds ``bvh://record``. Poses come
         out at the model's rate (`rate_step`: a faster source is decimated)
     extra_sinks : already-made sink objects (e.g. the viewer), opened and closed like the rest
+    calibrate_s : the performer stands in the rest pose for the source's first seconds: the
+        marker offsets are measured on them (`runtime.calibrate_markers`) before the solver
+        starts, and those frames are then solved like the rest
     """
     urls = list(sinks) + ([f"bvh://{record}"] if record is not None else [])
     specs = [parse_sink_url(u) for u in urls]           # every URL checked before anything
     model = load_model(model_path)
     skeleton, template, unit_m = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers_path, skeleton)
+    if calibrate_s is not None:
+        check_seconds(calibrate_s, "--calibrate-markers")
     context = SinkContext(bvh_template=template, bvh_unit_m=unit_m)
     outputs = [make_sink(spec, context) for spec in specs] + list(extra_sinks)
     with open_source(source, marker_set, pace=pace, up=up, loop=loop, skeleton=skeleton,
                      record_raw=record_raw) as frames:
         step = rate_step(frames.fps, model.fps, source)
-        try:
-            horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                                      model.fps, settings)
-        except ValueError as exc:
-            raise InputError(skeleton_path, str(exc)) from None
-        session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
-                              settings.lag)
         if step > 1 and not quiet:
             print(f"live: the source runs at {frames.fps:g} fps, the model at {model.fps:g}: "
                   f"solving every {step}th frame")
@@ -104,6 +106,24 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         predictor = None
         if hasattr(frames, "predictor"):            # a camera source labels by prediction
             predictor = frames.predictor = MarkerPredictor()
+        calibration = None
+        if calibrate_s is not None:
+            head, rest = split_rest(taken, calibrate_s)
+            marker_set, measured = measure_marker_set(marker_set, skeleton, head, source,
+                                                      calibrate_s)
+            calibration = calibration_report(measured, calibrate_s, len(head))
+            taken = itertools.chain(head, rest)
+            if not quiet:
+                print("live: marker offsets measured on the first "
+                      f"{calibrate_s:g} s: " + calibration_summary(
+                          measured, marker_set.names, skeleton.names))
+        try:
+            horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
+                                      model.fps, settings)
+        except ValueError as exc:
+            raise InputError(skeleton_path, str(exc)) from None
+        session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
+                              settings.lag)
         with opened_sinks(outputs, session):
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m),
                             lambda f, pose: pose_frame(horizon, f, pose), outputs,
@@ -113,6 +133,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
             with handle_signals(live):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)
+    if calibration is not None:
+        report["marker_calibration"] = calibration
     if stats is not None:
         atomic_write_text(stats, json.dumps(report, indent=1, allow_nan=True) + "\n")
     if not quiet:

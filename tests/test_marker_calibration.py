@@ -106,11 +106,15 @@ def test_settings_are_validated():
 
 # --- pantomap calibrate markers -------------------------------------------------------------
 
-def run_cli(*argv):
+def subprocess_cli(argv):
     import subprocess
     import sys
-    return subprocess.run([sys.executable, "-m", "runtime.cli", "calibrate", "markers", *argv],
-                          cwd=REPO, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "runtime.cli", *argv], cwd=REPO,
+                          capture_output=True, text=True)
+
+
+def run_cli(*argv):
+    return subprocess_cli(["calibrate", "markers", *argv])
 
 
 def write_rest_track(path, frames_world_m, fps=30.0, moving_frames=0):
@@ -198,3 +202,51 @@ def test_summary_warns_when_the_performer_was_not_in_the_rest_pose():
     warned = calibration_summary(cal, MARKERS.names, SKELETON.names)
     assert "warning: LeftArm stood" in warned or "warning: RightArm stood" in warned, warned
     assert "warning" not in calibration_summary(straight, MARKERS.names, SKELETON.names)
+
+
+# --- pantomap live --calibrate-markers ------------------------------------------------------
+
+def test_live_measures_the_offsets_first_and_solves_every_frame(tmp_path):
+    """A second of the rest pose, then the bundled walk, with markers worn 2 cm off: live
+    with the offsets measured on that second follows the walk closer than with the marker
+    set's, and every frame (the standing ones too) comes out."""
+    import json
+
+    from capture.synthetic_rig import with_rest_pose
+    from runtime.cli import main
+    from runtime.formats.bvh import load_bvh_motion
+    from runtime.formats.track import write_track
+
+    take = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
+    truth, lead = with_rest_pose(load_bvh_motion(take)[0].frames(0, 60), 1.0, 0.5)
+    truth_worn = worn(0.02)
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, truth.rot_local, truth.pos_local_m)
+    markers = points_world(rot_w, pos_w, MARKERS.joints, truth_worn)
+    track = tmp_path / "take.npz"
+    write_track(track, MARKERS.names, (np.arange(len(markers)) * 1e9 / 30).astype(np.int64),
+                markers, 30.0)
+    errors = {}
+    for name, extra in (("marker set", []), ("measured", ["--calibrate-markers", "1"])):
+        out, stats = tmp_path / f"{len(extra)}.bvh", tmp_path / f"{len(extra)}.json"
+        assert main(["live", "--model", str(REPO / "runtime" / "data" / "default_model.npz"),
+                     "--skeleton", str(take), "--markers",
+                     str(REPO / "recordings" / "markersets" / "cmu41.toml"), "--source",
+                     f"replay:{track}", "--record", str(out), "--stats", str(stats),
+                     "--quiet", *extra]) == 0
+        report = json.loads(stats.read_text())
+        assert report["frames_out"] == report["frames_in"] == len(markers)
+        solved = load_bvh_motion(out)[0]
+        pos = forward_kinematics(SKELETON.parents, solved.rot_local, solved.pos_local_m)[1]
+        errors[name] = np.linalg.norm(pos[lead:] - pos_w[lead:], axis=-1).mean()
+    assert report["marker_calibration"]["frames"] == 30
+    assert report["marker_calibration"]["markers_seen"] == MARKERS.num_markers
+    assert errors["measured"] < 0.9 * errors["marker set"], errors
+
+
+def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
+    proc = subprocess_cli(["live", "--model", "runtime/data/default_model.npz", "--skeleton",
+                           "recordings/takes/cmu_05_01.bvh", "--markers",
+                           "recordings/markersets/cmu41.toml", "--source",
+                           "replay:recordings/takes/cmu_05_01_six.npz", "--calibrate-markers",
+                           "0"])
+    assert proc.returncode == 2 and "--calibrate-markers: must be positive" in proc.stderr
