@@ -99,6 +99,15 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     with open_source(source, marker_set, pace=pace, up=up, loop=loop, skeleton=skeleton,
                      record_raw=record_raw) as frames:
         step = rate_step(frames.fps, model.fps, source)
+
+        def make_horizon(offsets_m):
+            try:
+                return RecedingHorizon(model, skeleton, marker_set.joints, offsets_m,
+                                       model.fps, settings)
+            except ValueError as exc:
+                raise InputError(skeleton_path, str(exc)) from None
+
+        horizon = make_horizon(marker_set.offsets_m)     # checked before any frame is read
         if step > 1 and not quiet:
             print(f"live: the source runs at {frames.fps:g} fps, the model at {model.fps:g}: "
                   f"solving every {step}th frame")
@@ -113,15 +122,11 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                                                       calibrate_s)
             calibration = calibration_report(measured, calibrate_s, len(head))
             taken = itertools.chain(head, rest)
+            horizon = make_horizon(marker_set.offsets_m)
             if not quiet:
                 print("live: marker offsets measured on the first "
                       f"{calibrate_s:g} s: " + calibration_summary(
                           measured, marker_set.names, skeleton.names))
-        try:
-            horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                                      model.fps, settings)
-        except ValueError as exc:
-            raise InputError(skeleton_path, str(exc)) from None
         session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
                               settings.lag)
         with opened_sinks(outputs, session):
