@@ -74,10 +74,10 @@ from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import StereoMarkerPipeline, settle_garbage_collector
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
+from runtime.calibrate_markers import measure_marker_set
 from runtime.marker_set import load_marker_set
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
-from solver.marker_calibration import calibrate_marker_offsets
 from solver.model_file import load_model
 from solver.pose import motion_from_features
 
@@ -132,18 +132,16 @@ def _pipeline(take, marker_set, skeleton) -> StereoMarkerPipeline:
 
 def measured_marker_set(take, marker_set, skeleton):
     """The marker set with its offsets measured on the segment's rest-pose frames, labelled by
-    the pipeline (`solver.marker_calibration`, as ``pantomap calibrate markers --source
-    stereo:...`` does); the frames render as `run_take` renders them."""
+    the pipeline (`runtime.calibrate_markers.measure_marker_set`, as ``pantomap calibrate
+    markers --source stereo:...`` does); the frames render as `run_take` renders them."""
     pipeline = _pipeline(take, marker_set, skeleton)
     rng = np.random.default_rng(take.settings.seed + 1)
     frames = []
     for i in range(int(round(take.settings.rest_s * take.fps))):
         images, _ = render_views(take, i, rng)
-        frames.append(pipeline.process(images[0], images[1], int(take.timestamps_ns[i]),
-                                       i).positions_world_m)
-    calibration = calibrate_marker_offsets(skeleton, marker_set.joints, marker_set.offsets_m,
-                                           np.array(frames))
-    return replace(marker_set, offsets_m=calibration.offsets_m)
+        frames.append(pipeline.process(images[0], images[1], int(take.timestamps_ns[i]), i))
+    return measure_marker_set(marker_set, skeleton, frames, "the rig",
+                              take.settings.rest_s)[0]
 
 
 def run_take(take, marker_set, skeleton, model, mode: str) -> dict:

@@ -38,6 +38,7 @@ from threadpoolctl import threadpool_limits
 from bench.bandai_walks import train_fold
 from bench.bench_live import (BUNDLED_SKELETON, DEFAULT_MODEL, c3d_markers, held_out_clips,
                               marker_residuals_cm)
+from bench.bench_keyframes import errors
 from bench.common import bench_arguments, print_summary, summarise, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, solve_live
@@ -46,11 +47,10 @@ from runtime.calibrate_markers import calibration_summary
 from runtime.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
-from solver.kinematics import forward_kinematics
 from solver.marker_calibration import calibrate_marker_offsets
 from solver.model import TrainingSettings
 from solver.model_file import load_model
-from solver.rotations import geodesic_angle, matrix_from_rotvec
+from solver.rotations import matrix_from_rotvec
 from solver.skeleton import Motion
 
 PLACEMENT_ERRORS_M = (0.01, 0.02)
@@ -72,15 +72,6 @@ def standing_off_rest(motion: Motion, n_rest: int, lead: int, rotvecs: np.ndarra
     turn = matrix_from_rotvec(weight[:, None, None] * rotvecs[None])       # (T, J, 3, 3)
     turn[:, 0] = np.eye(3)
     return Motion(motion.skeleton, motion.rot_local @ turn, motion.pos_local_m, motion.fps)
-
-
-def errors(motion: Motion, truth: Motion, moving: np.ndarray) -> dict:
-    parents = truth.skeleton.parents
-    pos = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)[1]
-    pos_t = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)[1]
-    angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))
-    return {"cm": float(100 * np.linalg.norm(pos - pos_t, axis=-1).mean()),
-            "deg": float(angle[:, moving].mean())}
 
 
 def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> list[dict]:
