@@ -47,6 +47,7 @@ MIN_CLIP = 50
 #: `WITHIN_STRIDE` frames, each cut from the training data with this margin (frames, in all).
 WITHIN_MIN_SPAN, WITHIN_STRIDE, WITHIN_MARGIN = 300, 60, 30
 KEY_COUNTS = (6, 4, 2)
+METHODS = ("map", "map+contacts", "interp", "ik", "pca-ik")
 BODY_PARTS = {
     "legs": ("UpLeg", "Leg", "Foot", "ToeBase"),
     "spine+head": ("LowerBack", "Spine", "Neck", "Head"),
@@ -104,8 +105,17 @@ def errors(motion, truth, joints) -> dict:
     return out
 
 
-def window_rows(model, truth, base: dict) -> list[dict]:
-    """Every method on one window: keys from the truth at each count in `KEY_COUNTS`."""
+def held_out_windows(walks, subject: str) -> list:
+    """The 4-second windows (stride 2 s) of one held-out subject's walks; shorter takes whole
+    (module docstring)."""
+    return [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
+            for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
+            for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
+
+
+def window_rows(model, truth, base: dict, methods=METHODS) -> list[dict]:
+    """Each of ``methods`` (of `METHODS`) on one window: keys from the truth at each count in
+    `KEY_COUNTS`."""
     ik, pca_ik = smoothness_model(model, "pose"), smoothness_model(model, "pca")
     layout = output_layout(model, truth.skeleton)
     joints = np.flatnonzero(layout.modelled)
@@ -118,6 +128,8 @@ def window_rows(model, truth, base: dict) -> list[dict]:
         for method, solver_model, cons in (
                 ("map", model, ()), ("map+contacts", model, contacts),
                 ("ik", ik, ()), ("pca-ik", pca_ik, ())):
+            if method not in methods:
+                continue
             start = time.perf_counter()
             result = synthesise(solver_model, truth.skeleton,
                                 ConstraintSet(length, FPS, keyframes=keys, contacts=cons),
@@ -125,10 +137,12 @@ def window_rows(model, truth, base: dict) -> list[dict]:
             rows.append({**base, "keys": count, "method": method,
                          "seconds": time.perf_counter() - start,
                          "iterations": result.iterations,
+                         "objective": result.objective[-1],
                          **errors(result.motion, truth, joints)})
-        interp = interpolate_keys(layout, keys, length, FPS)
-        rows.append({**base, "keys": count, "method": "interp",
-                     **errors(interp, truth, joints)})
+        if "interp" in methods:
+            interp = interpolate_keys(layout, keys, length, FPS)
+            rows.append({**base, "keys": count, "method": "interp",
+                         **errors(interp, truth, joints)})
     return rows
 
 
@@ -140,9 +154,7 @@ def leave_subject_out(clips, walks, settings: TrainingSettings, bandai: Path | N
     rows = []
     for subject in held_out:
         model = train_fold([c for c in clips if c.subject != subject], settings, bandai)
-        windows = [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
-                   for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
-                   for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
+        windows = held_out_windows(walks, subject)
         for truth in windows:
             rows += window_rows(model, truth, {"subject": subject})
         print(f"held out {subject}: {len(windows)} windows", flush=True)
@@ -195,8 +207,7 @@ def main() -> None:
     metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm"))) + (
         "seconds", "iterations")
     summary = summarise(rows, {"subject": ["all"] + subjects, "keys": list(KEY_COUNTS),
-                               "method": ["map", "map+contacts", "interp", "ik",
-                                          "pca-ik"]}, metrics)
+                               "method": list(METHODS)}, metrics)
     print_summary(summary)
     write_report(args.out, {"protocol": args.protocol, "data": args.data,
                             "bandai_walks": args.bandai_walks,

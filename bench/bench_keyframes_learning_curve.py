@@ -19,18 +19,12 @@ import sys
 
 from threadpoolctl import threadpool_limits
 
-from bench.bench_keyframes import FPS, MIN_CLIP, STRIDE, WINDOW, window_rows
+from bench.bench_keyframes import FPS, MIN_CLIP, held_out_windows, window_rows
 from bench.common import (add_training_arguments, bench_arguments, print_summary, summarise,
                           training_settings, write_report)
 from runtime.training import load_clips, train_from_clips
 
 METHODS = ("map", "interp")
-
-
-def held_out_windows(walks, subject: str) -> list:
-    return [c.motion.frames(s, s + min(WINDOW, c.motion.num_frames))
-            for c in walks if c.subject == subject and c.motion.num_frames >= MIN_CLIP
-            for s in range(0, max(c.motion.num_frames - WINDOW, 0) + 1, STRIDE)]
 
 
 def main() -> None:
@@ -50,10 +44,9 @@ def main() -> None:
                 model = train_from_clips([c for c in clips if c.subject in keep], settings,
                                          quiet=True)
                 for truth in windows:
-                    rows += [r for r in window_rows(model, truth, {
+                    rows += window_rows(model, truth, {
                         "subject": subject, "training_subjects": len(keep),
-                        "dropped": ",".join(sorted(set(others) - set(keep))) or "-"})
-                        if r["method"] in METHODS]
+                        "dropped": ",".join(sorted(set(others) - set(keep))) or "-"}, METHODS)
             print(f"held out {subject}: {len(windows)} windows, {len(training_sets)} models",
                   flush=True)
     counts = sorted({r["training_subjects"] for r in rows}, reverse=True)
