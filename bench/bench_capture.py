@@ -52,7 +52,9 @@ joint_cm
 ``--placement-error-m E`` renders the markers as a performer wears them, each moved from the
 marker set's offset by a fixed random error (E per axis); ``--calibrate-markers`` then measures
 the offsets on each segment's rest-pose frames (`measured_marker_set`) and labels and solves
-with the measured set, as ``pantomap calibrate markers`` does.
+with the measured set, as ``pantomap calibrate markers`` and then ``live --markers MINE.toml``
+do; ``--calibrate-in-take`` measures them on those frames as the take runs and goes on with
+them, as ``live --calibrate-markers`` does (`run_take`).
 
 Targets (issue 7), printed beside the numbers and stored; nothing is tuned to them:
 <= 2 mm RMS, >= 99 % labels right, <= 5 ms per frame pair on one core.
@@ -69,8 +71,6 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from capture.labelling import marker_distance_bounds
-from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import StereoMarkerPipeline, settle_garbage_collector
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
@@ -97,9 +97,13 @@ def _extra(parser):
     parser.add_argument("--placement-error-m", type=float, default=0.0,
                         help="std (m, per axis) of a fixed random error of each marker's "
                              "placement on the body against the marker set (default 0)")
-    parser.add_argument("--calibrate-markers", action="store_true",
-                        help="measure the offsets on each segment's rest pose first "
-                             "(`measured_marker_set`) and label and solve with them")
+    calibrate = parser.add_mutually_exclusive_group()
+    calibrate.add_argument("--calibrate-markers", action="store_true",
+                           help="measure the offsets on each segment's rest pose first "
+                                "(`measured_marker_set`) and label and solve with them")
+    calibrate.add_argument("--calibrate-in-take", action="store_true",
+                           help="measure them on the rest pose's frames as the take runs, as "
+                                "live --calibrate-markers does (`run_take`)")
 
 
 def placed_markers(marker_set, error_m: float, seed: int = PLACEMENT_SEED):
@@ -124,10 +128,7 @@ def _joints_world(motion) -> np.ndarray:
 
 
 def _pipeline(take, marker_set, skeleton) -> StereoMarkerPipeline:
-    return StereoMarkerPipeline(*take.cameras, marker_set.names,
-                                rest_pose_markers(skeleton, marker_set), take.fps,
-                                marker_joints=marker_set.joints,
-                                distance_bounds_m=marker_distance_bounds(skeleton, marker_set))
+    return StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton, take.fps)
 
 
 def measured_marker_set(take, marker_set, skeleton):
@@ -144,16 +145,25 @@ def measured_marker_set(take, marker_set, skeleton):
                               take.settings.rest_s)[0]
 
 
-def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
-    """One segment through the pipeline (and the solver); per-frame arrays for the metrics."""
+def _horizons(model, skeleton, marker_set, fps) -> tuple[RecedingHorizon, RecedingHorizon]:
+    """The live solver of the labelled markers, and the same solver of the truth's."""
+    return tuple(RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
+                                 HorizonSettings()) for _ in range(2))
+
+
+def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False) -> dict:
+    """One segment through the pipeline (and the solver); per-frame arrays for the metrics.
+    ``in_take``: as ``pantomap live --calibrate-markers`` does, the offsets are measured on
+    the rest pose's frames the pipeline has just labelled (its bootstrap with ``marker_set``),
+    the pipeline labels the rest of the take with the measured set
+    (`StereoMarkerPipeline.use_marker_set`), and the solver, made with it, then solves every
+    frame from the first."""
     pipeline = _pipeline(take, marker_set, skeleton)
-    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                              take.fps, HorizonSettings())
-    truth_horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                                    take.fps, HorizonSettings())
+    horizons = None if in_take else _horizons(model, skeleton, marker_set, take.fps)
+    rest_frames = int(round(take.settings.rest_s * take.fps))
     rng = np.random.default_rng(take.settings.seed + 1)
     rows, features, truth_features = [], [], []
-    solved_markers = []
+    solved_markers, unsolved, head = [], [], []
     settle_garbage_collector()                  # as `StereoVideoSource` before its first frame
     for i in range(take.num_frames):
         images, visible = render_views(take, i, rng)
@@ -178,9 +188,21 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> dict:
                      "heading_search": stats.heading_search, "ns": stats.ns_total,
                      "ns_cpu": stats.ns_cpu, "ns_detect": stats.ns_detect,
                      "ns_match": stats.ns_match, "ns_label": stats.ns_label})
-        pose = horizon.step(positions)
-        features.append(pose)
-        truth_features.append(truth_horizon.step(np.where(both[:, None], truth, np.nan)))
+        unsolved.append((positions, np.where(both[:, None], truth, np.nan)))
+        if horizons is None:
+            head.append(frame)
+            if len(head) < rest_frames:
+                continue
+            marker_set = measure_marker_set(marker_set, skeleton, head, "the rig",
+                                            take.settings.rest_s)[0]
+            pipeline.use_marker_set(marker_set, skeleton)
+            horizons = _horizons(model, skeleton, marker_set, take.fps)
+        horizon, truth_horizon = horizons
+        for labelled, truth_seen in unsolved:
+            pose = horizon.step(labelled)
+            features.append(pose)
+            truth_features.append(truth_horizon.step(truth_seen))
+        unsolved = []
         solved = motion_from_features(horizon.layout, pose, take.fps)
         rot_world, pos_world = forward_kinematics(solved.skeleton.parents, solved.rot_local,
                                                   solved.pos_local_m)
@@ -261,7 +283,8 @@ def main() -> None:
             sets = [measured_marker_set(t, marker_set, skeleton) if args.calibrate_markers
                     else marker_set for t in takes]
             for mode in ("own", "solver"):
-                runs = [run_take(t, m, skeleton, model, mode) for t, m in zip(takes, sets)]
+                runs = [run_take(t, m, skeleton, model, mode, args.calibrate_in_take)
+                        for t, m in zip(takes, sets)]
                 summary = {"condition": condition, "labelling": mode, **summarise_runs(runs)}
                 results.append(summary)
                 print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
@@ -273,6 +296,7 @@ def main() -> None:
                             "marker_set": str(MARKERS.relative_to(REPO)),
                             "placement_error_m": args.placement_error_m,
                             "calibrate_markers": args.calibrate_markers,
+                            "calibrate_in_take": args.calibrate_in_take,
                             "segments": _segments(motion.num_frames, args.segments),
                             "rig": {k: v for k, v in vars(RigSettings()).items()},
                             "targets": TARGETS, "results": results})

@@ -196,34 +196,46 @@ def _pair(left: dai.ImgFrame, right: dai.ImgFrame, timestamp_ns: int | None = No
     return ImagePair(int(timestamp_ns), int(index), _grey(left), _grey(right))
 
 
-def marker_frames(pairs: Iterable[ImagePair],
-                  process: Callable[[np.ndarray, np.ndarray, int, int], object]) -> Iterator:
-    """``process(left, right, timestamp_ns, index)`` of each pair: the hook for the stereo
-    pipeline (``StereoMarkerPipeline(cam0, cam1, ...).process``), which returns a
-    `runtime.frames.MarkerFrame`."""
+def marker_frames(pairs: Iterable[ImagePair], process: Callable[..., object],
+                  predict: Callable[[], np.ndarray | None] | None = None) -> Iterator:
+    """``process(left, right, timestamp_ns, index, predicted_world_m)`` of each pair: the hook
+    for the stereo pipeline (`StereoMarkerPipeline.process`), which returns a
+    `runtime.frames.MarkerFrame`. ``predict()``, asked before each pair, gives the markers
+    (M, 3) expected in it, or None (then, and without ``predict``, ``predicted_world_m`` is
+    None)."""
     for pair in pairs:
-        yield process(pair.left, pair.right, pair.timestamp_ns, pair.index)
+        predicted = None if predict is None else predict()
+        yield process(pair.left, pair.right, pair.timestamp_ns, pair.index, predicted)
 
 
 class MarkerFrameSource:
     """The live-source protocol of `capture.replay.ReplaySource` (a context manager with
-    ``fps`` and ``labels``, iterating `runtime.frames.MarkerFrame`) over a pair source.
+    ``fps`` and ``labels``, iterating `runtime.frames.MarkerFrame`) over a pair source, and
+    the camera sources' protocol of `capture.stereo_pipeline.StereoVideoSource` (``predictor``,
+    ``use_marker_set``).
 
     pairs : a `DepthaiPairSource` or `ReplayPairSource` (anything iterable of `ImagePair` with
         ``close``)
-    process : ``process(left, right, timestamp_ns, index) -> MarkerFrame``, e.g.
-        ``StereoMarkerPipeline(*pairs.calibration, ...).process``
+    pipeline : a `capture.stereo_pipeline.StereoMarkerPipeline` of the pairs' cameras (anything
+        with its ``labels``, ``fps``, ``process`` and ``use_marker_set``)
     recorder : a `capture.raw_recording.RawRecorder` (``--record-raw DIR``) that gets every
         pair before it is processed, closed with the source; or None
     """
 
-    def __init__(self, pairs, process, labels: tuple[str, ...], fps: float,
-                 recorder: RawRecorder | None = None):
-        self.pairs, self.process, self.recorder = pairs, process, recorder
-        self.labels, self.fps = labels, float(fps)
+    def __init__(self, pairs, pipeline, recorder: RawRecorder | None = None):
+        self.pairs, self.pipeline, self.recorder = pairs, pipeline, recorder
+        self.labels, self.fps = pipeline.labels, float(pipeline.fps)
+        #: callable() -> (M, 3) predicted markers for the next pair (NaN: none), or None; the
+        #: live loop sets it to follow the solver (`runtime.live.MarkerPredictor`)
+        self.predictor: Callable[[], np.ndarray | None] | None = None
 
     def __iter__(self) -> Iterator:
-        return marker_frames(record_pairs(self.pairs, self.recorder), self.process)
+        return marker_frames(record_pairs(self.pairs, self.recorder), self.pipeline.process,
+                             lambda: None if self.predictor is None else self.predictor())
+
+    def use_marker_set(self, marker_set, skeleton) -> None:
+        """The pipeline's `use_marker_set`."""
+        self.pipeline.use_marker_set(marker_set, skeleton)
 
     def close(self) -> None:
         try:

@@ -354,25 +354,41 @@ class Labeller:
                  settings: LabellerSettings = LabellerSettings(), rigid_groups=(),
                  distance_bounds_m: np.ndarray | None = None):
         self.names = tuple(names)
-        rest = np.array(rest_world_m, dtype=float)
-        if rest.shape != (len(self.names), 3) or not np.all(np.isfinite(rest)):
-            raise ValueError(f"rest_world_m must be finite ({len(self.names)}, 3), got "
-                             f"{rest.shape}")
-        rest.setflags(write=False)
-        self.rest_world_m = rest
         self.settings = settings
         self.rigid_groups = tuple(np.asarray(g, dtype=np.int64) for g in rigid_groups)
-        self.distance_bounds_m = None                      # the marker set's
+        self._set_marker_set(rest_world_m, distance_bounds_m)
+        self.reset()
+
+    def _set_marker_set(self, rest_world_m, distance_bounds_m) -> None:
+        """Check and keep the rest-pose markers and the marker set's distance bounds, and the
+        neighbours the rest pose gives."""
+        m = len(self.names)
+        rest = np.array(rest_world_m, dtype=float)
+        if rest.shape != (m, 3) or not np.all(np.isfinite(rest)):
+            raise ValueError(f"rest_world_m must be finite ({m}, 3), got {rest.shape}")
+        bounds = None
         if distance_bounds_m is not None:
             bounds = np.array(distance_bounds_m, dtype=float)
-            if bounds.shape != (len(self.names), len(self.names), 2):
-                raise ValueError(f"distance_bounds_m must be ({len(self.names)}, "
-                                 f"{len(self.names)}, 2), got {bounds.shape}")
+            if bounds.shape != (m, m, 2):
+                raise ValueError(f"distance_bounds_m must be ({m}, {m}, 2), got {bounds.shape}")
             bounds.setflags(write=False)
-            self.distance_bounds_m = bounds
+        rest.setflags(write=False)
+        self.rest_world_m = rest
+        self.distance_bounds_m = bounds                    # the marker set's
         d2 = squared_distances(rest, rest)
-        self._neighbours = (d2 < settings.neighbour_radius_m ** 2) & ~np.eye(len(rest), dtype=bool)
-        self.reset()
+        self._neighbours = (d2 < self.settings.neighbour_radius_m ** 2) & ~np.eye(m, dtype=bool)
+
+    def use_marker_set(self, rest_world_m: np.ndarray,
+                       distance_bounds_m: np.ndarray | None = None) -> None:
+        """Label to these rest-pose markers and distance bounds from now on, in the middle of
+        a take: the same markers, their offsets measured on the performer
+        (`runtime.calibrate_markers`). The rigid groups' shapes and the predictions while
+        bootstrapping follow them, and so do the bounds of the next bootstrap; bounds a
+        bootstrap has already measured on the performer (`calibrated_bounds`) stay active."""
+        calibrated = self.bounds_m is not self.distance_bounds_m
+        self._set_marker_set(rest_world_m, distance_bounds_m)
+        if not calibrated:
+            self.bounds_m = self.distance_bounds_m
 
     def reset(self) -> None:
         m = len(self.names)

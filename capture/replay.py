@@ -236,21 +236,16 @@ def _stereo_source(spec: str, marker_set: MarkerSet, skeleton):
 
 def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
     from capture.depthai_source import DepthaiPairSource, MarkerFrameSource, parse_depthai_spec
-    from capture.labelling import marker_distance_bounds
-    from capture.rest_pose_fit import rest_pose_markers
     from capture.raw_recording import RawRecorder
     from capture.stereo_pipeline import StereoMarkerPipeline
 
     skeleton = _need_skeleton(skeleton, spec)
     pairs = DepthaiPairSource(parse_depthai_spec(spec))
-    stereo = StereoMarkerPipeline(*pairs.calibration, marker_set.names,
-                                  rest_pose_markers(skeleton, marker_set), pairs.fps,
-                                  marker_joints=marker_set.joints,
-                                  distance_bounds_m=marker_distance_bounds(skeleton,
-                                                                           marker_set))
+    stereo = StereoMarkerPipeline.for_marker_set(*pairs.calibration, marker_set, skeleton,
+                                                 pairs.fps)
     recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, pairs.calibration)
                 if record_raw is not None else None)
-    return MarkerFrameSource(pairs, stereo.process, marker_set.names, pairs.fps, recorder)
+    return MarkerFrameSource(pairs, stereo, recorder)
 
 
 def _shorten(labels, limit: int = 12) -> str:

@@ -129,6 +129,25 @@ class StereoMarkerPipeline:
                                  distance_bounds_m)
         self.last_stats: FrameStats | None = None
 
+    @classmethod
+    def for_marker_set(cls, cam0: CameraCalibration, cam1: CameraCalibration, marker_set,
+                       skeleton, fps: float, settings: StereoSettings = StereoSettings()
+                       ) -> "StereoMarkerPipeline":
+        """The pipeline of ``marker_set`` worn on ``skeleton``: its rest-pose markers for the
+        bootstrap, its joints' rigid groups and the distances its markers keep in any pose
+        (`capture.labelling.marker_distance_bounds`)."""
+        return cls(cam0, cam1, marker_set.names, rest_pose_markers(skeleton, marker_set), fps,
+                   settings, marker_set.joints, marker_distance_bounds(skeleton, marker_set))
+
+    def use_marker_set(self, marker_set, skeleton) -> None:
+        """Label to ``marker_set`` from the next frame on: the pipeline's markers, their offsets
+        measured on the performer (`runtime.calibrate_markers`), as `for_marker_set` would
+        (`Labeller.use_marker_set`). A `ValueError` for other markers."""
+        if tuple(marker_set.names) != self.labels:
+            raise ValueError("use_marker_set needs the pipeline's own markers, in its order")
+        self.labeller.use_marker_set(rest_pose_markers(skeleton, marker_set),
+                                     marker_distance_bounds(skeleton, marker_set))
+
     def reset(self) -> None:
         self.labeller.reset()
         self.last_stats = None
@@ -262,8 +281,8 @@ class StereoVideoSource:
 
     devices : two video paths (str) or camera indices (int)
     cameras : their two `CameraCalibration`s, in the same order
-    marker_names, rest_markers_world_m, marker_joints, distance_bounds_m : as
-        `StereoMarkerPipeline`
+    marker_set, skeleton : what the markers are labelled to
+        (`StereoMarkerPipeline.for_marker_set`)
     settings : `StereoSettings`
     pair_tolerance_ns : largest stamp difference of a pair (default half a frame interval)
     open_capture : ``cv2.VideoCapture`` (replaceable for tests)
@@ -273,10 +292,9 @@ class StereoVideoSource:
     An `InputError` naming ``--source`` when a camera or video cannot be opened.
     """
 
-    def __init__(self, devices, cameras, marker_names, rest_markers_world_m: np.ndarray,
+    def __init__(self, devices, cameras, marker_set, skeleton,
                  settings: StereoSettings = StereoSettings(), pair_tolerance_ns: int | None
-                 = None, open_capture: Callable = cv2.VideoCapture, marker_joints=None,
-                 distance_bounds_m: np.ndarray | None = None):
+                 = None, open_capture: Callable = cv2.VideoCapture):
         if len(devices) != 2 or len(cameras) != 2:
             raise InputError("--source", "a stereo source needs exactly two cameras")
         self.devices = tuple(devices)
@@ -291,9 +309,8 @@ class StereoVideoSource:
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else DEFAULT_FPS
         self.tolerance_ns = (int(NS_PER_S / self.fps / 2) if pair_tolerance_ns is None
                              else int(pair_tolerance_ns))
-        self.pipeline = StereoMarkerPipeline(cameras[0], cameras[1], marker_names,
-                                             rest_markers_world_m, self.fps, settings,
-                                             marker_joints, distance_bounds_m)
+        self.pipeline = StereoMarkerPipeline.for_marker_set(cameras[0], cameras[1], marker_set,
+                                                            skeleton, self.fps, settings)
         self.counts = PairingCounts()
         #: callable() -> (M, 3) predicted markers for the next frame (NaN: none), or None; the
         #: live loop sets it to follow the solver (`runtime.live.MarkerPredictor`)
@@ -306,6 +323,10 @@ class StereoVideoSource:
     @property
     def stats(self) -> FrameStats | None:
         return self.pipeline.last_stats
+
+    def use_marker_set(self, marker_set, skeleton) -> None:
+        """The pipeline's `StereoMarkerPipeline.use_marker_set`."""
+        self.pipeline.use_marker_set(marker_set, skeleton)
 
     def __iter__(self) -> Iterator[MarkerFrame]:
         if not self._captures:
@@ -367,7 +388,5 @@ def open_stereo_source(spec: str, marker_set, skeleton,
     if len(cameras) != 2:
         raise InputError(path, f"a stereo source needs a calibration of two cameras, this one "
                                f"has {len(cameras)}")
-    return StereoVideoSource(devices, cameras, marker_set.names,
-                             rest_pose_markers(skeleton, marker_set), settings,
-                             open_capture=open_capture, marker_joints=marker_set.joints,
-                             distance_bounds_m=marker_distance_bounds(skeleton, marker_set))
+    return StereoVideoSource(devices, cameras, marker_set, skeleton, settings,
+                             open_capture=open_capture)

@@ -85,7 +85,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     extra_sinks : already-made sink objects (e.g. the viewer), opened and closed like the rest
     calibrate_s : the performer stands in the rest pose for the source's first seconds: the
         marker offsets are measured on them (`runtime.calibrate_markers`) before the solver
-        starts, and those frames are then solved like the rest
+        starts (a camera source labels with them too), and those frames are then solved
+        like the rest
     """
     urls = list(sinks) + ([f"bvh://{record}"] if record is not None else [])
     specs = [parse_sink_url(u) for u in urls]           # every URL checked before anything
@@ -123,6 +124,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
             calibration = calibration_report(measured, calibrate_s, len(head))
             taken = itertools.chain(head, rest)
             horizon = make_horizon(marker_set.offsets_m)
+            if hasattr(frames, "use_marker_set"):     # a camera source's labeller too
+                frames.use_marker_set(marker_set, skeleton)
             if not quiet:
                 print("live: marker offsets measured on the first "
                       f"{calibrate_s:g} s: " + calibration_summary(

@@ -14,8 +14,6 @@ import numpy as np
 from tqdm import tqdm
 
 from capture.calibration_file import read_calibration
-from capture.labelling import marker_distance_bounds
-from capture.rest_pose_fit import rest_pose_markers
 from capture.stereo_pipeline import StereoVideoSource
 from runtime.formats.c3d import write_c3d
 from runtime.marker_set import load_marker_set
@@ -41,11 +39,7 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
     positions = []
-    with StereoVideoSource([str(v) for v in videos], cameras, marker_set.names,
-                           rest_pose_markers(skeleton, marker_set),
-                           marker_joints=marker_set.joints,
-                           distance_bounds_m=marker_distance_bounds(skeleton, marker_set)
-                           ) as source:
+    with StereoVideoSource([str(v) for v in videos], cameras, marker_set, skeleton) as source:
         for frame in tqdm(source, desc="triangulating", unit="pair", disable=quiet):
             positions.append(frame.positions_world_m)
         fps, unpaired = source.fps, source.counts

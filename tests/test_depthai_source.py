@@ -218,7 +218,7 @@ def test_a_raw_recording_replays_exactly_through_the_depthai_pipeline(tmp_path):
         np.testing.assert_array_equal(got.right, want[3])
     np.testing.assert_allclose(source.calibration[1].translation, calibration[1].translation)
     # the hook the stereo pipeline plugs into
-    out = list(marker_frames(source, lambda left, right, stamp, index: (stamp, index)))
+    out = list(marker_frames(source, lambda left, right, stamp, index, predicted: (stamp, index)))
     assert out == [w[:2] for w in written]
 
 
@@ -235,20 +235,34 @@ def test_replay_refuses_videos_of_different_lengths(tmp_path):
         ReplayPairSource(left, tmp_path / "absent.mkv")
 
 
+class _DotPipeline:
+    """A stand-in for the stereo pipeline: the dot's centroid as the one marker, and what the
+    source gave it."""
+    labels, fps = ("DOT",), 30.0
+
+    def __init__(self):
+        self.predicted, self.marker_sets = [], []
+
+    def process(self, left, right, stamp, index, predicted_world_m=None):
+        self.predicted.append(predicted_world_m)
+        x, y = _centroid(left)
+        return MarkerFrame(stamp, index, self.labels, np.array([[x, y, 0.0]]))
+
+    def use_marker_set(self, marker_set, skeleton):
+        self.marker_sets.append((marker_set, skeleton))
+
+
 def test_marker_frame_source_records_raw_on_the_way(tmp_path):
     """--record-raw of a replayed take gives the take back, pixel for pixel."""
     paths = _write_pair(tmp_path)
-    labels = ("DOT",)
-
-    def process(left, right, stamp, index):  # a stand-in for the stereo pipeline
-        x, y = _centroid(left)
-        return MarkerFrame(stamp, index, labels, np.array([[x, y, 0.0]]))
-
+    pipeline = _DotPipeline()
     recorder = RawRecorder(tmp_path / "again", 30.0, (W, H), "replay")
-    with MarkerFrameSource(ReplayPairSource(*paths), process, labels, 30.0, recorder) as frames:
+    with MarkerFrameSource(ReplayPairSource(*paths), pipeline, recorder) as frames:
+        assert (frames.labels, frames.fps) == (("DOT",), 30.0)
         out = list(frames)
     assert [f.index for f in out] == list(range(N))
     assert out[3].positions_world_m[0, :2] == pytest.approx(_dot(3), abs=1.0)
+    assert pipeline.predicted == [None] * N                  # no predictor: the labeller's own
     assert recorder.closed
     again = list(read_raw_recording(tmp_path / "again"))
     direct = list(ReplayPairSource(*paths))
@@ -256,3 +270,23 @@ def test_marker_frame_source_records_raw_on_the_way(tmp_path):
     for a, d in zip(again, direct):
         np.testing.assert_array_equal(a.left, d.left)
         np.testing.assert_array_equal(a.right, d.right)
+
+
+def test_marker_frame_source_follows_the_solver(tmp_path):
+    """As a stereo source, the pair source's pipeline gets the live loop's predictions
+    (``predictor``, asked before each pair) and a measured marker set (``use_marker_set``)."""
+    pipeline = _DotPipeline()
+    frames = MarkerFrameSource(ReplayPairSource(*_write_pair(tmp_path)), pipeline)
+    asked = []
+
+    def predictor():
+        asked.append(len(pipeline.predicted))
+        return np.full((1, 3), float(len(asked)))
+
+    frames.predictor = predictor
+    with frames:
+        list(frames)
+        frames.use_marker_set("measured", "skeleton")
+    assert asked == list(range(N))                           # before each pair is processed
+    assert [p[0, 0] for p in pipeline.predicted] == [float(i + 1) for i in range(N)]
+    assert pipeline.marker_sets == [("measured", "skeleton")]

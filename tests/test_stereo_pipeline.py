@@ -13,6 +13,7 @@ from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, Stereo
                                      open_stereo_source, pair_by_timestamp, parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
                                    with_rest_pose)
+from runtime.calibrate_markers import measure_marker_set
 from runtime.formats.bvh import load_bvh_motion
 from runtime.marker_set import load_marker_set
 from solver.errors import InputError
@@ -48,6 +49,16 @@ def test_occlusion_of_a_marker_behind_a_bone():
                                   [False, False])
 
 
+def _labelled_right(frame, truth_m):
+    """Which markers (M,) of ``frame`` are labelled right (their point is nearest that
+    marker's truth, within 2 cm), which are labelled at all, and each one's error (m)."""
+    d = np.linalg.norm(frame.positions_world_m[:, None] - truth_m[None], axis=2)
+    d = np.where(np.isnan(d), np.inf, d)
+    seen = frame.observed()
+    own = d[np.arange(len(truth_m)), np.arange(len(truth_m))]
+    return seen & (np.argmin(d, axis=1) == np.arange(len(truth_m))) & (own < 0.02), seen, own
+
+
 def _run(take, markers, skeleton):
     pipeline = StereoMarkerPipeline(*take.cameras, markers.names,
                                     rest_pose_markers(skeleton, markers), take.fps,
@@ -63,12 +74,8 @@ def _run(take, markers, skeleton):
         assert 0 < stats.ns_detect + stats.ns_match + stats.ns_label <= stats.ns_total
         if stats.bootstrapping:
             continue
-        truth = take.markers_world_m[i]
-        d = np.linalg.norm(frame.positions_world_m[:, None] - truth[None], axis=2)
-        d = np.where(np.isnan(d), np.inf, d)
-        seen = frame.observed()
-        ok = seen & (np.argmin(d, axis=1) == np.arange(len(truth))) & (d.min(axis=1) < 0.02)
-        errors.append(d[ok, np.flatnonzero(ok)])
+        ok, seen, error = _labelled_right(frame, take.markers_world_m[i])
+        errors.append(error[ok])
         correct += ok.sum()
         labelled += seen.sum()
         visible += (seen_in[0] & seen_in[1]).sum()
@@ -87,6 +94,43 @@ def test_pipeline_on_sixty_frames_of_the_rig(cmu, damaged):
     assert rms < 0.002
     assert accuracy >= (0.95 if damaged else 0.98)
     assert recall > 0.6
+
+
+def test_markers_measured_in_the_rest_pose_relabel_the_rest_of_the_take(cmu):
+    """``live --calibrate-markers`` on a camera source: markers worn 2 cm off the marker
+    set's offsets are measured on the rest pose's frames, and the pipeline that labelled those
+    frames labels the walk after them with the measured set (`use_marker_set`)."""
+    motion, markers = cmu
+    worn = replace(markers, offsets_m=markers.offsets_m + np.random.default_rng(5).normal(
+        0, 0.02, markers.offsets_m.shape))
+    take = take_from_motion(motion.frames(0, 75), worn, replace(RigSettings(), transition_s=0.5))
+    rest = int(round(take.settings.rest_s * take.fps))
+    rng = np.random.default_rng(0)
+    views = [render_views(take, i, rng)[0] for i in range(take.num_frames)]
+
+    def accuracy(measure: bool) -> float:
+        pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, markers, motion.skeleton,
+                                                       take.fps)
+        head, right, labelled = [], 0, 0
+        for i, (image0, image1) in enumerate(views):
+            if measure and i == rest:
+                measured, _ = measure_marker_set(markers, motion.skeleton, head, "the rig",
+                                                 take.settings.rest_s)
+                pipeline.use_marker_set(measured, motion.skeleton)
+            frame = pipeline.process(image0, image1, int(take.timestamps_ns[i]), i)
+            if i < rest:
+                head.append(frame)
+                continue
+            ok, seen, _ = _labelled_right(frame, take.markers_world_m[i])
+            right, labelled = right + ok.sum(), labelled + seen.sum()
+        return right / labelled
+
+    before, after = accuracy(False), accuracy(True)
+    assert after > before + 0.01, f"labels right {before:.3f} -> {after:.3f}"
+    pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, markers, motion.skeleton,
+                                                   take.fps)
+    with pytest.raises(ValueError, match="own markers"):
+        pipeline.use_marker_set(replace(markers, names=markers.names[::-1]), motion.skeleton)
 
 
 def test_pair_by_timestamp_drops_unpaired_frames():
@@ -165,4 +209,4 @@ def test_stereo_spec_and_open_failures(cmu):
                            lambda path: list(take.cameras)[:1])
     with pytest.raises(InputError, match="cannot open video"):
         StereoVideoSource(("/nonexistent/a.mp4", "/nonexistent/b.mp4"), take.cameras,
-                          markers.names, rest_pose_markers(motion.skeleton, markers))
+                          markers, motion.skeleton)

@@ -126,3 +126,21 @@ def test_calibrate_markers_from_the_cameras_measures_the_worn_offsets(worn_rig, 
     before = np.linalg.norm(nominal.offsets_m - worn.offsets_m, axis=1)[moved].mean()
     after = np.linalg.norm(mine.offsets_m - worn.offsets_m, axis=1)[moved].mean()
     assert after < 0.7 * before, f"offset error {before:.4f} -> {after:.4f} m"
+
+
+def test_live_on_the_cameras_measures_the_worn_offsets_first(worn_rig, tmp_path):
+    """``live --calibrate-markers`` on a stereo source: the offsets are measured on the rest
+    pose's frames, given to the solver and to the source's labeller, and every frame comes
+    out."""
+    folder, _, _ = worn_rig
+    stats = tmp_path / "stats.json"
+    source = (f"stereo:{folder / 'cam0.mkv'},{folder / 'cam1.mkv'}"
+              f"?calibration={folder / 'calibration.toml'}")
+    assert main(["live", "--model", str(REPO_ROOT / "runtime" / "data" / "default_model.npz"),
+                 "--skeleton", str(TAKE), "--markers", str(CMU41), "--source", source,
+                 "--calibrate-markers", "0.5", "--stats", str(stats), "--quiet"]) == 0
+    report = json.loads(stats.read_text())
+    frames = cv2.VideoCapture(str(folder / "cam0.mkv")).get(cv2.CAP_PROP_FRAME_COUNT)
+    assert report["frames_out"] == report["frames_in"] == int(frames)
+    assert report["marker_calibration"]["frames"] == 15
+    assert report["marker_calibration"]["markers_seen"] > 0.6 * 41
