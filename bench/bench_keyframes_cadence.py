@@ -19,7 +19,6 @@ thread. Writes the JSON (rows and summary) and prints the summary.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -87,9 +86,7 @@ def main() -> None:
     chosen = np.array([r["slowdown"] for r in oracle])
     print("oracle slow-downs: " + ", ".join(f"{s:g}: {np.mean(chosen == s):.0%}"
                                             for s in args.slowdowns))
-    write_report(args.out, {"command": ".venv/bin/python -m bench.bench_keyframes_cadence "
-                                       + " ".join(sys.argv[1:]),
-                            "settings": settings.__dict__, "held_out": held_out,
+    write_report(args.out, {"settings": settings.__dict__, "held_out": held_out,
                             "summary": summary, "rows": rows})
 
 

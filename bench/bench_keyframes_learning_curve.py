@@ -15,7 +15,6 @@ thread. Writes the JSON (rows and summary) and prints the summary.
 
 from __future__ import annotations
 
-import sys
 
 from threadpoolctl import threadpool_limits
 
@@ -53,9 +52,7 @@ def main() -> None:
     summary = summarise(rows, {"training_subjects": counts, "keys": [6, 4, 2],
                                "method": list(METHODS)}, ("deg", "cm"))
     print_summary(summary)
-    write_report(args.out, {"command": ".venv/bin/python -m bench.bench_keyframes_learning_curve "
-                                       + " ".join(sys.argv[1:]),
-                            "settings": settings.__dict__, "held_out": held_out,
+    write_report(args.out, {"settings": settings.__dict__, "held_out": held_out,
                             "summary": summary, "rows": rows})
 
 

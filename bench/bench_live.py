@@ -130,7 +130,8 @@ from threadpoolctl import threadpool_limits
 
 from bench.bandai_walks import train_fold
 from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments,
-                          print_summary, summarise_weighted, training_settings, write_report)
+                          command_line, print_summary, summarise_weighted, training_settings,
+                          write_report)
 from bench.live_markers import (BLACKOUT_FRAMES, BLACKOUT_JOINT, DAMAGE_PARTS, DROPOUT, INPUTS,
                                 MARKER_SETS, NOISE_M, REPO, SEED, SWAP_FRACTION, damage,
                                 marker_tracks, markers_below, offset_ranges)
@@ -314,7 +315,6 @@ def horizon_settings(text: str) -> HorizonSettings:
 
 
 def main() -> None:
-    import sys
 
     args = bench_arguments(__doc__, "live", extra_arguments)
     max_frames = args.max_frames or (QUICK_FRAMES if args.quick else DEFAULT_MAX_FRAMES)
@@ -362,7 +362,7 @@ def main() -> None:
     walk_frames = sum(r["frames"] for r in rows if r["behaviour"] == "walk"
                       and r["markers"] == "six" and r["input"] == "clean"
                       and r["method"] == methods[0])
-    command = ".venv/bin/python -m bench.bench_live " + " ".join(sys.argv[1:])
+    command = command_line()
     print_summary(summary)
     for t in target_rows:
         print(f"target {t['target']}: {t['value']} -> "
@@ -371,9 +371,9 @@ def main() -> None:
         print(f"live step {k}: p50 {v['p50_ms']:.1f} ms, p99 {v['p99_ms']:.1f} ms")
     elapsed = time.perf_counter() - started
     print(f"total {elapsed:.0f} s")
-    text = markdown(summary, target_rows, c3d, timing, behaviours, command.strip(), walk_frames,
+    text = markdown(summary, target_rows, c3d, timing, behaviours, command, walk_frames,
                     live)
-    report = {"command": command.strip(), "seconds": elapsed, "held_out": held_out,
+    report = {"seconds": elapsed, "held_out": held_out,
               "max_frames": max_frames, "marker_sets": marker_sets,
               "horizon_settings": asdict(live),
               "training_settings": asdict(training_settings(args)),

@@ -50,7 +50,6 @@ error per joint.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -63,8 +62,8 @@ from bench.bench_live import (MIN_CLIP, QUICK_FRAMES, DEFAULT_MAX_FRAMES, held_o
 from bench.live_markers import MARKER_SETS, BLACKOUT_JOINT, marker_tracks, markers_below
 from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, OFFLINE_SETTINGS, marker_constraints, solve
-from bench.common import (add_training_arguments, bench_arguments, print_summary,
-                          summarise_weighted, training_settings, write_report)
+from bench.common import (add_training_arguments, bench_arguments, command_line,
+                          print_summary, summarise_weighted, training_settings, write_report)
 from runtime.marker_set import load_marker_set
 from runtime.training import load_clips, train_from_clips
 from solver.constraints import BoneOrientation
@@ -308,10 +307,10 @@ def main() -> None:
         [r for r in rows if r["subject"] in with_own], {"subject": ["all"],
          "method": ["live", "offline", *OWN_DATA_METHODS]}, METRICS, WEIGHTS)]
     print_summary(summary)
-    command = ".venv/bin/python -m bench.bench_live_bounds " + " ".join(sys.argv[1:])
+    command = command_line()
     spread = walking_style_spread(clips, held_out)
-    text = markdown(summary, held_out, spread, command.strip())
-    write_report(args.out, {"command": command.strip(), "held_out": held_out,
+    text = markdown(summary, held_out, spread, command)
+    write_report(args.out, {"held_out": held_out,
                             "training_settings": training_settings(args).__dict__,
                             "root_weight": ROOT_WEIGHT, "walking_style_spread": spread,
                             "summary": summary, "rows": rows,

@@ -28,7 +28,6 @@ with the marker set's offsets and with the measured ones.
 
 from __future__ import annotations
 
-import sys
 import time
 import zlib
 
@@ -159,8 +158,7 @@ def main() -> None:
                                "standing_deg": list(STANDING_DEG), "offsets": list(OFFSETS)},
                         ("cm", "deg", "offset_cm_before", "offset_cm_after"))
     print_summary(summary)
-    write_report(args.out, {"command": ".venv/bin/python -m bench.bench_marker_calibration "
-                            + " ".join(sys.argv[1:]), "seconds": time.perf_counter() - started,
+    write_report(args.out, {"seconds": time.perf_counter() - started,
                             "held_out": held_out, "summary": summary, "rows": rows,
                             "c3d": c3d})
 

@@ -84,11 +84,25 @@ def training_settings(args):
                             ridge=args.ridge, ridge_target=args.ridge_target)
 
 
+def command_line() -> str:
+    """How this benchmark was run, for its report: ``.venv/bin/python -m bench.NAME ARGS``."""
+    import sys
+    from pathlib import Path
+
+    import __main__
+
+    spec = getattr(__main__, "__spec__", None)
+    module = spec.name if spec is not None else f"bench.{Path(sys.argv[0]).stem}"
+    return " ".join([".venv/bin/python -m", module, *sys.argv[1:]])
+
+
 def write_report(path, report: dict) -> None:
+    """The report as JSON at ``path``, its first field the command that made it
+    (`command_line`)."""
     import json
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=1) + "\n")
+    path.write_text(json.dumps({"command": command_line(), **report}, indent=1) + "\n")
     print(f"wrote {path}")
 
 
