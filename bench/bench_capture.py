@@ -71,7 +71,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from capture.stereo_pipeline import StereoMarkerPipeline, settle_garbage_collector
+from capture.stereo_pipeline import (StereoMarkerPipeline, StereoSettings,
+                                     settle_garbage_collector)
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.calibrate_markers import measure_marker_set
@@ -89,6 +90,8 @@ SEGMENT_FRAMES = 90
 CORRECT_WITHIN_M = 0.02
 TARGETS = {"marker_rms_mm": 2.0, "label_accuracy": 0.99, "ms_per_pair": 5.0}
 PLACEMENT_SEED = 7
+#: ``--calibrate-in-take``: the labeller's bootstrap, shorter than the rest pose (`run_take`).
+IN_TAKE_BOOTSTRAP_S = 0.25
 
 
 def _extra(parser):
@@ -127,8 +130,16 @@ def _joints_world(motion) -> np.ndarray:
     return forward_kinematics(motion.skeleton.parents, motion.rot_local, motion.pos_local_m)[1]
 
 
-def _pipeline(take, marker_set, skeleton) -> StereoMarkerPipeline:
-    return StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton, take.fps)
+def _pipeline(take, marker_set, skeleton, bootstrap_s: float | None = None
+              ) -> StereoMarkerPipeline:
+    """The pipeline of the rig's cameras; ``bootstrap_s``: the labeller's bootstrap, if not
+    its default."""
+    settings = StereoSettings()
+    if bootstrap_s is not None:
+        settings = replace(settings, labeller=replace(settings.labeller,
+                                                      bootstrap_s=bootstrap_s))
+    return StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton, take.fps,
+                                               settings)
 
 
 def measured_marker_set(take, marker_set, skeleton):
@@ -154,11 +165,13 @@ def _horizons(model, skeleton, marker_set, fps) -> tuple[RecedingHorizon, Recedi
 def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False) -> dict:
     """One segment through the pipeline (and the solver); per-frame arrays for the metrics.
     ``in_take``: as ``pantomap live --calibrate-markers`` does, the offsets are measured on
-    the rest pose's frames the pipeline has just labelled (its bootstrap with ``marker_set``),
-    the pipeline labels the rest of the take with the measured set
-    (`StereoMarkerPipeline.use_marker_set`), and the solver, made with it, then solves every
-    frame from the first."""
-    pipeline = _pipeline(take, marker_set, skeleton)
+    the rest pose's frames the pipeline has just labelled with ``marker_set``, the pipeline
+    labels the rest of the take with the measured set (`StereoMarkerPipeline.use_marker_set`),
+    and the solver, made with it, then solves every frame from the first. The labeller's
+    bootstrap is over by then, as with the command's defaults (1 s of the rest pose against a
+    0.5 s bootstrap): it takes `IN_TAKE_BOOTSTRAP_S` of the rest pose's 0.5 s, and the metrics
+    leave out all of the rest pose's frames."""
+    pipeline = _pipeline(take, marker_set, skeleton, IN_TAKE_BOOTSTRAP_S if in_take else None)
     horizons = None if in_take else _horizons(model, skeleton, marker_set, take.fps)
     rest_frames = int(round(take.settings.rest_s * take.fps))
     rng = np.random.default_rng(take.settings.seed + 1)
@@ -182,7 +195,8 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
         nearest = np.argmin(d, axis=1)
         own = d[np.arange(len(truth)), np.arange(len(truth))]
         correct = seen & (nearest == np.arange(len(truth))) & (own < CORRECT_WITHIN_M)
-        rows.append({"bootstrapping": stats.bootstrapping, "labelled": int(seen.sum()),
+        rows.append({"bootstrapping": stats.bootstrapping or (in_take and i < rest_frames),
+                     "labelled": int(seen.sum()),
                      "correct": int(correct.sum()), "visible_both": int(both.sum()),
                      "errors_m": own[correct], "ghosts": stats.ghosts,
                      "heading_search": stats.heading_search, "ns": stats.ns_total,

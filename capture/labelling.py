@@ -383,12 +383,10 @@ class Labeller:
         """Label to these rest-pose markers and distance bounds from now on, in the middle of
         a take: the same markers, their offsets measured on the performer
         (`runtime.calibrate_markers`). The rigid groups' shapes and the predictions while
-        bootstrapping follow them, and so do the bounds of the next bootstrap; bounds a
-        bootstrap has already measured on the performer (`calibrated_bounds`) stay active."""
-        calibrated = self.bounds_m is not self.distance_bounds_m
+        bootstrapping follow them; a bootstrap already over measures the new bounds on its
+        rest-pose frames again (`calibrated_bounds`)."""
         self._set_marker_set(rest_world_m, distance_bounds_m)
-        if not calibrated:
-            self.bounds_m = self.distance_bounds_m
+        self.bounds_m = self._measured_bounds()
 
     def reset(self) -> None:
         m = len(self.names)
@@ -407,6 +405,7 @@ class Labeller:
         self._frame_s = None                     # typical frame interval, seconds
         self._own_at: tuple[int, np.ndarray] | None = None  # `_own_prediction`'s last
         self._rest_frames: list[np.ndarray] = []  # labelled markers of the bootstrap frames
+        self._rest_observed_m: np.ndarray | None = None    # the same, stacked, once it is over
         self.bounds_m = self.distance_bounds_m    # the active bounds (`calibrated_bounds`)
 
     @property
@@ -493,11 +492,19 @@ class Labeller:
         return LabelResult(positions, of, ghosts, not self._tracking)
 
     def _calibrate(self) -> None:
-        """The distance bounds measured on the bootstrap frames (`calibrated_bounds`)."""
-        if self._rest_frames and self.distance_bounds_m is not None:
-            self.bounds_m = calibrated_bounds(self.distance_bounds_m, self.rest_world_m,
-                                              np.stack(self._rest_frames))
+        """At the end of the bootstrap: the distance bounds measured on its frames."""
+        if self._rest_frames:
+            self._rest_observed_m = np.stack(self._rest_frames)
         self._rest_frames = []
+        self.bounds_m = self._measured_bounds()
+
+    def _measured_bounds(self) -> np.ndarray | None:
+        """The marker set's distance bounds measured on the bootstrap's frames once it is over
+        (`calibrated_bounds`), else as they are."""
+        if self._rest_observed_m is None or self.distance_bounds_m is None:
+            return self.distance_bounds_m
+        return calibrated_bounds(self.distance_bounds_m, self.rest_world_m,
+                                 self._rest_observed_m)
 
     def _track(self, expected: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Labels (M,) of a tracking frame (`assign_consistent`)."""

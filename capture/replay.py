@@ -241,10 +241,14 @@ def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
 
     skeleton = _need_skeleton(skeleton, spec)
     pairs = DepthaiPairSource(parse_depthai_spec(spec))
-    stereo = StereoMarkerPipeline.for_marker_set(*pairs.calibration, marker_set, skeleton,
-                                                 pairs.fps)
-    recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, pairs.calibration)
-                if record_raw is not None else None)
+    try:
+        stereo = StereoMarkerPipeline.for_marker_set(*pairs.calibration, marker_set, skeleton,
+                                                     pairs.fps)
+        recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, pairs.calibration)
+                    if record_raw is not None else None)
+    except BaseException:                   # the device is let go whatever went wrong
+        pairs.close()
+        raise
     return MarkerFrameSource(pairs, stereo, recorder)
 
 

@@ -280,32 +280,35 @@ def test_markers_worn_off_their_offsets_keep_their_labels(cmu):
     assert np.isnan(result.positions_world_m[:, 0]).sum() > 3          # the check drops them
 
 
-def test_a_marker_set_given_mid_take_keeps_the_bounds_measured_on_the_performer(cmu):
-    """`Labeller.use_marker_set`: the new rest markers are used from then on; bounds the
-    bootstrap measured stay active after it, the new bounds are active during it."""
-    from capture.labelling import marker_distance_bounds
+def test_a_marker_set_given_mid_take_is_measured_on_the_bootstrap_again(cmu):
+    """`Labeller.use_marker_set`: the new rest markers are used from then on; the new bounds
+    are active during the bootstrap, and measured on its frames after it (as a bootstrap with
+    the new set would have measured them)."""
+    from capture.labelling import calibrated_bounds, marker_distance_bounds
     skeleton, markers = cmu
     rest = rest_pose_markers(skeleton, markers)
     bounds = marker_distance_bounds(skeleton, markers)
     worn = rest + np.random.default_rng(11).normal(0.0, 0.02, rest.shape)
     worn_bounds = bounds.copy()
     worn_bounds[~np.isnan(bounds)] += 0.001
+    frames = [_placed(worn, 0.4, [0.2, 0.9, -0.3]) + RNG.normal(0, 0.001, worn.shape)
+              for _ in range(20)]
     during = Labeller(markers.names, rest, distance_bounds_m=bounds)
-    during.label(_placed(worn, 0.4, [0.2, 0.9, -0.3]), _ns(0))
+    during.label(frames[0], _ns(0))
     assert during.bootstrapping
     during.use_marker_set(worn, worn_bounds)
     np.testing.assert_array_equal(during.rest_world_m, worn)
     np.testing.assert_array_equal(during.bounds_m, worn_bounds)
     after = Labeller(markers.names, rest, distance_bounds_m=bounds)
-    for frame in range(20):
-        after.label(_placed(worn, 0.4, [0.2, 0.9, -0.3]), _ns(frame))
+    labelled = [after.label(f, _ns(i)) for i, f in enumerate(frames)]
     assert not after.bootstrapping
-    measured = after.bounds_m
-    assert not np.array_equal(measured, bounds, equal_nan=True)
+    rest_frames = np.stack([r.positions_world_m for r in labelled if r.bootstrapping])
+    np.testing.assert_array_equal(after.bounds_m, calibrated_bounds(bounds, rest, rest_frames))
     after.use_marker_set(worn, worn_bounds)
-    assert after.bounds_m is measured
-    np.testing.assert_array_equal(after.distance_bounds_m, worn_bounds)
+    np.testing.assert_array_equal(after.bounds_m,
+                                  calibrated_bounds(worn_bounds, worn, rest_frames))
     with pytest.raises(ValueError, match="rest_world_m"):
         after.use_marker_set(worn[1:])
     with pytest.raises(ValueError, match="distance_bounds_m"):
         after.use_marker_set(worn, worn_bounds[1:])
+    np.testing.assert_array_equal(after.rest_world_m, worn)          # nothing lost

@@ -6,10 +6,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from capture.labelling import marker_distance_bounds
+from capture.labelling import LabellerSettings, marker_distance_bounds
 
 from capture.rest_pose_fit import rest_pose_markers
-from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, StereoVideoSource,
+from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, StereoSettings,
+                                     StereoVideoSource,
                                      open_stereo_source, pair_by_timestamp, parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
                                    with_rest_pose)
@@ -99,7 +100,8 @@ def test_pipeline_on_sixty_frames_of_the_rig(cmu, damaged):
 def test_markers_measured_in_the_rest_pose_relabel_the_rest_of_the_take(cmu):
     """``live --calibrate-markers`` on a camera source: markers worn 2 cm off the marker
     set's offsets are measured on the rest pose's frames, and the pipeline that labelled those
-    frames labels the walk after them with the measured set (`use_marker_set`)."""
+    frames labels the walk after them with the measured set (`use_marker_set`). As with the
+    command's defaults (1 s of the rest pose), the labeller's bootstrap is over by then."""
     motion, markers = cmu
     worn = replace(markers, offsets_m=markers.offsets_m + np.random.default_rng(5).normal(
         0, 0.02, markers.offsets_m.shape))
@@ -108,12 +110,15 @@ def test_markers_measured_in_the_rest_pose_relabel_the_rest_of_the_take(cmu):
     rng = np.random.default_rng(0)
     views = [render_views(take, i, rng)[0] for i in range(take.num_frames)]
 
+    settings = StereoSettings(labeller=replace(LabellerSettings(), bootstrap_s=0.25))
+
     def accuracy(measure: bool) -> float:
         pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, markers, motion.skeleton,
-                                                       take.fps)
+                                                       take.fps, settings)
         head, right, labelled = [], 0, 0
         for i, (image0, image1) in enumerate(views):
             if measure and i == rest:
+                assert not pipeline.labeller.bootstrapping
                 measured, _ = measure_marker_set(markers, motion.skeleton, head, "the rig",
                                                  take.settings.rest_s)
                 pipeline.use_marker_set(measured, motion.skeleton)
