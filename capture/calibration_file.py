@@ -43,7 +43,8 @@ from runtime.toml_table import (TomlTable, decode_toml, describe, read_toml_text
 from solver.errors import InputError
 from solver.files import atomic_write_text
 
-__all__ = ["CalibrationFile", "read_calibration", "parse_calibration", "write_calibration",
+__all__ = ["CalibrationFile", "read_calibration", "read_camera_pair", "parse_calibration",
+           "write_calibration",
            "calibration_text",
            "UNITS_M", "FORMAT_VERSION"]
 
@@ -122,6 +123,21 @@ def read_calibration(path, units: str | None = None) -> CalibrationFile:
     source = str(path)
     return parse_calibration(decode_toml(read_toml_text(path, "calibration file"), source),
                              source, units)
+
+
+def read_camera_pair(path, size: tuple[int, int]) -> tuple[CameraCalibration, CameraCalibration]:
+    """The two cameras of a calibration file for a camera pair whose images are ``size``
+    (width, height): a source's ``?calibration=FILE``. `InputError` naming the file for
+    another number of cameras or another image size."""
+    cameras = tuple(read_calibration(path).cameras)
+    if len(cameras) != 2:
+        raise InputError(path, f"a camera pair needs a calibration of two cameras, this one "
+                               f"has {len(cameras)}")
+    for cam in cameras:
+        if tuple(cam.size) != tuple(size):
+            raise InputError(path, f"camera {cam.name} is {cam.size[0]}x{cam.size[1]}, the "
+                                   f"source's images are {size[0]}x{size[1]}")
+    return cameras
 
 
 def parse_calibration(doc: dict, source: str, units: str | None = None) -> CalibrationFile:

@@ -32,6 +32,7 @@ import numpy as np
 
 from capture.camera_model import CameraCalibration
 from capture.raw_recording import ImagePair, RawRecorder, open_raw_recording, record_pairs
+from capture.source_spec import split_options
 from solver.conventions import METRES_PER_CM, NS_PER_S
 from solver.errors import InputError
 
@@ -61,18 +62,20 @@ PACES = ("none", "realtime")
 
 # --- which device ---------------------------------------------------------------------------------
 
-def parse_depthai_spec(spec: str) -> str | None:
+def parse_depthai_spec(spec: str) -> tuple[str | None, str | None]:
     """The device id of ``"depthai:"`` (None: the first device found) or ``"depthai:ID"``
-    (an MXID / device id, or a name such as an IP address). `InputError` naming ``--source``
-    for anything else."""
-    scheme, sep, argument = str(spec).partition(":")
+    (an MXID / device id, or a name such as an IP address), and the calibration file of
+    ``?calibration=FILE`` (the cameras in the world, replacing the device's stored calibration)
+    or None. `InputError` naming ``--source`` for anything else."""
+    head, options = split_options(spec, ("calibration",))
+    scheme, sep, argument = head.partition(":")
     if not sep or scheme.strip().lower() != SCHEME:
         raise InputError("--source", f"{spec!r} is not a DepthAI source; expected depthai: or "
                                      "depthai:DEVICE_ID")
     argument = argument.strip()
     if any(c.isspace() for c in argument):
         raise InputError("--source", f"{spec!r}: a device id has no spaces")
-    return argument or None
+    return argument or None, options.get("calibration")
 
 
 def find_device(device_id: str | None = None, timeout_ms: int = 1000) -> dai.DeviceInfo:

@@ -27,7 +27,7 @@ __all__ = ["ReplaySource", "open_source", "PACES", "SOURCE_SCHEMES"]
 #: ``pace`` values: as fast as the consumer takes frames, or at the recording's own rate.
 PACES = ("none", "realtime")
 #: Schemes of ``--source``.
-SOURCE_SCHEMES = ("replay", "stereo", "depthai")
+SOURCE_SCHEMES = ("replay", "stereo", "depthai", "raw")
 #: File suffixes of recordings, by reader.
 _C3D_SUFFIXES = (".c3d",)
 _TRACK_SUFFIXES = (".npz",)
@@ -189,12 +189,15 @@ def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | 
 
     * ``replay:FILE.c3d`` or ``replay:FILE.npz`` (`ReplaySource`);
     * ``stereo:cam0.mp4,cam1.mp4?calibration=calibration.toml`` or ``stereo:0,1?...`` (two
-      videos or USB cameras, `capture.stereo_pipeline`), which needs the performer's
-      ``skeleton`` for the rest-pose bootstrap of the labelling;
-    * ``depthai:`` or ``depthai:DEVICE_ID`` (an OAK-D's mono pair, `capture.depthai_source`);
-      ``record_raw`` (a folder) keeps its raw streams (`capture.raw_recording`).
+      videos or USB cameras, `capture.stereo_pipeline`);
+    * ``depthai:`` or ``depthai:DEVICE_ID`` (an OAK-D's mono pair, `capture.depthai_source`),
+      with the device's stored calibration or ``?calibration=FILE``'s cameras (in the world);
+      ``record_raw`` (a folder) keeps its raw streams (`capture.raw_recording`);
+    * ``raw:DIR`` (such a folder, replayed through the same pipeline at ``pace``), with the
+      recording's calibration or ``?calibration=FILE``'s.
 
-    Unknown schemes and a missing argument are an `InputError` naming ``--source``.
+    The camera sources need the performer's ``skeleton`` for the rest-pose bootstrap of the
+    labelling. Unknown schemes and a missing argument are an `InputError` naming ``--source``.
     """
     if not isinstance(spec, str) or ":" not in spec:
         raise InputError("--source", f"{spec!r} is not a source; expected SCHEME:ARGUMENT, "
@@ -209,10 +212,14 @@ def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | 
     if record_raw is not None and scheme_key != "depthai":
         raise InputError("--record-raw", "only a camera source (depthai:) has raw streams "
                                          "to keep")
+    if loop != 1 and scheme_key != "replay":
+        raise InputError("--loop", "loops a recorded track (replay:) only")
     if scheme_key == "stereo":
         return _stereo_source(spec, marker_set, skeleton)
     if scheme_key == "depthai":
         return _depthai_source(spec, marker_set, skeleton, record_raw)
+    if scheme_key == "raw":
+        return _raw_source(spec, marker_set, skeleton, pace)
     if not argument.strip():
         raise InputError("--source", f"{spec!r}: give the file to replay, e.g. "
                                      "replay:take.c3d")
@@ -234,22 +241,76 @@ def _stereo_source(spec: str, marker_set: MarkerSet, skeleton):
                               lambda path: read_calibration(path).cameras)
 
 
-def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
-    from capture.depthai_source import DepthaiPairSource, MarkerFrameSource, parse_depthai_spec
-    from capture.raw_recording import RawRecorder
-    from capture.stereo_pipeline import StereoMarkerPipeline
+def _pair_source(pairs, cameras, marker_set: MarkerSet, skeleton, spec: str,
+                 recorder_for=None):
+    """A `MarkerFrameSource` of ``pairs`` through the stereo pipeline of ``cameras`` (the
+    performer's ``skeleton`` for the labeller's bootstrap), with the
+    recorder ``recorder_for(cameras)`` makes (or none); ``pairs`` closed if it cannot be made.
+    Warns (stderr) when the cameras' world is still camera 0's own frame."""
+    import sys
 
-    skeleton = _need_skeleton(skeleton, spec)
-    pairs = DepthaiPairSource(parse_depthai_spec(spec))
+    from capture.depthai_source import MarkerFrameSource
+    from capture.stereo_pipeline import StereoMarkerPipeline
+    from capture.world_alignment import world_is_the_camera
+
     try:
-        stereo = StereoMarkerPipeline.for_marker_set(*pairs.calibration, marker_set, skeleton,
-                                                     pairs.fps)
-        recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, pairs.calibration)
-                    if record_raw is not None else None)
+        stereo = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
+        recorder = recorder_for(cameras) if recorder_for is not None else None
     except BaseException:                   # the device is let go whatever went wrong
         pairs.close()
         raise
+    if world_is_the_camera(cameras[0]):
+        print(f"warning: {spec}: the cameras' world is the left camera's own frame (Y down, no "
+              "floor), and the labeller looks for a performer standing Y up; put the cameras "
+              "in the world (pantomap calibrate l-frame --recording DIR --out world.toml) and "
+              "add ?calibration=world.toml", file=sys.stderr)
     return MarkerFrameSource(pairs, stereo, recorder)
+
+
+def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
+    from capture.calibration_file import read_camera_pair
+    from capture.depthai_source import DepthaiPairSource, parse_depthai_spec
+    from capture.raw_recording import RawRecorder
+
+    device_id, calibration = parse_depthai_spec(spec)
+    skeleton = _need_skeleton(skeleton, spec)       # before the device is opened
+    pairs = DepthaiPairSource(device_id)
+    try:
+        cameras = (pairs.calibration if calibration is None
+                   else read_camera_pair(calibration, pairs.size))
+    except BaseException:
+        pairs.close()
+        raise
+
+    def recorder_for(cameras):
+        return (RawRecorder(record_raw, pairs.fps, pairs.size, spec, cameras)
+                if record_raw is not None else None)
+
+    return _pair_source(pairs, cameras, marker_set, skeleton, spec, recorder_for)
+
+
+def _raw_source(spec: str, marker_set: MarkerSet, skeleton, pace: str):
+    from capture.calibration_file import read_camera_pair
+    from capture.depthai_source import ReplayPairSource
+    from capture.source_spec import split_options
+
+    head, options = split_options(spec, ("calibration",))
+    directory = head.partition(":")[2].strip()
+    if not directory:
+        raise InputError("--source", f"{spec!r}: give the recording's folder (--record-raw "
+                                     "DIR), e.g. raw:take")
+    skeleton = _need_skeleton(skeleton, spec)
+    pairs = ReplayPairSource.from_recording(directory, pace)
+    try:
+        cameras = (pairs.calibration if "calibration" not in options
+                   else read_camera_pair(options["calibration"], pairs.size))
+        if cameras is None:
+            raise InputError(directory, "the recording holds no calibration; give one: "
+                                        f"raw:{directory}?calibration=FILE")
+    except BaseException:
+        pairs.close()
+        raise
+    return _pair_source(pairs, cameras, marker_set, skeleton, spec)
 
 
 def _shorten(labels, limit: int = 12) -> str:

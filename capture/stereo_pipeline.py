@@ -28,6 +28,7 @@ from capture.camera_model import CameraCalibration
 from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
                                marker_distance_bounds, rigid_groups_from_joints)
 from capture.rest_pose_fit import rest_pose_markers
+from capture.source_spec import split_options
 from capture.triangulation import StereoGeometry, match_and_triangulate
 from runtime.frames import MarkerFrame
 from solver.conventions import NS_PER_S
@@ -354,22 +355,15 @@ class StereoVideoSource:
 def parse_stereo_spec(spec: str) -> tuple[tuple[int | str, int | str], str]:
     """``stereo:A,B?calibration=PATH`` -> ((A, B), PATH); A and B camera indices (all digits)
     or video paths. `InputError` naming ``--source`` for anything else."""
-    scheme, _, rest = str(spec).partition(":")
+    head, options = split_options(spec, ("calibration",))
+    scheme, _, devices_text = head.partition(":")
     if scheme.strip().lower() != "stereo":
         raise InputError("--source", f"{spec!r} is not a stereo source (stereo:A,B?...)")
-    devices_text, _, query = rest.partition("?")
     devices = [d.strip() for d in devices_text.split(",")]
     if len(devices) != 2 or not all(devices):
         raise InputError("--source", f"{spec!r}: give two videos or cameras, e.g. "
                                      "stereo:cam0.mp4,cam1.mp4?calibration=calibration.toml")
-    options = {}
-    for item in filter(None, query.split("&")):
-        key, eq, value = item.partition("=")
-        if not eq or key.strip() != "calibration" or key.strip() in options:
-            raise InputError("--source", f"{spec!r}: unknown or repeated option {item!r}; the "
-                                         "only option is calibration=FILE")
-        options[key.strip()] = value.strip()
-    if not options.get("calibration"):
+    if "calibration" not in options:
         raise InputError("--source", f"{spec!r}: give the cameras' calibration, e.g. "
                                      "?calibration=calibration.toml")
     parsed = tuple(int(d) if d.isdigit() else d for d in devices)

@@ -123,6 +123,13 @@ def l_frame_corners(points_ref_m: np.ndarray, camera_centre_ref_m: np.ndarray
     return origin, x_end, z_end
 
 
+def world_is_the_camera(camera: CameraCalibration) -> bool:
+    """The camera sits at its calibration world's origin, unturned (identity extrinsics): the
+    world is still the camera's own frame (Y down, no floor), as a device's stored or a fresh
+    stereo calibration gives it, not yet put in the world."""
+    return bool(np.allclose(camera.rotation, 0.0) and np.allclose(camera.translation, 0.0))
+
+
 def align_cameras(cameras: Sequence[CameraCalibration], world2ref: np.ndarray
                   ) -> tuple[CameraCalibration, ...]:
     """The cameras (calibrated in the reference frame) re-expressed in the world:

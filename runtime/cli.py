@@ -119,6 +119,12 @@ def cmd_live(args) -> int:
     return 0
 
 
+def cmd_record(args) -> int:
+    from runtime.record import run_record
+    run_record(args.source, args.out, args.seconds, args.quiet)
+    return 0
+
+
 def cmd_repair_bvh(args) -> int:
     from runtime.sinks.bvh_recorder import repair_bvh
     done = repair_bvh(args.file)
@@ -187,8 +193,18 @@ def cmd_calibrate_markers(args) -> int:
 
 
 def cmd_calibrate_l_frame(args) -> int:
-    from runtime.l_frame import run_calibrate_l_frame
-    run_calibrate_l_frame(args.calibration, args.videos, args.out, args.frames, args.quiet)
+    from runtime.l_frame import run_calibrate_l_frame, run_calibrate_l_frame_of_recording
+    if args.recording is not None:
+        if args.calibration is not None or args.videos is not None:
+            raise InputError("--recording", "takes the videos and the calibration from the "
+                                            "recording: give it without --calibration and "
+                                            "--videos")
+        run_calibrate_l_frame_of_recording(args.recording, args.out, args.frames, args.quiet)
+    elif args.calibration is None or args.videos is None:
+        raise InputError("--calibration", "give --calibration and --videos, or --recording")
+    else:
+        run_calibrate_l_frame(args.calibration, args.videos, args.out, args.frames,
+                              args.quiet)
     return 0
 
 
@@ -276,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     p.add_argument("--source", required=True, help="replay:FILE.c3d|FILE.npz, "
                    "stereo:cam0.mp4,cam1.mp4?calibration=FILE.toml (or stereo:0,1?... for USB "
-                   "cameras), depthai:[DEVICE_ID]")
+                   "cameras), depthai:[DEVICE_ID][?calibration=WORLD.toml] (an OAK-D), or "
+                   "raw:DIR[?calibration=WORLD.toml] (a raw recording replayed)")
     p.add_argument("--record-raw", type=Path, metavar="DIR", help="keep the raw camera streams "
                    "and timestamps of a DepthAI take in DIR (new or empty), lossless")
     p.add_argument("--pace", choices=("none", "realtime"), default="none",
@@ -369,10 +386,13 @@ def build_parser() -> argparse.ArgumentParser:
     q = calibrate.add_parser("l-frame", help="put calibrated cameras into the world from two "
                              "videos of an L-frame (three markers on the floor): origin at its "
                              "corner, +X along the longer arm, Y up")
-    q.add_argument("--calibration", type=Path, required=True,
+    q.add_argument("--calibration", type=Path,
                    help="calibration.toml whose first two cameras filmed the videos")
-    q.add_argument("--videos", type=Path, nargs=2, required=True, metavar="VIDEO",
+    q.add_argument("--videos", type=Path, nargs=2, metavar="VIDEO",
                    help="cameras 0 and 1, recorded together")
+    q.add_argument("--recording", type=Path, metavar="DIR",
+                   help="a raw recording (--record-raw, pantomap record) instead: its videos "
+                   "and its cameras' calibration")
     q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
     q.add_argument("--frames", type=_positive_int, default=L_FRAME_FRAMES,
                    help="frame pairs read from the start of the videos (default "
@@ -384,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "performer, from a source's first seconds of the rest pose; write "
                              "the performer's marker set (.toml)")
     q.add_argument("--source", required=True, help="as pantomap live's: replay:FILE.c3d|.npz, "
-                   "stereo:... or depthai:")
+                   "stereo:..., depthai:... or raw:DIR")
     q.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     q.add_argument("--skeleton", type=Path, required=True,
                    help="the performer's skeleton (.bvh or .asf)")
@@ -394,6 +414,16 @@ def build_parser() -> argparse.ArgumentParser:
                    f"(default {MARKER_CALIBRATION_SECONDS:g})")
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
     q.set_defaults(run=cmd_calibrate_markers)
+
+    p = sub.add_parser("record", help="keep an OAK-D's raw camera pairs, without solving: "
+                       "an L-frame take for calibrate l-frame --recording, or a take for "
+                       "--source raw:DIR")
+    p.add_argument("--source", required=True, help="depthai:[ID][?calibration=WORLD.toml]")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="the recording's folder (new or empty)")
+    p.add_argument("--seconds", type=float, help="stop after this long (default: at Ctrl-C)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=cmd_record)
 
     p = sub.add_parser("triangulate", help="two videos of the markers -> labelled 3D tracks "
                        "(C3D, mm, Y up) for replay:")

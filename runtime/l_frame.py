@@ -2,9 +2,12 @@
 bright markers lying on the floor, instead of a board.
 
     pantomap calibrate l-frame --calibration IN.toml --videos cam0.mp4 cam1.mp4 --out OUT.toml
+    pantomap calibrate l-frame --recording DIR --out OUT.toml
 
 The first two cameras of the calibration see the L-frame (and nothing else bright) in the two
-videos, recorded together. Each frame pair's bright points are triangulated
+videos, recorded together; or a raw recording (``--record-raw DIR``, `pantomap record`) gives
+both, its videos and the calibration its session holds (an OAK-D's own, in the left camera's
+frame). Each frame pair's bright points are triangulated
 (`capture.stereo_pipeline.stereo_points`); the frames with exactly three are kept, their points
 put in one order (nearest to the first such frame's) and the median taken. The world then
 follows `capture.world_alignment.l_frame_corners`: origin at the corner, +X along the longer
@@ -30,7 +33,8 @@ from capture.world_alignment import align_cameras, l_frame_corners, world_from_l
 from solver.errors import InputError
 from solver.files import check_output_path
 
-__all__ = ["run_calibrate_l_frame", "median_l_frame"]
+__all__ = ["run_calibrate_l_frame", "run_calibrate_l_frame_of_recording", "calibrate_l_frame",
+           "median_l_frame"]
 
 DEFAULT_FRAMES = L_FRAME_FRAMES
 #: Frames with exactly the three points needed.
@@ -81,13 +85,34 @@ def run_calibrate_l_frame(calibration, videos: Sequence, out, frames: int = DEFA
                                      f"{len(paths)}")
     for path in paths:
         check_file(path)
-    out = check_output_path(out)
-    if frames < 1:
-        raise InputError("--frames", "must be at least 1")
     calib = read_calibration(calibration)
     if len(calib.cameras) < 2:
         raise InputError(calibration, "needs at least two cameras")
-    cam0, cam1 = calib.cameras[:2]
+    return calibrate_l_frame(calib.cameras, calib.metadata, paths, out, frames, quiet)
+
+
+def run_calibrate_l_frame_of_recording(recording, out, frames: int = DEFAULT_FRAMES,
+                                       quiet: bool = False) -> np.ndarray:
+    """As `run_calibrate_l_frame`, from a raw recording (``--record-raw DIR``, `pantomap
+    record`): its two videos and the calibration its session holds (an OAK-D's stored one)."""
+    from capture.raw_recording import open_raw_recording
+
+    found = open_raw_recording(recording)
+    if found.calibration is None:
+        raise InputError(recording, "the recording holds no calibration of its cameras")
+    return calibrate_l_frame(found.calibration, {"recording": str(recording)},
+                             [found.video_path(0), found.video_path(1)], out, frames, quiet)
+
+
+def calibrate_l_frame(cameras: Sequence, metadata: dict, videos: Sequence[Path], out,
+                      frames: int = DEFAULT_FRAMES, quiet: bool = False) -> np.ndarray:
+    """The cameras (the first two filmed ``videos``) put in the L-frame's world and written to
+    ``out`` with ``metadata``; returns the L-frame's three points in that world."""
+    out = check_output_path(out)
+    if frames < 1:
+        raise InputError("--frames", "must be at least 1")
+    cam0, cam1 = cameras[:2]
+    paths = list(videos)
     images = [_gray_frames(p, frames) for p in paths]
     for cam, imgs, path in zip((cam0, cam1), images, paths):
         if imgs[0].shape[::-1] != tuple(cam.size):
@@ -100,16 +125,16 @@ def run_calibrate_l_frame(calibration, videos: Sequence, out, frames: int = DEFA
         world2ref = world_from_l_frame(*corners)
     except ValueError as exc:
         raise InputError(f"{paths[0]} + {paths[1]}", str(exc)) from None
-    cameras = align_cameras(calib.cameras, world2ref)
-    metadata = {k: v for k, v in calib.metadata.items() if k != "units"}
+    aligned = align_cameras(cameras, world2ref)
+    metadata = {k: v for k, v in metadata.items() if k != "units"}
     metadata.update({"world": "L-frame", "created_by": "pantomap calibrate l-frame"})
-    write_calibration(out, cameras, metadata)
+    write_calibration(out, aligned, metadata)
     ref2world = np.linalg.inv(world2ref)
     in_world = np.array([(ref2world @ np.append(c, 1.0))[:3] for c in corners])
     if not quiet:
         x_arm, z_arm = (float(np.linalg.norm(in_world[i] - in_world[0])) for i in (1, 2))
         print(f"L-frame from {used} of {len(point_sets)} frame pairs: +X arm {x_arm:.3f} m, "
               f"+Z arm {z_arm:.3f} m; camera 0 at height "
-              f"{cameras[0].centre_world_m[1]:.2f} m")
+              f"{aligned[0].centre_world_m[1]:.2f} m")
         print(f"wrote {out}")
     return in_world

@@ -40,11 +40,17 @@ def no_device():
 # --- which device -------------------------------------------------------------------------------
 
 def test_spec():
-    assert parse_depthai_spec("depthai:") is None
-    assert parse_depthai_spec("depthai:14442C10D13EABCE00") == "14442C10D13EABCE00"
-    assert parse_depthai_spec("DepthAI: 192.168.1.44 ") == "192.168.1.44"
+    assert parse_depthai_spec("depthai:") == (None, None)
+    assert parse_depthai_spec("depthai:14442C10D13EABCE00") == ("14442C10D13EABCE00", None)
+    assert parse_depthai_spec("DepthAI: 192.168.1.44 ") == ("192.168.1.44", None)
+    assert parse_depthai_spec("depthai:?calibration=world.toml") == (None, "world.toml")
+    assert parse_depthai_spec("depthai:ABC?calibration= w.toml") == ("ABC", "w.toml")
     with pytest.raises(InputError, match="not a DepthAI source"):
         parse_depthai_spec("stereo:0,1")
+    for bad in ("depthai:?exposure=3", "depthai:?calibration=", "depthai:?calibration=a&"
+                "calibration=b"):
+        with pytest.raises(InputError, match="--source.*option"):
+            parse_depthai_spec(bad)
 
 
 def test_no_device_fails_fast_with_a_clear_message(no_device):
