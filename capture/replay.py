@@ -241,21 +241,30 @@ def _stereo_source(spec: str, marker_set: MarkerSet, skeleton):
                               lambda path: read_calibration(path).cameras)
 
 
-def _pair_source(pairs, cameras, marker_set: MarkerSet, skeleton, spec: str,
-                 recorder_for=None):
-    """A `MarkerFrameSource` of ``pairs`` through the stereo pipeline of ``cameras`` (the
-    performer's ``skeleton`` for the labeller's bootstrap), with the
-    recorder ``recorder_for(cameras)`` makes (or none); ``pairs`` closed if it cannot be made.
-    Warns (stderr) when the cameras' world is still camera 0's own frame."""
+def _pair_source(pairs, calibration: str | None, marker_set: MarkerSet, skeleton, spec: str,
+                 record_raw=None):
+    """A `MarkerFrameSource` of a pair source through the stereo pipeline of its cameras:
+    ``calibration`` (a ``?calibration=FILE``) or else the pairs' own (``pairs.calibration``),
+    labelling to ``marker_set`` on the performer's ``skeleton``; ``record_raw`` (a folder)
+    keeps the pairs. ``pairs`` is closed if the source cannot be made. Warns (stderr) when
+    the cameras' world is still the left camera's own frame."""
     import sys
 
+    from capture.calibration_file import read_camera_pair
     from capture.depthai_source import MarkerFrameSource
+    from capture.raw_recording import RawRecorder
     from capture.stereo_pipeline import StereoMarkerPipeline
     from capture.world_alignment import world_is_the_camera
 
     try:
+        cameras = (pairs.calibration if calibration is None
+                   else read_camera_pair(calibration, pairs.size))
+        if cameras is None:
+            raise InputError("--source", f"{spec!r}: the recording holds no calibration of "
+                                         "its cameras; add ?calibration=FILE")
         stereo = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
-        recorder = recorder_for(cameras) if recorder_for is not None else None
+        recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, cameras)
+                    if record_raw is not None else None)
     except BaseException:                   # the device is let go whatever went wrong
         pairs.close()
         raise
@@ -268,29 +277,15 @@ def _pair_source(pairs, cameras, marker_set: MarkerSet, skeleton, spec: str,
 
 
 def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
-    from capture.calibration_file import read_camera_pair
     from capture.depthai_source import DepthaiPairSource, parse_depthai_spec
-    from capture.raw_recording import RawRecorder
 
     device_id, calibration = parse_depthai_spec(spec)
     skeleton = _need_skeleton(skeleton, spec)       # before the device is opened
-    pairs = DepthaiPairSource(device_id)
-    try:
-        cameras = (pairs.calibration if calibration is None
-                   else read_camera_pair(calibration, pairs.size))
-    except BaseException:
-        pairs.close()
-        raise
-
-    def recorder_for(cameras):
-        return (RawRecorder(record_raw, pairs.fps, pairs.size, spec, cameras)
-                if record_raw is not None else None)
-
-    return _pair_source(pairs, cameras, marker_set, skeleton, spec, recorder_for)
+    return _pair_source(DepthaiPairSource(device_id), calibration, marker_set, skeleton, spec,
+                        record_raw)
 
 
 def _raw_source(spec: str, marker_set: MarkerSet, skeleton, pace: str):
-    from capture.calibration_file import read_camera_pair
     from capture.depthai_source import ReplayPairSource
     from capture.source_spec import split_options
 
@@ -300,17 +295,8 @@ def _raw_source(spec: str, marker_set: MarkerSet, skeleton, pace: str):
         raise InputError("--source", f"{spec!r}: give the recording's folder (--record-raw "
                                      "DIR), e.g. raw:take")
     skeleton = _need_skeleton(skeleton, spec)
-    pairs = ReplayPairSource.from_recording(directory, pace)
-    try:
-        cameras = (pairs.calibration if "calibration" not in options
-                   else read_camera_pair(options["calibration"], pairs.size))
-        if cameras is None:
-            raise InputError(directory, "the recording holds no calibration; give one: "
-                                        f"raw:{directory}?calibration=FILE")
-    except BaseException:
-        pairs.close()
-        raise
-    return _pair_source(pairs, cameras, marker_set, skeleton, spec)
+    return _pair_source(ReplayPairSource.from_recording(directory, pace),
+                        options.get("calibration"), marker_set, skeleton, spec)
 
 
 def _shorten(labels, limit: int = 12) -> str:

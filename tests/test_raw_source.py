@@ -115,11 +115,16 @@ def test_bad_raw_sources_fail_with_one_message(device, tmp_path, capsys):
     write_calibration(one, take.cameras[:1])
     small = tmp_path / "small.toml"
     write_calibration(small, [replace(c, size=(320, 240)) for c in take.cameras])
+    size = take.cameras[0].size
+    with RawRecorder(tmp_path / "bare", take.fps, size, "replay") as rec:    # no calibration
+        for i in range(3):
+            rec.write(i * 33_333_333, i, *np.zeros((2, size[1], size[0]), np.uint8))
     cases = [(["--source", "raw:"], "give the recording's folder"),
              (["--source", f"raw:{tmp_path / 'absent'}"], "absent"),
              (["--source", f"raw:{folder / 'take'}?calibration={one}"], "two cameras"),
              (["--source", f"raw:{folder / 'take'}?calibration={small}"], "320x240"),
              (["--source", f"raw:{folder / 'take'}?speed=2"], "unknown, repeated or empty"),
+             (["--source", f"raw:{tmp_path / 'bare'}"], "holds no calibration"),
              (["--source", f"raw:{folder / 'take'}", "--loop", "2"], "--loop")]
     for extra, message in cases:
         out = tmp_path / "never.bvh"
