@@ -33,7 +33,7 @@ ghosts_per_frame
 ms_per_pair
     detect + match + triangulate + label, per frame pair (``time.perf_counter_ns`` around
     `StereoMarkerPipeline.process`, one BLAS thread, the garbage collector as the live path
-    sets it: `capture.stereo_pipeline.settle_garbage_collector`) over every frame of every
+    sets it: `capture.pair_source.settle_garbage_collector`) over every frame of every
     segment, the rest pose's included: median, p99 and max; rendering and the solver are not
     timed. ``ms_heading_search`` (median, max): the frames on which the labeller fitted the
     rest pose from scratch over every heading (`FrameStats.heading_search`, once per take),
@@ -71,8 +71,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from capture.stereo_pipeline import (StereoMarkerPipeline, StereoSettings,
-                                     settle_garbage_collector)
+from capture.pair_source import settle_garbage_collector
+from capture.stereo_pipeline import StereoMarkerPipeline, StereoSettings
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.calibrate_markers import measure_marker_set
@@ -177,7 +177,7 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
     rng = np.random.default_rng(take.settings.seed + 1)
     rows, features, truth_features = [], [], []
     solved_markers, unsolved, head = [], [], []
-    settle_garbage_collector()                  # as `StereoVideoSource` before its first frame
+    settle_garbage_collector()                  # as a camera source before its first frame
     for i in range(take.num_frames):
         images, visible = render_views(take, i, rng)
         predicted = None

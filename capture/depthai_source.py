@@ -11,8 +11,8 @@ calibration, for the host's detection -> triangulation -> labelling path.
   where the device has one, the dot projector off: its dots would look like markers).
 * `ReplayPairSource`: the same pairs from a recorded pair of videos through depthai's host-only
   pipeline (``dai.Pipeline(False)`` + two ``ReplayVideo`` nodes): the host side, device-free.
-* `marker_frames` / `MarkerFrameSource`: the hook a per-pair processor (the stereo pipeline)
-  plugs into, with ``--record-raw`` on the way.
+
+`capture.pair_source.MarkerFrameSource` turns either into a live source of marker frames.
 
 Pairs are `capture.raw_recording.ImagePair` ``(timestamp_ns, index, left, right)``; timestamps
 are the left frame's, mid-exposure, on depthai's host-synchronised monotonic clock, integer ns.
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import datetime
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -31,13 +31,13 @@ import depthai as dai
 import numpy as np
 
 from capture.camera_model import CameraCalibration
-from capture.raw_recording import ImagePair, RawRecorder, open_raw_recording, record_pairs
+from capture.raw_recording import ImagePair, open_raw_recording
 from capture.source_spec import split_options
 from solver.conventions import METRES_PER_CM, NS_PER_S
 from solver.errors import InputError
 
 __all__ = ["parse_depthai_spec", "find_device", "calibration_from_device", "DepthaiPairSource",
-           "ReplayPairSource", "MarkerFrameSource", "marker_frames", "LEFT_SOCKET", "RIGHT_SOCKET", "DEFAULT_SIZE",
+           "ReplayPairSource", "LEFT_SOCKET", "RIGHT_SOCKET", "DEFAULT_SIZE",
            "DEFAULT_FPS", "DEFAULT_IR_FLOOD"]
 
 SCHEME = "depthai"
@@ -197,61 +197,6 @@ def _pair(left: dai.ImgFrame, right: dai.ImgFrame, timestamp_ns: int | None = No
     if index is None:
         index = left.getSequenceNum()
     return ImagePair(int(timestamp_ns), int(index), _grey(left), _grey(right))
-
-
-def marker_frames(pairs: Iterable[ImagePair], process: Callable[..., object],
-                  predict: Callable[[], np.ndarray | None] | None = None) -> Iterator:
-    """``process(left, right, timestamp_ns, index, predicted_world_m)`` of each pair: the hook
-    for the stereo pipeline (`StereoMarkerPipeline.process`), which returns a
-    `runtime.frames.MarkerFrame`. ``predict()``, asked before each pair, gives the markers
-    (M, 3) expected in it, or None (then, and without ``predict``, ``predicted_world_m`` is
-    None)."""
-    for pair in pairs:
-        predicted = None if predict is None else predict()
-        yield process(pair.left, pair.right, pair.timestamp_ns, pair.index, predicted)
-
-
-class MarkerFrameSource:
-    """The live-source protocol of `capture.replay.ReplaySource` (a context manager with
-    ``fps`` and ``labels``, iterating `runtime.frames.MarkerFrame`) over a pair source, and
-    the camera sources' protocol of `capture.stereo_pipeline.StereoVideoSource` (``predictor``,
-    ``use_marker_set``).
-
-    pairs : a `DepthaiPairSource` or `ReplayPairSource` (anything iterable of `ImagePair` with
-        ``close``)
-    pipeline : a `capture.stereo_pipeline.StereoMarkerPipeline` of the pairs' cameras (anything
-        with its ``labels``, ``fps``, ``process`` and ``use_marker_set``)
-    recorder : a `capture.raw_recording.RawRecorder` (``--record-raw DIR``) that gets every
-        pair before it is processed, closed with the source; or None
-    """
-
-    def __init__(self, pairs, pipeline, recorder: RawRecorder | None = None):
-        self.pairs, self.pipeline, self.recorder = pairs, pipeline, recorder
-        self.labels, self.fps = pipeline.labels, float(pipeline.fps)
-        #: callable() -> (M, 3) predicted markers for the next pair (NaN: none), or None; the
-        #: live loop sets it to follow the solver (`runtime.live.MarkerPredictor`)
-        self.predictor: Callable[[], np.ndarray | None] | None = None
-
-    def __iter__(self) -> Iterator:
-        return marker_frames(record_pairs(self.pairs, self.recorder), self.pipeline.process,
-                             lambda: None if self.predictor is None else self.predictor())
-
-    def use_marker_set(self, marker_set, skeleton) -> None:
-        """The pipeline's `use_marker_set`."""
-        self.pipeline.use_marker_set(marker_set, skeleton)
-
-    def close(self) -> None:
-        try:
-            self.pairs.close()
-        finally:
-            if self.recorder is not None:
-                self.recorder.close()
-
-    def __enter__(self) -> "MarkerFrameSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 # --- the live device ------------------------------------------------------------------------------

@@ -189,12 +189,14 @@ def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | 
 
     * ``replay:FILE.c3d`` or ``replay:FILE.npz`` (`ReplaySource`);
     * ``stereo:cam0.mp4,cam1.mp4?calibration=calibration.toml`` or ``stereo:0,1?...`` (two
-      videos or USB cameras, `capture.stereo_pipeline`);
+      videos or USB cameras, `capture.video_pairs`);
     * ``depthai:`` or ``depthai:DEVICE_ID`` (an OAK-D's mono pair, `capture.depthai_source`),
       with the device's stored calibration or ``?calibration=FILE``'s cameras (in the world);
-      ``record_raw`` (a folder) keeps its raw streams (`capture.raw_recording`);
-    * ``raw:DIR`` (such a folder, replayed through the same pipeline at ``pace``), with the
+    * ``raw:DIR`` (a raw recording, replayed through the same pipeline at ``pace``), with the
       recording's calibration or ``?calibration=FILE``'s.
+
+    The camera sources are `capture.pair_source.MarkerFrameSource`s; ``record_raw`` (a folder)
+    keeps the raw streams of ``stereo:`` and ``depthai:`` (`capture.raw_recording`).
 
     The camera sources need the performer's ``skeleton`` for the rest-pose bootstrap of the
     labelling. Unknown schemes and a missing argument are an `InputError` naming ``--source``.
@@ -209,13 +211,13 @@ def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | 
         hint = f" (did you mean {close[0]}:?)" if close else ""
         raise InputError("--source", f"unknown source scheme {scheme[:40]!r}{hint}; known: "
                                      f"{', '.join(s + ':' for s in SOURCE_SCHEMES)}")
-    if record_raw is not None and scheme_key != "depthai":
-        raise InputError("--record-raw", "only a camera source (depthai:) has raw streams "
-                                         "to keep")
+    if record_raw is not None and scheme_key not in ("depthai", "stereo"):
+        raise InputError("--record-raw", "only a camera source (depthai:, stereo:) has raw "
+                                         "streams to keep")
     if loop != 1 and scheme_key != "replay":
         raise InputError("--loop", "loops a recorded track (replay:) only")
     if scheme_key == "stereo":
-        return _stereo_source(spec, marker_set, skeleton)
+        return _stereo_source(spec, marker_set, skeleton, record_raw)
     if scheme_key == "depthai":
         return _depthai_source(spec, marker_set, skeleton, record_raw)
     if scheme_key == "raw":
@@ -233,12 +235,13 @@ def _need_skeleton(skeleton, spec: str):
     return skeleton
 
 
-def _stereo_source(spec: str, marker_set: MarkerSet, skeleton):
-    from capture.calibration_file import read_calibration
-    from capture.stereo_pipeline import open_stereo_source
+def _stereo_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
+    from capture.video_pairs import VideoPairSource, parse_stereo_spec
 
-    return open_stereo_source(spec, marker_set, _need_skeleton(skeleton, spec),
-                              lambda path: read_calibration(path).cameras)
+    skeleton = _need_skeleton(skeleton, spec)
+    devices, calibration = parse_stereo_spec(spec)
+    return _pair_source(VideoPairSource(devices), calibration, marker_set, skeleton, spec,
+                        record_raw)
 
 
 def _pair_source(pairs, calibration: str | None, marker_set: MarkerSet, skeleton, spec: str,
@@ -251,7 +254,7 @@ def _pair_source(pairs, calibration: str | None, marker_set: MarkerSet, skeleton
     import sys
 
     from capture.calibration_file import read_camera_pair
-    from capture.depthai_source import MarkerFrameSource
+    from capture.pair_source import MarkerFrameSource
     from capture.raw_recording import RawRecorder
     from capture.stereo_pipeline import StereoMarkerPipeline
     from capture.world_alignment import world_is_the_camera

@@ -7,20 +7,17 @@ correspondence and triangulation with reprojection-error rejection
 markers), then labelling to the marker set (`capture.labelling.Labeller`: rest-pose bootstrap,
 then tracking). Unlabelled points are ghosts; markers not found are NaN.
 
-Video (`StereoVideoSource`, ``--source stereo:cam0.mp4,cam1.mp4?calibration=calibration.toml``
-or ``stereo:0,1?calibration=...`` for two USB cameras): frames are read from two
-``cv2.VideoCapture``s, stamped (recorded files: ``CAP_PROP_POS_MSEC``; live cameras:
-``time.monotonic_ns()`` at grab), paired by timestamp (`pair_by_timestamp`) and processed.
+The sources that feed it image pairs are `capture.video_pairs` (``stereo:``, two videos or USB
+cameras) and `capture.depthai_source` (``depthai:``, ``raw:``); `capture.pair_source` makes
+them live sources of marker frames.
 """
 
 from __future__ import annotations
 
-import gc
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Iterator, NamedTuple
+from typing import NamedTuple
 
-import cv2
 import numpy as np
 
 from capture.blobs import detect_blobs
@@ -28,19 +25,11 @@ from capture.camera_model import CameraCalibration
 from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
                                marker_distance_bounds, rigid_groups_from_joints)
 from capture.rest_pose_fit import rest_pose_markers
-from capture.source_spec import split_options
 from capture.triangulation import StereoGeometry, match_and_triangulate
 from runtime.frames import MarkerFrame
-from solver.conventions import NS_PER_S
-from solver.errors import InputError
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
-           "stereo_points", "PairingCounts",
-           "pair_by_timestamp", "StereoVideoSource", "open_stereo_source", "parse_stereo_spec",
-           "settle_garbage_collector"]
-
-#: Frame rate assumed for a video or camera that does not report one.
-DEFAULT_FPS = 30.0
+           "stereo_points"]
 
 
 @dataclass(frozen=True)
@@ -208,179 +197,3 @@ def stereo_points(cam0: CameraCalibration, cam1: CameraCalibration, image0_u8: n
                                  settings.epipolar_tol_px, settings.reprojection_tol_px,
                                  settings.min_depth_m, None, settings.prior_scale_m
                                  ).points_world_m
-
-
-def settle_garbage_collector() -> None:
-    """Collect once, then move every object alive (the loaded model, the solver, the modules)
-    out of the collector's reach (``gc.freeze``): a full collection then walks only what the
-    frames create. With the live solver loaded a full collection walked some 57 000 objects
-    in 14 ms, a frame pair's budget three times over, and 3 µs after the freeze. Called by a
-    source before its first frame, once setup is done."""
-    gc.collect()
-    gc.freeze()
-
-
-@dataclass
-class PairingCounts:
-    """Frames `pair_by_timestamp` dropped from each stream for want of a partner."""
-
-    dropped0: int = 0
-    dropped1: int = 0
-
-
-def pair_by_timestamp(stream0: Iterable[tuple[int, object]], stream1: Iterable[tuple[int, object]],
-                      tolerance_ns: int, counts: PairingCounts | None = None
-                      ) -> Iterator[tuple[int, object, int, object]]:
-    """Pair two streams of ``(timestamp_ns, frame)`` (each in increasing time) whose stamps
-    differ by at most ``tolerance_ns``: yields ``(t0, frame0, t1, frame1)``. A frame with no
-    partner (the other stream skipped one or started later) is dropped and counted in
-    ``counts``. Pulls one frame at a time from each stream; stops when either ends."""
-    counts = PairingCounts() if counts is None else counts
-    it0, it1 = iter(stream0), iter(stream1)
-    a, b = next(it0, None), next(it1, None)
-    while a is not None and b is not None:
-        if abs(int(a[0]) - int(b[0])) <= tolerance_ns:
-            yield int(a[0]), a[1], int(b[0]), b[1]
-            a, b = next(it0, None), next(it1, None)
-        elif a[0] < b[0]:
-            counts.dropped0 += 1
-            a = next(it0, None)
-        else:
-            counts.dropped1 += 1
-            b = next(it1, None)
-    # One stream ended: its partner's pending frame is unpaired; the rest is not read.
-    counts.dropped0 += a is not None
-    counts.dropped1 += b is not None
-
-
-def _open_capture(device: int | str, open_capture: Callable) -> object:
-    capture = open_capture(device)
-    if capture is None or not capture.isOpened():
-        what = f"camera {device}" if isinstance(device, int) else f"video {device}"
-        raise InputError("--source", f"cannot open {what}")
-    return capture
-
-
-def _frames(capture, live: bool) -> Iterator[tuple[int, np.ndarray]]:
-    """(timestamp_ns, grey uint8 image) of a capture until it ends."""
-    while True:
-        if not capture.grab():
-            return
-        stamp = time.monotonic_ns() if live else None
-        ok, image = capture.retrieve()
-        if not ok:
-            return
-        if stamp is None:
-            stamp = int(round(capture.get(cv2.CAP_PROP_POS_MSEC) * 1e6))
-        if image.ndim == 3:
-            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        yield stamp, image
-
-
-class StereoVideoSource:
-    """Marker frames from two videos or two live cameras (module docstring).
-
-    devices : two video paths (str) or camera indices (int)
-    cameras : their two `CameraCalibration`s, in the same order
-    marker_set, skeleton : what the markers are labelled to
-        (`StereoMarkerPipeline.for_marker_set`)
-    settings : `StereoSettings`
-    pair_tolerance_ns : largest stamp difference of a pair (default half a frame interval)
-    open_capture : ``cv2.VideoCapture`` (replaceable for tests)
-    Iterating yields `MarkerFrame`s (index counts the pairs, timestamps from camera 0), the
-    garbage collector settled before the first (`settle_garbage_collector`); ``counts``
-    (`PairingCounts`) the frames dropped unpaired, ``stats`` the last `FrameStats`.
-    An `InputError` naming ``--source`` when a camera or video cannot be opened.
-    """
-
-    def __init__(self, devices, cameras, marker_set, skeleton,
-                 settings: StereoSettings = StereoSettings(), pair_tolerance_ns: int | None
-                 = None, open_capture: Callable = cv2.VideoCapture):
-        if len(devices) != 2 or len(cameras) != 2:
-            raise InputError("--source", "a stereo source needs exactly two cameras")
-        self.devices = tuple(devices)
-        self._captures = []
-        try:
-            for d in self.devices:
-                self._captures.append(_open_capture(d, open_capture))
-        except InputError:
-            self.close()
-            raise
-        fps = self._captures[0].get(cv2.CAP_PROP_FPS)
-        self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else DEFAULT_FPS
-        self.tolerance_ns = (int(NS_PER_S / self.fps / 2) if pair_tolerance_ns is None
-                             else int(pair_tolerance_ns))
-        self.pipeline = StereoMarkerPipeline.for_marker_set(cameras[0], cameras[1], marker_set,
-                                                            skeleton, self.fps, settings)
-        self.counts = PairingCounts()
-        #: callable() -> (M, 3) predicted markers for the next frame (NaN: none), or None; the
-        #: live loop sets it to follow the solver (`runtime.live.MarkerPredictor`)
-        self.predictor: Callable[[], np.ndarray | None] | None = None
-
-    @property
-    def labels(self) -> tuple[str, ...]:
-        return self.pipeline.labels
-
-    @property
-    def stats(self) -> FrameStats | None:
-        return self.pipeline.last_stats
-
-    def use_marker_set(self, marker_set, skeleton) -> None:
-        """The pipeline's `StereoMarkerPipeline.use_marker_set`."""
-        self.pipeline.use_marker_set(marker_set, skeleton)
-
-    def __iter__(self) -> Iterator[MarkerFrame]:
-        if not self._captures:
-            raise ValueError("stereo source is closed")
-        streams = [_frames(c, isinstance(d, int)) for c, d in zip(self._captures,
-                                                                  self.devices)]
-        pairs = pair_by_timestamp(streams[0], streams[1], self.tolerance_ns, self.counts)
-        settle_garbage_collector()
-        for index, (t0, image0, _, image1) in enumerate(pairs):
-            predicted = None if self.predictor is None else self.predictor()
-            yield self.pipeline.process(image0, image1, t0, index, predicted)
-
-    def close(self) -> None:
-        for c in self._captures:
-            c.release()
-        self._captures = []
-
-    def __enter__(self) -> "StereoVideoSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def parse_stereo_spec(spec: str) -> tuple[tuple[int | str, int | str], str]:
-    """``stereo:A,B?calibration=PATH`` -> ((A, B), PATH); A and B camera indices (all digits)
-    or video paths. `InputError` naming ``--source`` for anything else."""
-    head, options = split_options(spec, ("calibration",))
-    scheme, _, devices_text = head.partition(":")
-    if scheme.strip().lower() != "stereo":
-        raise InputError("--source", f"{spec!r} is not a stereo source (stereo:A,B?...)")
-    devices = [d.strip() for d in devices_text.split(",")]
-    if len(devices) != 2 or not all(devices):
-        raise InputError("--source", f"{spec!r}: give two videos or cameras, e.g. "
-                                     "stereo:cam0.mp4,cam1.mp4?calibration=calibration.toml")
-    if "calibration" not in options:
-        raise InputError("--source", f"{spec!r}: give the cameras' calibration, e.g. "
-                                     "?calibration=calibration.toml")
-    parsed = tuple(int(d) if d.isdigit() else d for d in devices)
-    return parsed, options["calibration"]
-
-
-def open_stereo_source(spec: str, marker_set, skeleton,
-                       calibration_reader: Callable[[str], list[CameraCalibration]],
-                       settings: StereoSettings = StereoSettings(),
-                       open_capture: Callable = cv2.VideoCapture) -> StereoVideoSource:
-    """The `StereoVideoSource` a ``--source stereo:...`` value names. ``calibration_reader``
-    reads the calibration file into its cameras (``capture.calibration_file.read_calibration``);
-    the file must hold exactly two, in the order of the devices."""
-    devices, path = parse_stereo_spec(spec)
-    cameras = list(calibration_reader(path))
-    if len(cameras) != 2:
-        raise InputError(path, f"a stereo source needs a calibration of two cameras, this one "
-                               f"has {len(cameras)}")
-    return StereoVideoSource(devices, cameras, marker_set, skeleton, settings,
-                             open_capture=open_capture)

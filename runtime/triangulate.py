@@ -14,7 +14,9 @@ import numpy as np
 from tqdm import tqdm
 
 from capture.calibration_file import read_calibration
-from capture.stereo_pipeline import StereoVideoSource
+from capture.pair_source import MarkerFrameSource
+from capture.stereo_pipeline import StereoMarkerPipeline
+from capture.video_pairs import VideoPairSource
 from runtime.formats.c3d import write_c3d
 from runtime.marker_set import load_marker_set
 from runtime.markers import MarkerTrack
@@ -39,10 +41,12 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
     positions = []
-    with StereoVideoSource([str(v) for v in videos], cameras, marker_set, skeleton) as source:
+    pairs = VideoPairSource([str(v) for v in videos])
+    pipeline = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
+    with MarkerFrameSource(pairs, pipeline) as source:
         for frame in tqdm(source, desc="triangulating", unit="pair", disable=quiet):
             positions.append(frame.positions_world_m)
-        fps, unpaired = source.fps, source.counts
+        fps, unpaired = source.fps, pairs.counts
     if not positions:
         raise InputError(videos[0], "no frame pairs could be read from the videos")
     track = MarkerTrack(marker_set.names, np.stack(positions), fps, str(videos[0]))

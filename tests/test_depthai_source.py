@@ -16,13 +16,12 @@ import pytest  # noqa: E402
 
 from capture.depthai_source import (  # noqa: E402
     DepthaiPairSource,
-    MarkerFrameSource,
     ReplayPairSource,
     calibration_from_device,
     find_device,
-    marker_frames,
     parse_depthai_spec,
 )
+from capture.pair_source import MarkerFrameSource, marker_frames  # noqa: E402
 from capture.raw_recording import RawRecorder, read_raw_recording  # noqa: E402
 from runtime.frames import MarkerFrame  # noqa: E402
 from solver.errors import InputError  # noqa: E402
@@ -244,7 +243,7 @@ def test_replay_refuses_videos_of_different_lengths(tmp_path):
 class _DotPipeline:
     """A stand-in for the stereo pipeline: the dot's centroid as the one marker, and what the
     source gave it."""
-    labels, fps = ("DOT",), 30.0
+    labels, fps, last_stats = ("DOT",), 30.0, None
 
     def __init__(self):
         self.predicted, self.marker_sets = [], []

@@ -3,15 +3,19 @@
 import gc
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 
 from capture.labelling import LabellerSettings, marker_distance_bounds
 
 from capture.rest_pose_fit import rest_pose_markers
-from capture.stereo_pipeline import (PairingCounts, StereoMarkerPipeline, StereoSettings,
-                                     StereoVideoSource,
-                                     open_stereo_source, pair_by_timestamp, parse_stereo_spec)
+from capture.calibration_file import write_calibration
+from capture.pair_source import MarkerFrameSource
+from capture.replay import open_source
+from capture.stereo_pipeline import StereoMarkerPipeline, StereoSettings
+from capture.video_pairs import (PairingCounts, VideoPairSource, pair_by_timestamp,
+                                 parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
                                    with_rest_pose)
 from runtime.calibrate_markers import measure_marker_set
@@ -163,8 +167,10 @@ class _FakeCapture:
 
     def get(self, prop):
         import cv2
+        height, width = self.frames[0].shape[:2] if self.frames else (0, 0)
         return {cv2.CAP_PROP_POS_MSEC: 1000.0 * (self.i - 1) / 30,
-                cv2.CAP_PROP_FPS: 30.0}[prop]
+                cv2.CAP_PROP_FPS: 30.0, cv2.CAP_PROP_FRAME_WIDTH: float(width),
+                cv2.CAP_PROP_FRAME_HEIGHT: float(height)}[prop]
 
     def release(self):
         self.released = True
@@ -178,25 +184,28 @@ def test_video_source_runs_the_pipeline_on_recorded_frames(cmu):
     views = [render_views(take, i, rng)[0] for i in range(take.num_frames)]
     captures = {"c0.mp4": _FakeCapture([v[0] for v in views]),
                 "c1.mp4": _FakeCapture([np.dstack([v[1]] * 3) for v in views])}  # BGR ok
-    source = open_stereo_source("stereo:c0.mp4,c1.mp4?calibration=rig.toml", markers,
-                                motion.skeleton, lambda path: list(take.cameras),
-                                open_capture=captures.__getitem__)
-    np.testing.assert_array_equal(source.pipeline.labeller.distance_bounds_m,
+    pairs = VideoPairSource(("c0.mp4", "c1.mp4"), open_capture=captures.__getitem__)
+    assert (pairs.fps, pairs.size) == (30.0, take.cameras[0].size)
+    pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, markers, motion.skeleton,
+                                                   pairs.fps)
+    np.testing.assert_array_equal(pipeline.labeller.distance_bounds_m,
                                   marker_distance_bounds(motion.skeleton, markers))
+    source = MarkerFrameSource(pairs, pipeline)
     gc.unfreeze()
     with source:
         frames = list(source)
     frozen = gc.get_freeze_count()                  # settled before the first frame
     gc.unfreeze()
     assert frozen > 1000
-    assert len(frames) == take.num_frames and source.counts == PairingCounts()
+    assert len(frames) == take.num_frames and pairs.counts == PairingCounts()
+    assert source.stats is pipeline.last_stats is not None
     assert [f.index for f in frames] == list(range(take.num_frames))
     assert frames[1].timestamp_ns == 33_333_333
     assert frames[0].observed().sum() > 25
     assert all(c.released for c in captures.values())
 
 
-def test_stereo_spec_and_open_failures(cmu):
+def test_stereo_spec_and_open_failures(cmu, tmp_path):
     motion, markers = cmu
     assert parse_stereo_spec("stereo:0,1?calibration=c.toml") == ((0, 1), "c.toml")
     assert parse_stereo_spec("stereo:a.mp4, b.mp4?calibration=c.toml") == (("a.mp4", "b.mp4"),
@@ -205,13 +214,24 @@ def test_stereo_spec_and_open_failures(cmu):
         with pytest.raises(InputError, match="--source"):
             parse_stereo_spec(bad)
     take = take_from_motion(motion.frames(0, 2), markers, RigSettings())
+    first = _FakeCapture([np.zeros((480, 640), np.uint8)])
     with pytest.raises(InputError, match="cannot open video /nonexistent/c1.mp4"):
-        open_stereo_source("stereo:/nonexistent/c0.mp4,/nonexistent/c1.mp4?calibration=x",
-                           markers, motion.skeleton, lambda path: list(take.cameras),
-                           open_capture=lambda d: _FakeCapture([], opened=d.endswith("0.mp4")))
-    with pytest.raises(InputError, match="two cameras"):
-        open_stereo_source("stereo:0,1?calibration=x.toml", markers, motion.skeleton,
-                           lambda path: list(take.cameras)[:1])
+        VideoPairSource(("/nonexistent/c0.mp4", "/nonexistent/c1.mp4"),
+                        open_capture=lambda d: first if d.endswith("0.mp4") else
+                        _FakeCapture([], opened=False))
+    assert first.released                                    # the one opened is let go
     with pytest.raises(InputError, match="cannot open video"):
-        StereoVideoSource(("/nonexistent/a.mp4", "/nonexistent/b.mp4"), take.cameras,
-                          markers, motion.skeleton)
+        VideoPairSource(("/nonexistent/a.mp4", "/nonexistent/b.mp4"))
+    videos = [tmp_path / f"cam{i}.mkv" for i in range(2)]
+    for video in videos:
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30.0,
+                                 take.cameras[0].size, isColor=False)
+        writer.write(np.zeros(take.cameras[0].size[::-1], np.uint8))
+        writer.release()
+    one, small = tmp_path / "one.toml", tmp_path / "small.toml"
+    write_calibration(one, take.cameras[:1])
+    write_calibration(small, [replace(c, size=(320, 240)) for c in take.cameras])
+    for calibration, message in ((one, "two cameras"), (small, "320x240")):
+        with pytest.raises(InputError, match=message):
+            open_source(f"stereo:{videos[0]},{videos[1]}?calibration={calibration}", markers,
+                        skeleton=motion.skeleton)
