@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.camera_sources import CAMERA_SCHEMES, RECORDING_SCHEMES, open_camera_source
 from runtime.formats.c3d import read_c3d
 from runtime.formats.track import read_track_file
 from runtime.frames import MarkerFrame
@@ -211,17 +212,16 @@ def open_source(spec: str, marker_set: MarkerSet, pace: str = "none", up: str | 
         hint = f" (did you mean {close[0]}:?)" if close else ""
         raise InputError("--source", f"unknown source scheme {scheme[:40]!r}{hint}; known: "
                                      f"{', '.join(s + ':' for s in SOURCE_SCHEMES)}")
-    if record_raw is not None and scheme_key not in ("depthai", "stereo"):
+    if record_raw is not None and scheme_key not in RECORDING_SCHEMES:
         raise InputError("--record-raw", "only a camera source (depthai:, stereo:) has raw "
                                          "streams to keep")
     if loop != 1 and scheme_key != "replay":
         raise InputError("--loop", "loops a recorded track (replay:) only")
-    if scheme_key == "stereo":
-        return _stereo_source(spec, marker_set, skeleton, record_raw)
-    if scheme_key == "depthai":
-        return _depthai_source(spec, marker_set, skeleton, record_raw)
-    if scheme_key == "raw":
-        return _raw_source(spec, marker_set, skeleton, pace)
+    if scheme_key in CAMERA_SCHEMES:
+        if skeleton is None:
+            raise InputError("--source", f"{spec!r}: a camera source needs the performer's "
+                                         "skeleton (--skeleton) to label the markers")
+        return open_camera_source(spec, marker_set, skeleton, pace, record_raw)
     if not argument.strip():
         raise InputError("--source", f"{spec!r}: give the file to replay, e.g. "
                                      "replay:take.c3d")
@@ -233,73 +233,6 @@ def _need_skeleton(skeleton, spec: str):
         raise InputError("--source", f"{spec!r}: a camera source needs the performer's "
                                      "skeleton (--skeleton) to label the markers")
     return skeleton
-
-
-def _stereo_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
-    from capture.video_pairs import VideoPairSource, parse_stereo_spec
-
-    skeleton = _need_skeleton(skeleton, spec)
-    devices, calibration = parse_stereo_spec(spec)
-    return _pair_source(VideoPairSource(devices), calibration, marker_set, skeleton, spec,
-                        record_raw)
-
-
-def _pair_source(pairs, calibration: str | None, marker_set: MarkerSet, skeleton, spec: str,
-                 record_raw=None):
-    """A `MarkerFrameSource` of a pair source through the stereo pipeline of its cameras:
-    ``calibration`` (a ``?calibration=FILE``) or else the pairs' own (``pairs.calibration``),
-    labelling to ``marker_set`` on the performer's ``skeleton``; ``record_raw`` (a folder)
-    keeps the pairs. ``pairs`` is closed if the source cannot be made. Warns (stderr) when
-    the cameras' world is still the left camera's own frame."""
-    import sys
-
-    from capture.calibration_file import read_camera_pair
-    from capture.pair_source import MarkerFrameSource
-    from capture.raw_recording import RawRecorder
-    from capture.stereo_pipeline import StereoMarkerPipeline
-    from capture.world_alignment import world_is_the_camera
-
-    try:
-        cameras = (pairs.calibration if calibration is None
-                   else read_camera_pair(calibration, pairs.size))
-        if cameras is None:
-            raise InputError("--source", f"{spec!r}: the recording holds no calibration of "
-                                         "its cameras; add ?calibration=FILE")
-        stereo = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
-        recorder = (RawRecorder(record_raw, pairs.fps, pairs.size, spec, cameras)
-                    if record_raw is not None else None)
-    except BaseException:                   # the device is let go whatever went wrong
-        pairs.close()
-        raise
-    if world_is_the_camera(cameras[0]):
-        print(f"warning: {spec}: the cameras' world is the left camera's own frame (Y down, no "
-              "floor), and the labeller looks for a performer standing Y up; put the cameras "
-              "in the world (pantomap calibrate l-frame --recording DIR --out world.toml) and "
-              "add ?calibration=world.toml", file=sys.stderr)
-    return MarkerFrameSource(pairs, stereo, recorder)
-
-
-def _depthai_source(spec: str, marker_set: MarkerSet, skeleton, record_raw):
-    from capture.depthai_source import DepthaiPairSource, parse_depthai_spec
-
-    device_id, calibration = parse_depthai_spec(spec)
-    skeleton = _need_skeleton(skeleton, spec)       # before the device is opened
-    return _pair_source(DepthaiPairSource(device_id), calibration, marker_set, skeleton, spec,
-                        record_raw)
-
-
-def _raw_source(spec: str, marker_set: MarkerSet, skeleton, pace: str):
-    from capture.depthai_source import ReplayPairSource
-    from capture.source_spec import split_options
-
-    head, options = split_options(spec, ("calibration",))
-    directory = head.partition(":")[2].strip()
-    if not directory:
-        raise InputError("--source", f"{spec!r}: give the recording's folder (--record-raw "
-                                     "DIR), e.g. raw:take")
-    skeleton = _need_skeleton(skeleton, spec)
-    return _pair_source(ReplayPairSource.from_recording(directory, pace),
-                        options.get("calibration"), marker_set, skeleton, spec)
 
 
 def _shorten(labels, limit: int = 12) -> str:

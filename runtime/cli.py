@@ -415,10 +415,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
     q.set_defaults(run=cmd_calibrate_markers)
 
-    p = sub.add_parser("record", help="keep an OAK-D's raw camera pairs, without solving: "
+    p = sub.add_parser("record", help="keep a camera pair's raw images, without solving: "
                        "an L-frame take for calibrate l-frame --recording, or a take for "
                        "--source raw:DIR")
-    p.add_argument("--source", required=True, help="depthai:[ID][?calibration=WORLD.toml]")
+    p.add_argument("--source", required=True, help="depthai:[ID][?calibration=WORLD.toml], or "
+                   "stereo:0,1?calibration=C.toml (two USB cameras)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="the recording's folder (new or empty)")
     p.add_argument("--seconds", type=float, help="stop after this long (default: at Ctrl-C)")

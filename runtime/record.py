@@ -1,6 +1,7 @@
-"""`pantomap record`: keep an OAK-D's raw camera pairs, without solving anything.
+"""`pantomap record`: keep a camera pair's raw images, without solving anything.
 
-    pantomap record --source depthai:[ID][?calibration=WORLD.toml] --out DIR [--seconds S]
+    pantomap record --source depthai:[ID][?calibration=WORLD.toml]|stereo:0,1?calibration=C.toml
+        --out DIR [--seconds S]
 
 The pairs go into a raw recording (`capture.raw_recording`: two lossless videos, their
 timestamps, and the cameras' calibration), as ``live --record-raw DIR`` keeps them. What it is
@@ -39,21 +40,20 @@ def record_for(pairs: Iterable[ImagePair], recorder: RawRecorder,
 
 def run_record(source: str, out: Path, seconds: float | None = None,
                quiet: bool = False) -> int:
-    """Record ``source`` (a ``depthai:`` spec) into ``out`` (module docstring); returns the
-    number of pairs. `InputError` for a bad spec, no device, a calibration file that does not
-    fit the device, or an ``out`` that already holds files, before anything is written."""
-    from capture.calibration_file import read_camera_pair
-    from capture.depthai_source import DepthaiPairSource, parse_depthai_spec
+    """Record ``source`` (a camera spec, `capture.camera_sources`) into ``out`` (module
+    docstring); returns the number of pairs. `InputError` for a bad spec, no device, a
+    calibration file that does not fit the cameras, or an ``out`` that already holds files,
+    before anything is written."""
+    from capture.camera_sources import camera_pair_calibration, open_camera_pairs
 
     if seconds is not None and not seconds > 0:
         raise InputError("--seconds", f"must be positive, got {seconds:g}")
-    device_id, calibration = parse_depthai_spec(source)
-    with DepthaiPairSource(device_id) as pairs:
-        cameras = (pairs.calibration if calibration is None
-                   else read_camera_pair(calibration, pairs.size))
+    pairs, calibration = open_camera_pairs(source)
+    with pairs:
+        cameras = camera_pair_calibration(pairs, calibration, source, required=False)
         with RawRecorder(out, pairs.fps, pairs.size, source, cameras) as recorder:
             if not quiet:
-                print(f"record: {pairs!r} into {out}; Ctrl-C stops")
+                print(f"record: {source} into {out}; Ctrl-C stops")
             count = record_for(pairs, recorder, seconds)
     if not quiet:
         print(f"record: {count} pairs into {out}")

@@ -134,14 +134,34 @@ def test_bad_raw_sources_fail_with_one_message(device, tmp_path, capsys):
         assert not out.exists()
 
 
-def test_record_for_stops_after_the_seconds_of_the_cameras_clock(device, tmp_path):
+def test_record_keeps_the_seconds_asked_for_with_the_calibration(device, tmp_path):
+    """``pantomap record`` of a camera spec (here a raw recording replayed): the pairs up to
+    the first ``--seconds`` after the first pair, by the cameras' clock, and the cameras."""
     folder, take, _ = device
-    pairs = ReplayPairSource.from_recording(folder / "take")
-    with RawRecorder(tmp_path / "again", take.fps, take.cameras[0].size, "raw") as rec:
-        count = record_for(pairs, rec, seconds=0.3)
-    assert count == int(np.ceil(0.3 * take.fps)) + 1      # through the first at 0.3 s
-    again = open_raw_recording(tmp_path / "again")
-    assert again.num_frames == count and again.session["complete"]
+    again = tmp_path / "again"
+    assert main(["record", "--source", f"raw:{folder / 'take'}", "--out", str(again),
+                 "--seconds", "0.3", "--quiet"]) == 0
+    got = open_raw_recording(again)
+    assert got.num_frames == int(np.ceil(0.3 * take.fps)) + 1      # through the first at 0.3 s
+    assert got.session["complete"]
+    np.testing.assert_array_equal(got.timestamps_ns[:, 0], take.timestamps_ns[:got.num_frames])
+    stored = open_raw_recording(folder / "take").calibration
+    np.testing.assert_allclose(got.calibration[1].translation, stored[1].translation)
+    assert main(["record", "--source", f"raw:{folder / 'take'}", "--out", str(again)]) == 2
+
+
+def test_record_for_ends_at_ctrl_c(device, tmp_path):
+    folder, take, _ = device
+
+    def interrupted():
+        for i, pair in enumerate(ReplayPairSource.from_recording(folder / "take")):
+            if i == 4:
+                raise KeyboardInterrupt
+            yield pair
+
+    with RawRecorder(tmp_path / "cut", take.fps, take.cameras[0].size, "raw") as rec:
+        assert record_for(interrupted(), rec) == 4
+    assert open_raw_recording(tmp_path / "cut").session["complete"]
 
 
 def test_record_without_a_device_fails_fast(tmp_path, capsys):
