@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
 from capture.replay import open_source
-from runtime.live import pose_frame
+from runtime.live import FramePoses
 from runtime.loop import LiveLoop
 from runtime.marker_set import load_marker_set
 from runtime.pose_frame import SessionInfo
@@ -85,9 +85,10 @@ def one_run(lag: int) -> tuple[np.ndarray, int]:
         sink = VmcSink("127.0.0.1", port)
         sink.open(SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), frames.fps, lag))
         try:
+            poses = FramePoses(horizon)
             stats = LiveLoop(timed(), lambda f: horizon.step(f.positions_world_m),
-                             lambda f, pose: pose_frame(horizon, f, pose), [sink],
-                             drop_late=True, prepare=horizon.prepare).run()
+                             poses.poses, [sink], drop_late=True, prepare=horizon.prepare,
+                             finish=poses.finish).run()
         finally:
             sink.close()
     time.sleep(0.3)
@@ -95,8 +96,11 @@ def one_run(lag: int) -> tuple[np.ndarray, int]:
     received = ours.recv()
     receiver.join()
     lost = len(handed) - len(received) + stats.dropped_late
-    n = min(len(handed), len(received))
-    return (np.asarray(received[:n]) - np.asarray(handed[:n])) / 1e6, lost
+    # Frame k's pose goes out when frame k + lag is handed (frame 0's at once); the last
+    # lag frames' go out at the end of the take and are not latencies.
+    trigger = np.array([0] + [k + lag for k in range(1, len(received))])
+    keep = trigger < len(handed)
+    return (np.asarray(received)[keep] - np.asarray(handed)[trigger[keep]]) / 1e6, lost
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ import numpy as np
 from runtime.marker_set import MarkerSet
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, PointPosition
-from solver.horizon import HorizonSettings, RecedingHorizon
+from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.objective import FRAME_HEADING, FRAME_POS, PriorWeights
 from solver.pose import PoseFeatures, motion_from_features
 from solver.synthesis import (SolverSettings, build_setup, heading_from_points, minimise,
@@ -39,14 +39,18 @@ def marker_constraints(marker_set: MarkerSet, markers: np.ndarray,
 
 def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
                settings: HorizonSettings = HorizonSettings()) -> tuple:
-    """The emitted motion and each step's time (ns), one fresh solver."""
+    """The motion given out, frame for frame with ``markers`` whatever the lag
+    (`AlignedOutput`), and each step's time (ns), one fresh solver."""
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
                               settings)
+    aligned = AlignedOutput(horizon)
     poses, step_ns = [], []
-    for frame in markers:
+    for i, frame in enumerate(markers):
         start = time.perf_counter_ns()
-        poses.append(horizon.step(frame))
+        pose = horizon.step(frame)
         step_ns.append(time.perf_counter_ns() - start)
+        poses += [p for _, p in aligned.covered(i, pose)]
+    poses += [p for _, p in aligned.finish()]
     feats = PoseFeatures(np.concatenate([p.root_pos_world_m for p in poses]),
                          np.concatenate([p.heading_rad for p in poses]),
                          np.concatenate([p.y for p in poses]))

@@ -25,7 +25,7 @@ from runtime.sinks.url import SinkContext, make_sink, parse_sink_url
 from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
 from solver.files import atomic_write_text
-from solver.horizon import HorizonSettings, RecedingHorizon
+from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.kinematics import points_world
 from solver.model_file import load_model
 from solver.pose import PoseFeatures
@@ -40,6 +40,22 @@ def pose_frame(horizon: RecedingHorizon, frame, pose: PoseFeatures) -> PoseFrame
                      frame.positions_world_m, rot_world=rot_w, pos_world_m=pos_w)
 
 
+class FramePoses:
+    """Each frame's PoseFrame once, in order, labelled with the frame it depicts
+    (`solver.horizon.AlignedOutput`): a recording lines up frame for frame with its input
+    whatever the lag."""
+
+    def __init__(self, horizon: RecedingHorizon):
+        self.horizon = horizon
+        self._aligned = AlignedOutput(horizon)
+
+    def poses(self, frame, pose: PoseFeatures) -> list[PoseFrame]:
+        return [pose_frame(self.horizon, f, p) for f, p in self._aligned.covered(frame, pose)]
+
+    def finish(self) -> list[PoseFrame]:
+        return [pose_frame(self.horizon, f, p) for f, p in self._aligned.finish()]
+
+
 class MarkerPredictor:
     """Where the solver expects the markers next: the last two solved frames' markers
     extrapolated at constant velocity (one frame old when the source asks, as the solver
@@ -48,8 +64,10 @@ class MarkerPredictor:
     def __init__(self):
         self._last = self._before = None
 
-    def update(self, pose: PoseFrame) -> None:
-        self._last, self._before = pose.markers_solved_m, self._last
+    def update(self, markers_world_m: np.ndarray | None) -> None:
+        """The newest solved frame's markers (M, 3) (`RecedingHorizon.newest_markers_world_m`),
+        not a lagged pose's."""
+        self._last, self._before = markers_world_m, self._last
 
     def __call__(self) -> np.ndarray | None:
         if self._last is None:
@@ -133,11 +151,13 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
                               settings.lag)
         with opened_sinks(outputs, session):
-            live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m),
-                            lambda f, pose: pose_frame(horizon, f, pose), outputs,
-                            drop_late=(pace == "realtime"),
-                            on_pose=None if predictor is None else predictor.update,
-                            prepare=horizon.prepare)
+            poses = FramePoses(horizon)
+            live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
+                            outputs, drop_late=(pace == "realtime"),
+                            on_frame=None if predictor is None else (
+                                lambda f, result: predictor.update(
+                                    horizon.newest_markers_world_m())),
+                            prepare=horizon.prepare, finish=poses.finish)
             with handle_signals(live):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)

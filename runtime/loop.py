@@ -214,22 +214,27 @@ class LiveLoop:
 
     source : iterable of `MarkerFrame`; if it has a ``close()`` the loop calls it on stop
     solve : callable(MarkerFrame) -> the solver's result (timed as ``solve``)
-    to_pose : callable(MarkerFrame, result) -> PoseFrame for the sinks (timed as ``pose``;
-        its ``solve_ns`` is replaced by the measured solve time)
+    to_pose : callable(MarkerFrame, result) -> the PoseFrames for the sinks, in order (timed
+        as ``pose``; their ``solve_ns`` is replaced by the measured solve time): one as a
+        rule, none while a lagged solver has no new frame to give, more to catch up
     sinks : opened sinks (``send(PoseFrame)``, ``name``)
     drop_late : True for a real-time source (never wait for the solver; drop the oldest)
-    on_pose : called with each PoseFrame after the sinks got it
+    on_frame : called with each frame and the solver's result after its poses went out
     prepare : callable() doing the solver's idle work for the next frame (module docstring)
+    finish : callable() -> the PoseFrames still owed when the source ends or the loop stops
+        (a lagged solver's last frames), sent before the sinks close
+    ``frames_out`` counts the poses sent; ``latency`` is measured per frame that gave poses.
     """
 
     def __init__(self, source: Iterable[MarkerFrame], solve: Callable,
-                 to_pose: Callable[..., PoseFrame], sinks: Sequence = (),
-                 drop_late: bool = False, on_pose: Callable[[PoseFrame], None] | None = None,
-                 prepare: Callable[[], None] | None = None):
+                 to_pose: Callable[..., Sequence[PoseFrame]], sinks: Sequence = (),
+                 drop_late: bool = False, on_frame: Callable[..., None] | None = None,
+                 prepare: Callable[[], None] | None = None,
+                 finish: Callable[[], Sequence[PoseFrame]] | None = None):
         self.source, self.solve, self.to_pose = source, solve, to_pose
-        self.prepare = prepare
+        self.prepare, self.finish = prepare, finish
         self.drop_late = drop_late
-        self.on_pose = on_pose
+        self.on_frame = on_frame
         self.stats = LoopStats()
         self.workers = [_SinkWorker(s, self.stats) for s in sinks]
         self._frames: queue.Queue = queue.Queue(maxsize=FRAME_QUEUE)
@@ -289,6 +294,12 @@ class LiveLoop:
             self.prepare()
             return self._frames.get()
 
+    def _send(self, poses: Sequence[PoseFrame]) -> None:
+        for pose in poses:
+            for w in self.workers:
+                w.offer(pose, wait=not self.drop_late)
+        self.stats.frames_out += len(poses)
+
     def run(self) -> LoopStats:
         """Run until the source ends or `stop` is called; returns the statistics."""
         for w in self.workers:
@@ -297,9 +308,10 @@ class LiveLoop:
         reader.start()
         last_timestamp = None
         stats = self.stats
+        solved = 0
         try:
             while True:
-                item = self._next_item(after_pose=stats.frames_out > 0)
+                item = self._next_item(after_pose=solved > 0)
                 if item is _END:
                     break
                 frame, arrived_ns = item
@@ -310,22 +322,25 @@ class LiveLoop:
                 start = time.monotonic_ns()
                 stats.stages["queue"].add(start - arrived_ns)
                 result = self.solve(frame)
+                solved += 1
                 done = time.monotonic_ns()
                 stats.stages["solve"].add(done - start)
-                pose = self.to_pose(frame, result)
-                pose = replace(pose, solve_ns=done - start)
+                poses = [replace(p, solve_ns=done - start) for p in self.to_pose(frame, result)]
                 stats.stages["pose"].add(time.monotonic_ns() - done)
-                for w in self.workers:
-                    w.offer(pose, wait=not self.drop_late)
-                if self.on_pose is not None:
-                    self.on_pose(pose)
-                stats.stages["latency"].add(time.monotonic_ns() - arrived_ns)
-                stats.frames_out += 1
+                self._send(poses)
+                if self.on_frame is not None:
+                    self.on_frame(frame, result)
+                if poses:
+                    stats.stages["latency"].add(time.monotonic_ns() - arrived_ns)
         finally:
             self._stop.set()
             reader.join()
-            for w in self.workers:
-                w.finish()
+            try:
+                if self.finish is not None:
+                    self._send(self.finish())
+            finally:
+                for w in self.workers:
+                    w.finish()
         if self._source_error is not None:
             raise self._source_error
         return stats

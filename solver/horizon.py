@@ -44,6 +44,7 @@ frames are a dense (F n x F n) system, n = 4 + dx, solved by Cholesky.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -170,6 +171,8 @@ class RecedingHorizon:
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
         self._last_forward: _Forward | None = None      # of the last `_marker_points`
         self._emitted: tuple[PoseFeatures, np.ndarray] | None = None   # and its variables
+        #: frames between the one `step` last emitted and the newest (``lag``, fewer early on)
+        self.emitted_lag = 0
 
     @property
     def _states(self) -> slice:
@@ -279,6 +282,7 @@ class RecedingHorizon:
         s = self.settings
         known = self._known() if self.history is not None else self.variables
         at = len(known) - 1 - min(s.lag, len(self.variables) - 1)
+        self.emitted_lag = len(known) - 1 - at
         out = known[at].copy()
         if s.predict:
             velocity = known[at, :NUM_GLOBAL] - known[max(at - 1, 0), :NUM_GLOBAL]
@@ -374,6 +378,28 @@ class RecedingHorizon:
         self._last_forward = forward
         return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
                             self.marker_offsets_m)
+
+    def trailing(self) -> list[PoseFeatures]:
+        """The frames after the one `step` last emitted, oldest first, as the window holds
+        them now (no prediction): the ``emitted_lag`` newest frames, which a take's end still
+        owes its output when ``lag`` > 0."""
+        if self.history is None or not self.emitted_lag:
+            return []
+        rows = self.variables[len(self.variables) - self.emitted_lag:]
+        y = self.model.pca.features_from_states(rows[:, self._states])
+        return [PoseFeatures(rows[k:k + 1, FRAME_POS], rows[k:k + 1, FRAME_HEADING],
+                             y[k:k + 1]) for k in range(len(rows))]
+
+    def newest_markers_world_m(self) -> np.ndarray | None:
+        """(M, 3) the markers on the body of the newest frame solved (not the emitted one when
+        ``lag`` > 0): what a labeller predicting the next frame needs; None before the first."""
+        if self.history is None:
+            return None
+        v = self.variables[-1:]
+        y = self.model.pca.features_from_states(v[:, self._states])
+        forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
+        return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
+                            self.marker_offsets_m)[0]
 
     def transforms(self, pose: PoseFeatures) -> tuple[np.ndarray, ...]:
         """Local rotations (J, 3, 3) and translations (J, 3) and world rotations and positions
@@ -508,3 +534,33 @@ class RecedingHorizon:
                                 w2 * coef[a] * coef[b] * np.eye(NUM_GLOBAL)
         size = f_count * n
         return normal.reshape(size, size), gradient.reshape(size)
+
+
+class AlignedOutput:
+    """Each frame's pose once, in order, from a horizon with any ``lag``.
+
+    With ``lag`` L the horizon's pose at frame t is frame t - L's (`RecedingHorizon.emitted_lag`
+    frames before the newest); early in a take it depicts a frame already given out, and after
+    the horizon resets, a frame later than the next one owed. `covered` takes each step's
+    frame (any token: a marker frame, an index) and pose and returns the (frame, pose) pairs
+    it newly covers: none while it depicts a frame already out, else every frame owed up to
+    the one it depicts (any a reset skipped held at this pose). `finish` gives the take's last
+    frames as the window holds them (`RecedingHorizon.trailing`). With L = 0 each frame comes
+    out with its own pose as it is solved.
+    """
+
+    def __init__(self, horizon: RecedingHorizon):
+        self.horizon = horizon
+        self._owed: deque = deque()              # frames stepped but not yet given out
+
+    def covered(self, frame, pose: PoseFeatures) -> list[tuple[object, PoseFeatures]]:
+        self._owed.append(frame)
+        depicted = len(self._owed) - 1 - self.horizon.emitted_lag
+        return [(self._owed.popleft(), pose) for _ in range(depicted + 1)]
+
+    def finish(self) -> list[tuple[object, PoseFeatures]]:
+        """The frames still owed (at most the lag's), with the window's last estimates."""
+        trailing = self.horizon.trailing()
+        out = list(zip(self._owed, trailing[len(trailing) - len(self._owed):]))
+        self._owed.clear()
+        return out

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from runtime.formats.bvh import load_bvh_motion
-from solver.horizon import HorizonSettings, RecedingHorizon
+from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
 from solver.model_file import load_model
 from solver.pose import pose_forward
@@ -174,3 +174,63 @@ def test_a_swapped_pair_on_the_first_frame_is_outgrown_within_a_second(setting):
     clean_error = np.linalg.norm(clean - pos_w, axis=-1).mean(axis=1)
     # the first fit is ambiguous (arms crossed or body turned); a second later it is forgotten
     assert error[30:].mean() < clean_error[30:].mean() + 0.01
+
+
+def _aligned(setting, markers, **kw):
+    """`AlignedOutput` over a run: the frames given out (their indices, in order), their poses'
+    joint positions, and the horizon."""
+    model, truth, _, joints, _ = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings(**kw))
+    aligned = AlignedOutput(horizon)
+    out = []
+    for i, m in enumerate(markers):
+        out += aligned.covered(i, horizon.step(m))
+    out += aligned.finish()
+    poses = [p for _, p in out]
+    _, pos = pose_forward(horizon.layout, np.concatenate([p.root_pos_world_m for p in poses]),
+                          np.concatenate([p.heading_rad for p in poses]),
+                          np.concatenate([p.y for p in poses]))
+    return [i for i, _ in out], pos, horizon
+
+
+def test_a_lagged_horizon_gives_every_frame_once_in_line_with_its_input(setting):
+    _, _, pos_w, _, markers = setting
+    frames, pos, _ = _aligned(setting, markers, window=4, lag=3)
+    assert frames == list(range(len(markers)))
+    _, now = run(setting, markers, window=4)
+    aligned = np.linalg.norm(pos - pos_w, axis=-1).mean()
+    shifted = np.linalg.norm(pos[3:] - pos_w[:-3], axis=-1).mean()     # as emitted, t - 3
+    assert aligned < 1.1 * np.linalg.norm(now - pos_w, axis=-1).mean()  # lag: no worse
+    assert aligned < 0.5 * shifted
+
+
+def test_frames_a_reset_skips_are_given_out_too(setting):
+    _, _, _, _, markers = setting
+    jumped = markers.copy()
+    jumped[20:] += [3.0, 0.0, 0.0]                            # the body lost: a reset
+    frames, _, horizon = _aligned(setting, jumped, window=4, lag=3)
+    assert horizon.resets == 1
+    assert frames == list(range(len(markers)))
+    assert _aligned(setting, markers[:2], window=4, lag=3)[0] == [0, 1]   # a take shorter
+
+
+def test_the_newest_frames_markers_are_the_labellers_prediction_whatever_the_lag(setting):
+    """`newest_markers_world_m`: the markers of the frame just solved, not of the lagged
+    pose given out (a camera source's labeller predicts the next frame from them)."""
+    model, truth, _, joints, markers = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings(window=4, lag=3))
+    assert horizon.newest_markers_world_m() is None
+    for m in markers[:20]:
+        pose = horizon.step(m)
+    _, _, rot_w, pos_w = horizon.transforms(pose)                        # frame 16's
+    lagged = points_world(rot_w[None], pos_w[None], joints, np.zeros((len(joints), 3)))[0]
+
+    def off(a, b):
+        return np.linalg.norm(a - b, axis=1).mean()
+
+    newest = horizon.newest_markers_world_m()
+    # seen: the newest 1.7 cm from frame 19's markers, 9.3 cm from frame 16's; the pose 1.2 / 9.6
+    assert off(newest, markers[19]) < 0.5 * off(newest, markers[16])
+    assert off(lagged, markers[16]) < 0.5 * off(lagged, markers[19])

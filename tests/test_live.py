@@ -61,6 +61,22 @@ def test_live_follows_six_markers(tmp_path, take):
     assert np.linalg.norm(solved - pos, axis=-1).mean() < 0.04     # 2.8 cm seen
 
 
+def test_a_lagged_recording_lines_up_with_its_input(tmp_path, take):
+    """``--lag 3``: every input frame is recorded once, as its own pose (the last three when
+    the take ends), not three frames late."""
+    truth, pos, markers = take
+    stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
+    out, stats = run(tmp_path, markers, stamps, ["--window", "4", "--lag", "3"])
+    assert stats["frames_in"] == FRAMES and stats["frames_out"] == FRAMES
+    motion, _, _ = load_bvh_motion(out)
+    assert motion.num_frames == FRAMES
+    _, solved = forward_kinematics(motion.skeleton.parents, motion.rot_local,
+                                   motion.pos_local_m)
+    error = np.linalg.norm(solved - pos, axis=-1).mean()
+    assert error < 0.04
+    assert error < 0.5 * np.linalg.norm(solved[3:] - pos[:-3], axis=-1).mean()
+
+
 def test_live_drops_bad_timestamps_and_carries_occlusions(tmp_path, take):
     truth, pos, markers = take
     stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)

@@ -35,8 +35,8 @@ def frames(count, period_ns=NS_PER_S // 30, sleep_s=0.0):
 
 
 def to_pose(frame, result):
-    return PoseFrame(frame.index, frame.timestamp_ns, np.eye(3)[None], np.zeros((1, 3)),
-                     frame.positions_world_m, frame.positions_world_m)
+    return [PoseFrame(frame.index, frame.timestamp_ns, np.eye(3)[None], np.zeros((1, 3)),
+                      frame.positions_world_m, frame.positions_world_m)]
 
 
 class Collect:
