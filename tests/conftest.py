@@ -8,6 +8,10 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+#: The bundled held-out take, the default model, and the six joint-centre markers' joints.
+TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
+MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
+SIX_JOINTS = ("Hips", "Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
 #: The developers' and CI's copy of the shared data; a user's clone has none.
 SHARED_DIR = Path(os.environ.get("PANTOMAP_SHARED", REPO_ROOT.parent / "shared"))
 MOCAP_DIR = SHARED_DIR / "mocap"
@@ -32,3 +36,18 @@ def ctx():
         pytest.skip(f"no headless OpenGL context: {exc}")
     yield context
     context.release()
+
+
+def six_marker_take(frames: int):
+    """The bundled take's first ``frames`` frames: the motion, its joints' world positions
+    (T, J, 3), the six joint-centre markers' joints (6,) and their tracks (T, 6, 3)."""
+    import numpy as np
+
+    from runtime.formats.bvh import load_bvh_motion
+    from solver.kinematics import forward_kinematics
+
+    truth = load_bvh_motion(TAKE)[0].frames(0, frames)
+    skel = truth.skeleton
+    _, pos_w = forward_kinematics(skel.parents, truth.rot_local, truth.pos_local_m)
+    joints = np.array([skel.index(n) for n in SIX_JOINTS])
+    return truth, pos_w, joints, pos_w[:, joints]

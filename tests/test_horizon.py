@@ -4,28 +4,19 @@ finite differences of its residuals, robustness to a ghost marker, occlusions an
 import numpy as np
 import pytest
 
-from runtime.formats.bvh import load_bvh_motion
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
-from solver.kinematics import forward_kinematics, points_world
+from solver.kinematics import points_world
 from solver.model_file import load_model
 from solver.pose import pose_forward
 
-from conftest import REPO_ROOT
+from conftest import MODEL, six_marker_take
 
-MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
-TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
-NAMES = ["Hips", "Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
 FRAMES = 40
 
 
 @pytest.fixture(scope="module")
 def setting():
-    truth, _, _ = load_bvh_motion(TAKE)
-    truth = truth.frames(0, FRAMES)
-    skel = truth.skeleton
-    rot_w, pos_w = forward_kinematics(skel.parents, truth.rot_local, truth.pos_local_m)
-    joints = np.array([skel.index(n) for n in NAMES])
-    markers = points_world(rot_w, pos_w, joints, np.zeros((len(joints), 3)))
+    truth, pos_w, joints, markers = six_marker_take(FRAMES)
     return load_model(MODEL), truth, pos_w, joints, markers
 
 

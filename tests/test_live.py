@@ -12,28 +12,21 @@ from runtime.formats.track import write_track
 from solver.conventions import NS_PER_S
 from solver.kinematics import forward_kinematics
 
-from conftest import REPO_ROOT
+from conftest import MODEL, REPO_ROOT, SIX_JOINTS, TAKE, six_marker_take
 
-MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
-TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
 SIX = REPO_ROOT / "recordings" / "markersets" / "six_joint_centres.toml"
-NAMES = ["Hips", "Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
 FRAMES = 45
 
 
 @pytest.fixture(scope="module")
 def take():
-    truth, _, _ = load_bvh_motion(TAKE)
-    truth = truth.frames(0, FRAMES)
-    skel = truth.skeleton
-    _, pos = forward_kinematics(skel.parents, truth.rot_local, truth.pos_local_m)
-    joints = [skel.index(n) for n in NAMES]
-    return truth, pos, pos[:, joints]
+    truth, pos, _, markers = six_marker_take(FRAMES)
+    return truth, pos, markers
 
 
 def run(tmp_path, markers, timestamps_ns, extra=()):
     track = tmp_path / "take.npz"
-    write_track(track, NAMES, timestamps_ns, markers, 30.0)
+    write_track(track, SIX_JOINTS, timestamps_ns, markers, 30.0)
     out, stats = tmp_path / "out.bvh", tmp_path / "stats.json"
     assert main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
                  "--source", f"replay:{track}", "--record", str(out), "--stats", str(stats),
@@ -55,7 +48,7 @@ def test_live_follows_six_markers(tmp_path, take):
     motion, _, _ = load_bvh_motion(out)
     skel = motion.skeleton
     _, solved = forward_kinematics(skel.parents, motion.rot_local, motion.pos_local_m)
-    joints = [skel.index(n) for n in NAMES]
+    joints = [skel.index(n) for n in SIX_JOINTS]
     marker_error = np.linalg.norm(solved[:, joints] - markers, axis=-1)
     assert marker_error.mean() < 0.01                      # markers met to 1 cm (0.3 cm seen)
     assert np.linalg.norm(solved - pos, axis=-1).mean() < 0.04     # 2.8 cm seen
@@ -95,7 +88,7 @@ def test_live_rejects_a_lag_beyond_the_window(tmp_path, take, capsys):
     _, _, markers = take
     stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
     track = tmp_path / "t.npz"
-    write_track(track, NAMES, stamps, markers, 30.0)
+    write_track(track, SIX_JOINTS, stamps, markers, 30.0)
     code = main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
                  "--source", f"replay:{track}", "--window", "10", "--lag", "12"])
     assert code == 2
@@ -106,13 +99,13 @@ def test_a_faster_source_is_decimated_and_an_odd_rate_refused(tmp_path, take, ca
     _, _, markers = take
     fast = tmp_path / "fast.npz"
     stamps = (np.arange(FRAMES) * NS_PER_S // 60).astype(np.int64)
-    write_track(fast, NAMES, stamps, markers, 60.0)
+    write_track(fast, SIX_JOINTS, stamps, markers, 60.0)
     stats = tmp_path / "s.json"
     assert main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
                  "--source", f"replay:{fast}", "--stats", str(stats), "--quiet"]) == 0
     assert json.loads(stats.read_text())["frames_out"] == (FRAMES + 1) // 2
     odd = tmp_path / "odd.npz"
-    write_track(odd, NAMES, (np.arange(FRAMES) * NS_PER_S // 45).astype(np.int64), markers,
+    write_track(odd, SIX_JOINTS, (np.arange(FRAMES) * NS_PER_S // 45).astype(np.int64), markers,
                 45.0)
     assert main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
                  "--source", f"replay:{odd}"]) == 2
