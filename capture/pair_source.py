@@ -54,7 +54,7 @@ class MarkerFrameSource:
         or `capture.depthai_source.ReplayPairSource` (anything iterable of `ImagePair` with
         ``close``)
     pipeline : a `capture.stereo_pipeline.StereoMarkerPipeline` of the pairs' cameras (anything
-        with its ``labels``, ``fps``, ``process`` and ``use_marker_set``)
+        with its ``labels``, ``fps``, ``process``, ``use_marker_set`` and ``last_stats``)
     recorder : a `capture.raw_recording.RawRecorder` (``--record-raw DIR``) that gets every
         pair before it is processed, closed with the source; or None
     """
