@@ -221,9 +221,18 @@ def _add_board_options(q) -> None:
 
 
 def cmd_triangulate(args) -> int:
-    from runtime.triangulate import run_triangulate
-    run_triangulate(args.videos, args.calibration, args.markers, args.skeleton, args.out,
-                    quiet=args.quiet)
+    from runtime.triangulate import run_triangulate, run_triangulate_source
+    if args.source is not None:
+        if args.videos is not None or args.calibration is not None:
+            raise InputError("--source", "takes the cameras from the source: give it without "
+                                         "--videos and --calibration")
+        run_triangulate_source(args.source, args.markers, args.skeleton, args.out,
+                               quiet=args.quiet)
+    elif args.videos is None or args.calibration is None:
+        raise InputError("--videos", "give --videos and --calibration, or --source")
+    else:
+        run_triangulate(args.videos, args.calibration, args.markers, args.skeleton, args.out,
+                        quiet=args.quiet)
     return 0
 
 
@@ -426,11 +435,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_record)
 
-    p = sub.add_parser("triangulate", help="two videos of the markers -> labelled 3D tracks "
-                       "(C3D, mm, Y up) for replay:")
-    p.add_argument("--videos", type=Path, nargs=2, required=True, metavar="VIDEO")
-    p.add_argument("--calibration", type=Path, required=True, help="calibration.toml "
+    p = sub.add_parser("triangulate", help="two videos of the markers (or any camera "
+                       "source) -> labelled 3D tracks (C3D, mm, Y up) for replay:")
+    p.add_argument("--videos", type=Path, nargs=2, metavar="VIDEO")
+    p.add_argument("--calibration", type=Path, help="calibration.toml "
                    "(pantomap calibrate cameras, or Anipose's with [metadata] units)")
+    p.add_argument("--source", help="a camera source instead, as pantomap live's: "
+                   "raw:DIR[?calibration=WORLD.toml], stereo:... or depthai:...")
     p.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     p.add_argument("--skeleton", type=Path, required=True, help="the performer's skeleton "
                    "(.bvh or .asf), for the rest-pose bootstrap of the labelling")

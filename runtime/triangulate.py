@@ -1,4 +1,5 @@
-"""`pantomap triangulate`: two videos -> labelled 3D marker tracks in a C3D file.
+"""`pantomap triangulate`: two videos (or any camera source) -> labelled 3D marker tracks in
+a C3D file.
 
 The same path as ``pantomap live --source stereo:...`` (`capture.stereo_pipeline`: blobs,
 epipolar matching, triangulation, rest-pose bootstrap and labelling), written as a C3D in
@@ -32,29 +33,55 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     for video in videos:
         if not Path(video).is_file():
             raise InputError(video, "no such file")
-    if not Path(out).parent.is_dir():
-        raise InputError(out, f"no such folder {Path(out).parent}")
+    _check_out(out)
     cameras = read_calibration(calibration).cameras
     if len(cameras) != 2:
         raise InputError(calibration, f"needs a calibration of two cameras, this one has "
                                       f"{len(cameras)}")
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    positions = []
     pairs = VideoPairSource([str(v) for v in videos])
     pipeline = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
-    with MarkerFrameSource(pairs, pipeline) as source:
+    return _triangulate(MarkerFrameSource(pairs, pipeline), marker_set, out, str(videos[0]),
+                        quiet)
+
+
+def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out: Path,
+                           quiet: bool = False) -> dict:
+    """The same from any camera source (``--source``, `capture.camera_sources`): a raw
+    recording (``raw:DIR?calibration=world.toml``), two videos or cameras, or an OAK-D."""
+    from capture.camera_sources import open_camera_source
+
+    _check_out(out)
+    skeleton, _, _ = load_skeleton(skeleton_path)
+    marker_set = load_marker_set(markers, skeleton)
+    return _triangulate(open_camera_source(source, marker_set, skeleton), marker_set, out,
+                        source, quiet)
+
+
+def _check_out(out: Path) -> None:
+    if not Path(out).parent.is_dir():
+        raise InputError(out, f"no such folder {Path(out).parent}")
+
+
+def _triangulate(source, marker_set, out: Path, what: str, quiet: bool) -> dict:
+    """Every frame of a camera source (`capture.pair_source.MarkerFrameSource`) into the C3D
+    ``out``; the summary."""
+    positions = []
+    with source:
         for frame in tqdm(source, desc="triangulating", unit="pair", disable=quiet):
             positions.append(frame.positions_world_m)
-        fps, unpaired = source.fps, pairs.counts
     if not positions:
-        raise InputError(videos[0], "no frame pairs could be read from the videos")
-    track = MarkerTrack(marker_set.names, np.stack(positions), fps, str(videos[0]))
+        raise InputError(what, "no frame pairs could be read")
+    track = MarkerTrack(marker_set.names, np.stack(positions), source.fps, what)
     write_c3d(out, track, units="mm", up="y")
     seen = float(np.mean(~np.isnan(track.positions_world_m[..., 0])))
-    summary = {"frames": len(positions), "fps": fps, "markers_seen": seen,
-               "unpaired": {"cam0": unpaired.dropped0, "cam1": unpaired.dropped1}}
+    summary = {"frames": len(positions), "fps": source.fps, "markers_seen": seen}
+    counts = getattr(source.pairs, "counts", None)          # two videos' unpaired frames
+    if counts is not None:
+        summary["unpaired"] = {"cam0": counts.dropped0, "cam1": counts.dropped1}
     if not quiet:
-        print(f"triangulate: {len(positions)} frame pairs at {fps:g} fps, {100 * seen:.1f} % of "
-              f"the {len(marker_set.names)} markers labelled; wrote {out} (mm, Y up)")
+        print(f"triangulate: {len(positions)} frame pairs at {source.fps:g} fps, "
+              f"{100 * seen:.1f} % of the {len(marker_set.names)} markers labelled; wrote "
+              f"{out} (mm, Y up)")
     return summary

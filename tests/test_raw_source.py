@@ -20,6 +20,7 @@ from capture.synthetic_rig import RigSettings, render_spots, render_views, take_
 from capture.world_alignment import align_cameras, world_is_the_camera
 from runtime.cli import main
 from runtime.formats.bvh import load_bvh_motion
+from runtime.formats.c3d import read_c3d
 from runtime.marker_set import load_marker_set
 from runtime.record import record_for
 from solver.kinematics import forward_kinematics
@@ -99,6 +100,26 @@ def test_a_raw_recording_replays_live_in_the_l_frames_world(device, tmp_path, ca
     after = slice(int(0.5 * take.fps), None)
     error = np.linalg.norm(p_solved[after] - (p_truth[after] - l_frame[0]), axis=-1)
     assert np.median(error) < 0.05                     # the recording -> labels -> a body
+
+
+def test_triangulate_labels_a_raw_recording_in_the_world(device, tmp_path):
+    folder, take, l_frame = device
+    world = tmp_path / "world.toml"
+    assert main(["calibrate", "l-frame", "--recording", str(folder / "l_frame"), "--out",
+                 str(world), "--quiet"]) == 0
+    out = tmp_path / "markers.c3d"
+    assert main(["triangulate", "--source", f"raw:{folder / 'take'}?calibration={world}",
+                 "--markers", str(CMU41), "--skeleton", str(TAKE), "--out", str(out),
+                 "--quiet"]) == 0
+    track, _ = read_c3d(out)
+    after = slice(int(0.5 * take.fps), None)                 # after the rest-pose bootstrap
+    error = np.linalg.norm(track.positions_world_m[after]
+                           - (take.markers_world_m[after] - l_frame[0]), axis=-1)
+    seen = ~np.isnan(error)
+    assert seen.mean() > 0.6
+    assert np.median(error[seen]) < 0.003              # labelled right, in the L-frame's world
+    assert main(["triangulate", "--source", f"raw:{folder / 'take'}", "--videos", "a", "b",
+                 "--markers", str(CMU41), "--skeleton", str(TAKE), "--out", str(out)]) == 2
 
 
 def test_the_devices_own_frame_is_warned_about(device, tmp_path, capsys):
