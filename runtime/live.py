@@ -157,7 +157,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                             on_frame=None if predictor is None else (
                                 lambda f, result: predictor.update(
                                     horizon.newest_markers_world_m())),
-                            prepare=horizon.prepare, finish=poses.finish)
+                            prepare=horizon.prepare, finish=poses.finish,
+                            lockstep=predictor is not None)
             with handle_signals(live):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)

@@ -223,6 +223,10 @@ class LiveLoop:
     prepare : callable() doing the solver's idle work for the next frame (module docstring)
     finish : callable() -> the PoseFrames still owed when the source ends or the loop stops
         (a lagged solver's last frames), sent before the sinks close
+    lockstep : the source reads a frame only once the one before it is solved (or dropped):
+        a camera source labelling by the solver's predictions (``on_frame``) then labels
+        every frame from the same solved frames, so a replay with ``--pace none`` gives the
+        same output every time; ignored with ``drop_late``
     ``frames_out`` counts the poses sent; ``latency`` is measured per frame that gave poses.
     """
 
@@ -230,9 +234,12 @@ class LiveLoop:
                  to_pose: Callable[..., Sequence[PoseFrame]], sinks: Sequence = (),
                  drop_late: bool = False, on_frame: Callable[..., None] | None = None,
                  prepare: Callable[[], None] | None = None,
-                 finish: Callable[[], Sequence[PoseFrame]] | None = None):
+                 finish: Callable[[], Sequence[PoseFrame]] | None = None,
+                 lockstep: bool = False):
         self.source, self.solve, self.to_pose = source, solve, to_pose
         self.prepare, self.finish = prepare, finish
+        self.lockstep = lockstep and not drop_late
+        self._finished = threading.Semaphore(0)     # frames the solver is done with
         self.drop_late = drop_late
         self.on_frame = on_frame
         self.stats = LoopStats()
@@ -266,6 +273,9 @@ class LiveLoop:
                             break
                         except queue.Full:
                             continue
+                    while self.lockstep and not self._stop.is_set():
+                        if self._finished.acquire(timeout=0.1):
+                            break
         except BaseException as exc:          # reported by run(), in the calling thread
             self._source_error = exc
         finally:
@@ -317,6 +327,7 @@ class LiveLoop:
                 frame, arrived_ns = item
                 if last_timestamp is not None and frame.timestamp_ns <= last_timestamp:
                     stats.dropped += 1
+                    self._finished.release()
                     continue
                 last_timestamp = frame.timestamp_ns
                 start = time.monotonic_ns()
@@ -330,6 +341,7 @@ class LiveLoop:
                 self._send(poses)
                 if self.on_frame is not None:
                     self.on_frame(frame, result)
+                self._finished.release()
                 if poses:
                     stats.stages["latency"].add(time.monotonic_ns() - arrived_ns)
         finally:

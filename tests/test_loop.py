@@ -173,3 +173,27 @@ def test_sigterm_stops_live_cleanly_and_keeps_the_recording(tmp_path):
     report = json.loads(stats.read_text())
     written = read_bvh(out)
     assert written.num_frames == report["frames_out"] > 0
+
+
+def test_lockstep_reads_a_frame_once_the_one_before_is_solved():
+    """``lockstep`` (a camera source labelling by the solver's predictions, --pace none): the
+    source reads frame k only after frames 0..k-1 are solved or dropped; without it, it
+    reads ahead."""
+    for lockstep in (True, False):
+        solved, seen_at_read = [], []
+
+        def source():
+            for i, frame in enumerate(frames(30)):
+                seen_at_read.append(len(solved))
+                yield frame if i != 10 else MarkerFrame(0, 10, LABELS, np.zeros((1, 3)))
+
+        def solve(frame):
+            time.sleep(0.002)
+            solved.append(frame.index)
+
+        stats = LiveLoop(source(), solve, to_pose, lockstep=lockstep).run()
+        assert stats.dropped == 1                   # frame 10's stamp is out of order
+        if lockstep:
+            assert seen_at_read == [k - (k > 10) for k in range(30)]
+        else:
+            assert any(s < k - 1 for k, s in enumerate(seen_at_read))

@@ -144,3 +144,20 @@ def test_live_on_the_cameras_measures_the_worn_offsets_first(worn_rig, tmp_path)
     assert report["frames_out"] == report["frames_in"] == int(frames)
     assert report["marker_calibration"]["frames"] == 15
     assert report["marker_calibration"]["markers_seen"] > 0.6 * 41
+
+
+def test_a_stereo_take_kept_raw_replays_to_the_same_motion(rig, tmp_path):
+    """``live --source stereo:... --record-raw DIR``, then ``live --source raw:DIR``: the same
+    pairs, timestamps and cameras, so the same motion, frame for frame."""
+    folder, take, calibration = rig
+    source = f"stereo:{folder / 'cam0.mkv'},{folder / 'cam1.mkv'}?calibration={calibration}"
+    live = ["live", "--model", str(REPO_ROOT / "runtime" / "data" / "default_model.npz"),
+            "--skeleton", str(TAKE), "--markers", str(CMU41), "--quiet"]
+    first, again = tmp_path / "first.bvh", tmp_path / "again.bvh"
+    assert main([*live, "--source", source, "--record-raw", str(tmp_path / "raw"),
+                 "--record", str(first)]) == 0
+    assert main([*live, "--source", f"raw:{tmp_path / 'raw'}", "--record", str(again)]) == 0
+    a, b = load_bvh_motion(first)[0], load_bvh_motion(again)[0]
+    assert a.num_frames == b.num_frames == take.num_frames
+    np.testing.assert_allclose(b.rot_local, a.rot_local, atol=1e-9)
+    np.testing.assert_allclose(b.pos_local_m, a.pos_local_m, atol=1e-9)
