@@ -395,11 +395,13 @@ class RecedingHorizon:
         ``lag`` > 0): what a labeller predicting the next frame needs; None before the first."""
         if self.history is None:
             return None
-        v = self.variables[-1:]
-        y = self.model.pca.features_from_states(v[:, self._states])
-        forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
-        return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
-                            self.marker_offsets_m)[0]
+        forward = self._last_forward          # the solve's last trial: usually this frame's
+        if forward is None or not np.array_equal(forward.variables[-1], self.variables[-1]):
+            v = self.variables[-1:]
+            y = self.model.pca.features_from_states(v[:, self._states])
+            forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
+        return points_world(forward.rot_world[-1:], forward.pos_world_m[-1:],
+                            self.marker_joints, self.marker_offsets_m)[0]
 
     def transforms(self, pose: PoseFeatures) -> tuple[np.ndarray, ...]:
         """Local rotations (J, 3, 3) and translations (J, 3) and world rotations and positions
