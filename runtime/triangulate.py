@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from capture.calibration_file import read_calibration
+from capture.calibration_file import read_camera_pair
 from capture.pair_source import MarkerFrameSource
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.video_pairs import VideoPairSource
@@ -34,13 +34,14 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
         if not Path(video).is_file():
             raise InputError(video, "no such file")
     _check_out(out)
-    cameras = read_calibration(calibration).cameras
-    if len(cameras) != 2:
-        raise InputError(calibration, f"needs a calibration of two cameras, this one has "
-                                      f"{len(cameras)}")
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
     pairs = VideoPairSource([str(v) for v in videos])
+    try:
+        cameras = read_camera_pair(calibration, pairs.size)
+    except BaseException:
+        pairs.close()
+        raise
     pipeline = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
     return _triangulate(MarkerFrameSource(pairs, pipeline), marker_set, out, str(videos[0]),
                         quiet)
