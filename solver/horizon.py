@@ -145,6 +145,25 @@ class _Forward:
         return self.rot_local[k], self.pos_local_m[k], self.rot_world[k], self.pos_world_m[k]
 
 
+def lag_operator(transition: np.ndarray, num_frames: int) -> np.ndarray:
+    """(F, dx, (m + F) dx): the innovations ``x_k - sum_i A_i x_{k-i}`` of F frames as a
+    linear map of the states of the m frames before them and their own, in time order
+    (transition (m, dx, dx))."""
+    m, dx = len(transition), transition.shape[-1]
+    op = np.zeros((num_frames, dx, m + num_frames, dx))
+    for k in range(num_frames):
+        op[k, :, m + k] = np.eye(dx)
+        for i in range(1, m + 1):
+            op[k, :, m + k - i] = -transition[i - 1]
+    return op.reshape(num_frames, dx, (m + num_frames) * dx)
+
+
+def second_differences(num_frames: int) -> np.ndarray:
+    """(F, F): row k is ``x_k - 2 x_{k-1} + x_{k-2}`` over F frames, the frames before the
+    first left out (they are fixed history)."""
+    return np.eye(num_frames) - 2 * np.eye(num_frames, k=-1) + np.eye(num_frames, k=-2)
+
+
 class RecedingHorizon:
     """The live solver's state: the window's free frames and the committed history."""
 
@@ -156,6 +175,7 @@ class RecedingHorizon:
         self.marker_offsets_m = np.asarray(marker_offsets_m, dtype=float)
         self.frame_size = NUM_GLOBAL + model.num_states
         self.transition = stabilised_transition(model.dynamics.transition)
+        self._lag_operators: dict[int, np.ndarray] = {}            # per window length
         self.variables = np.zeros((0, self.frame_size))            # (F, n) free frames
         self.targets = np.zeros((0, len(self.marker_joints), 3))  # (F, M, 3)
         self.history: np.ndarray | None = None                    # (m, n) committed frames
@@ -318,7 +338,8 @@ class RecedingHorizon:
             diagonal = np.maximum(np.diag(normal), 1e-9)
             for _ in range(MAX_DAMPING_TRIALS):
                 lhs = normal + np.diag(damping * diagonal)
-                step = -cho_solve(cho_factor(lhs), gradient)
+                step = -cho_solve(cho_factor(lhs, check_finite=False), gradient,
+                                  check_finite=False)
                 trial = v + step.reshape(v.shape)
                 trial_res = self._residuals(trial, terms)
                 if float(trial_res @ trial_res) < cost:
@@ -417,15 +438,16 @@ class RecedingHorizon:
         return _Forward.of(self.layout, None, pose.root_pos_world_m, pose.heading_rad,
                            pose.y).frame(0)
 
+    def _lag_operator(self, num_frames: int) -> np.ndarray:
+        if num_frames not in self._lag_operators:
+            self._lag_operators[num_frames] = lag_operator(self.transition, num_frames)
+        return self._lag_operators[num_frames]
+
     def _innovations(self, v: np.ndarray) -> np.ndarray:
         """z_t (F, dx) of every free frame, about the anchor."""
-        transition = self.transition
-        m = len(transition)
         x = np.concatenate([self.history[:, self._states], v[:, self._states]]) - \
             self._anchor()
-        h = len(self.history)
-        return np.stack([x[h + k] - sum(transition[i - 1] @ x[h + k - i]
-                                        for i in range(1, m + 1)) for k in range(len(v))])
+        return self._lag_operator(len(v)) @ x.ravel()
 
     def _root_acceleration(self, v: np.ndarray) -> np.ndarray:
         root = np.concatenate([self.history[-2:, :NUM_GLOBAL], v[:, :NUM_GLOBAL]])
@@ -492,48 +514,33 @@ class RecedingHorizon:
     def _prior_normal_equations(self, v: np.ndarray, terms: dict, blocks: dict
                                 ) -> tuple[np.ndarray, np.ndarray]:
         """The priors' Gauss-Newton matrix (F n, F n) and gradient (F n,) from their
-        residual ``blocks`` at v, built block by block (the pose prior's blocks are per
-        frame, the dynamics' and the root's span m + 1 and 3 frames)."""
-        model = self.model
+        residual ``blocks`` at v, term by term: the pose prior's blocks are per
+        frame, frame k's dynamics residual touches frames k-m..k and its root residual
+        k-2..k (history frames are fixed). The dynamics' Jacobian in the free frames' states
+        is the frames' whitening times `lag_operator`'s free columns, one dense product."""
         f_count, n = v.shape
         states = self._states
         normal = np.zeros((f_count, n, f_count, n))
         gradient = np.zeros((f_count, n))
-        # dynamics: frame k's residual touches frames k-m..k (history frames are fixed)
         if "dyn" in terms:
-            whiten, target = terms["dyn"]
-            r_d = blocks["dyn"]
-            transition = self.transition
-            for k in range(f_count):
-                cols = {k: whiten[k]}
-                for i in range(1, model.dynamics.order + 1):
-                    if k - i >= 0:
-                        cols[k - i] = -whiten[k] @ transition[i - 1]
-                for a, ja in cols.items():
-                    gradient[a, states] += ja.T @ r_d[k]
-                    for b, jb in cols.items():
-                        normal[a, states, b, states] += ja.T @ jb
-        # pose prior: per frame
+            whiten, _ = terms["dyn"]
+            dx = self.model.num_states
+            free = self._lag_operator(f_count)[:, :, len(self.history) * dx:]   # (F, dx, F dx)
+            jac = (whiten @ free).reshape(f_count * dx, f_count * dx)
+            normal[:, states, :, states] += (jac.T @ jac).reshape(f_count, dx, f_count, dx)
+            gradient[:, states] += (jac.T @ blocks["dyn"].ravel()).reshape(f_count, dx)
         if "pose" in terms:
-            pw, centre = terms["pose"]
-            r_p = blocks["pose"]
-            for k in range(f_count):
-                normal[k, states, k, states] += pw[k].T @ pw[k]
-                gradient[k, states] += pw[k].T @ r_p[k]
-        # root acceleration: frame k's residual touches k-2..k
+            pw, _ = terms["pose"]
+            frames = np.arange(f_count)
+            normal[frames, states, frames, states] += np.swapaxes(pw, -1, -2) @ pw
+            gradient[:, states] += np.einsum("kba,kb->ka", pw, blocks["pose"])
         if self.history is not None:
-            r_r = blocks["root"]
-            w2 = self.settings.prior.root_acceleration
-            coef = (1.0, -2.0, 1.0)
-            for k in range(f_count):
-                for a in range(3):
-                    if k - a < 0:
-                        continue
-                    gradient[k - a, :NUM_GLOBAL] += np.sqrt(w2) * coef[a] * r_r[k]
-                    for b in range(3):
-                        if k - b >= 0:
-                            normal[k - a, :NUM_GLOBAL, k - b, :NUM_GLOBAL] += \
-                                w2 * coef[a] * coef[b] * np.eye(NUM_GLOBAL)
+            diff = second_differences(f_count)                              # (F, F)
+            w = np.sqrt(self.settings.prior.root_acceleration)
+            gradient[:, :NUM_GLOBAL] += w * diff.T @ blocks["root"]
+            root = (w * w) * diff.T @ diff
+            normal[:, :NUM_GLOBAL, :, :NUM_GLOBAL] += \
+                root[:, None, :, None] * np.eye(NUM_GLOBAL)[None, :, None, :]
         size = f_count * n
         return normal.reshape(size, size), gradient.reshape(size)
 

@@ -32,9 +32,10 @@ def run(setting, markers, **kw):
     return horizon, pos
 
 
-def test_normal_equations_match_finite_differences(setting):
+@pytest.mark.parametrize("window", [1, 3, 5])
+def test_normal_equations_match_finite_differences(setting, window):
     _, _, _, _, markers = setting
-    horizon, _ = run(setting, markers[:12], window=3)
+    horizon, _ = run(setting, markers[:12], window=window)
     rng = np.random.default_rng(0)
     v = horizon.variables + 1e-3 * rng.standard_normal(horizon.variables.shape)
     lin = horizon._linearise(v)
