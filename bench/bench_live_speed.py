@@ -26,6 +26,7 @@ from threadpoolctl import threadpool_limits
 from bench.common import bench_arguments, write_report
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.track import write_track
+from runtime.heap import keep_freed_memory
 from runtime.live import run_live
 from runtime.marker_set import load_marker_set
 from solver.conventions import NS_PER_S
@@ -37,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "runtime" / "data" / "default_model.npz"
 TAKE = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
 SIX = REPO / "recordings" / "markersets" / "six_joint_centres.toml"
-WINDOWS = (HorizonSettings().window, 1, 4, 8)
+WINDOWS = tuple(dict.fromkeys((HorizonSettings().window, 1, 2, 3, 4, 8)))
 
 
 def rss_mb() -> float:
@@ -91,7 +92,9 @@ def _percentiles(ms: np.ndarray) -> dict:
 
 def step_times(model, truth, marker_set, markers, window: int, frames: int) -> dict:
     """Per frame: `RecedingHorizon.prepare` (what the live loop does while it waits for the
-    frame) and then `step` (markers in -> pose out), timed apart; their sum is a step alone."""
+    frame) and then `step` (markers in -> pose out), timed apart; their sum is a step alone.
+    The process's heap is set as `pantomap live` sets it (`runtime.heap`)."""
+    keep_freed_memory()
     horizon = RecedingHorizon(model, truth.skeleton, marker_set.joints, marker_set.offsets_m,
                               truth.fps, HorizonSettings(window=window,
                                                          lag=0))

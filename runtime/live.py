@@ -17,6 +17,7 @@ import numpy as np
 from capture.replay import open_source
 from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
                                        measure_marker_set, split_rest)
+from runtime.heap import keep_freed_memory
 from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_set import load_marker_set
 from runtime.pose_frame import PoseFrame, SessionInfo
@@ -150,6 +151,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                           measured, marker_set.names, skeleton.names))
         session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
                               settings.lag)
+        keep_freed_memory()                  # each frame's arrays reuse the last frame's pages
         with opened_sinks(outputs, session):
             poses = FramePoses(horizon)
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
