@@ -4,7 +4,8 @@ finite differences of its residuals, robustness to a ghost marker, occlusions an
 import numpy as np
 import pytest
 
-from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
+from solver.horizon import (AlignedOutput, HorizonSettings, RecedingHorizon, lag_operator,
+                            second_differences)
 from solver.kinematics import points_world
 from solver.model_file import load_model
 from solver.pose import pose_forward
@@ -30,6 +31,20 @@ def run(setting, markers, **kw):
     y = np.concatenate([p.y for p in poses])
     _, pos = pose_forward(horizon.layout, root, heading, y)
     return horizon, pos
+
+
+def test_lag_operator_and_second_differences_are_the_innovations_and_accelerations():
+    rng = np.random.default_rng(1)
+    m, dx, frames = 3, 4, 5
+    transition = rng.standard_normal((m, dx, dx))
+    x = rng.standard_normal((m + frames, dx))             # m history frames, then the free ones
+    direct = [x[m + k] - sum(transition[i - 1] @ x[m + k - i] for i in range(1, m + 1))
+              for k in range(frames)]
+    np.testing.assert_allclose(lag_operator(transition, frames) @ x.ravel(), direct)
+    free = x[m:]
+    accel = [free[k] - 2 * (free[k - 1] if k >= 1 else 0) + (free[k - 2] if k >= 2 else 0)
+             for k in range(frames)]
+    np.testing.assert_allclose(second_differences(frames) @ free, accel)
 
 
 @pytest.mark.parametrize("window", [1, 3, 5])
