@@ -33,7 +33,8 @@ ghosts_per_frame
 ms_per_pair
     detect + match + triangulate + label, per frame pair (``time.perf_counter_ns`` around
     `StereoMarkerPipeline.process`, one BLAS thread, the garbage collector as the live path
-    sets it: `capture.pair_source.settle_garbage_collector`) over every frame of every
+    sets it: `capture.pair_source.settle_garbage_collector`, the heap as `pantomap live` keeps
+    it: `runtime.heap`) over every frame of every
     segment, the rest pose's included: median, p99 and max; rendering and the solver are not
     timed. ``ms_heading_search`` (median, max): the frames on which the labeller fitted the
     rest pose from scratch over every heading (`FrameStats.heading_search`, once per take),
@@ -76,6 +77,7 @@ from capture.stereo_pipeline import StereoMarkerPipeline, StereoSettings
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.calibrate_markers import measure_marker_set
+from runtime.heap import keep_freed_memory
 from runtime.marker_set import load_marker_set
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
@@ -178,6 +180,7 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
     rows, features, truth_features = [], [], []
     solved_markers, unsolved, head = [], [], []
     settle_garbage_collector()                  # as a camera source before its first frame
+    keep_freed_memory()                         # as `pantomap live` does
     for i in range(take.num_frames):
         images, visible = render_views(take, i, rng)
         predicted = None

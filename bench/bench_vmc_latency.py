@@ -4,7 +4,8 @@
 
 The bundled six-marker recording of the held-out take is replayed in real time through the
 live loop (`runtime.loop.LiveLoop`: source, solver and sink threads, the default
-`RecedingHorizon` on the default model, one BLAS thread) into a `VmcSink` aimed at a real UDP
+`RecedingHorizon` on the default model, one BLAS thread, the heap kept as `pantomap live`
+keeps it: `runtime.heap`) into a `VmcSink` aimed at a real UDP
 socket on 127.0.0.1 read by another process, as a game engine would. A frame's latency is the
 monotonic time its datagram is received minus the time the source handed the frame to the loop
 (both `time.monotonic_ns`: one clock for every process of the machine); the n-th datagram belongs to the n-th frame (nothing is
@@ -26,6 +27,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
 from capture.replay import open_source
+from runtime.heap import keep_freed_memory
 from runtime.live import FramePoses
 from runtime.loop import LiveLoop
 from runtime.marker_set import load_marker_set
@@ -109,6 +111,7 @@ def main() -> None:
         p.add_argument("--lag", type=int, default=0)
     args = bench_arguments(__doc__, "vmc_latency", extra)
     latencies, lost = [], 0
+    keep_freed_memory()                                     # as `pantomap live` does
     with threadpool_limits(limits=1):
         for _ in range(args.repeats):
             ms, missing = one_run(args.lag)
