@@ -5,7 +5,8 @@ Jacobians and normal equations). By default glibc serves blocks that large with 
 mappings, or gives the top of its heap back to the system once more than a few hundred KB
 lie free there, so each frame faults the same pages in again: four 320 KB arrays a frame
 cost 281 page faults a frame (`tests/test_heap.py`), and the live solver's prior normal
-equations at a window of 4 took 0.73 ms instead of 0.33 ms (BENCHMARKS.md, issue 4).
+equations at a window of 4 took 0.73 ms instead of 0.33 ms (BENCHMARKS.md, issue 4, "Speed
+and memory").
 
 `keep_freed_memory` raises both thresholds once for the process, so the freed blocks stay
 in the heap and are reused. The resident set then stays at its high-water mark instead of
