@@ -1,11 +1,12 @@
-"""Live accuracy (issue 4): held-out markers through the live solver, offline, ik and pca-ik.
+"""Live accuracy (issue 4): held-out markers through the live solver, offline, ik, pca-ik and
+the yardstick.
 
 Synthetic markers of held-out motion through the receding horizon, against the offline solve
-of the same markers, per-frame IK without a prior and per-frame PCA-IK; then the real CMU C3D
-marker files through the live solver.
+of the same markers, per-frame IK without a prior, per-frame PCA-IK and issue 17's yardstick;
+then the real CMU C3D marker files through the live solver.
 
     .venv/bin/python -m bench.bench_live [--quick] [--max-frames 300] [--behaviours run,reach]
-        [--methods live,offline,ik,pca-ik] [--shared ../shared/mocap]
+        [--methods live,offline,ik,pca-ik,yardstick] [--shared ../shared/mocap]
         [--damage noise,swap,dropout,blackout] [--horizon window=3,iterations=2]
         [--out bench/results/live.json]
 
@@ -75,6 +76,13 @@ ik, pca-ik
     knows any other: through a dropout a limb goes to the start pose, not to where it was.
     Warm-starting each frame from the previous solution would smuggle in a temporal prior,
     and solving frame by frame costs 3-5x more (measured: 40-110 ms per frame at 10 iterations).
+yardstick
+    issue 17's floor, defined in `bench.yardstick`: per-frame PCA-IK, frame after frame, each
+    warm-started from the previous one and damped towards it (0.01 (x - x_{t-1})), with a
+    coefficient prior 0.005 c / sigma_c; plain least squares on the markers (not robust). Its
+    PCA (95 % of the variance of the non-root joints' local rotation vectors) is fitted per
+    fold on the training subjects' walks only (the fold's clips in a ``walk`` folder; never
+    the Bandai walks of ``--bandai-walks``), once per held-out subject.
 
 Metrics, per clip, then averaged over clips weighted by frames (`summarise_weighted`):
 cm
@@ -138,6 +146,7 @@ from bench.live_markers import (BLACKOUT_FRAMES, BLACKOUT_JOINT, DAMAGE_PARTS, D
 from bench.live_report import markdown, targets
 from bench.live_scores import METRICS, WEIGHTS, observable_joints, score
 from bench.live_solves import FPS, METHODS, solve, solve_live
+from bench.yardstick import YardstickPca, fit_yardstick_pca
 from capture.replay import open_source
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
@@ -240,10 +249,12 @@ def solver_digest() -> dict:
 
 def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about: dict,
                   live: HorizonSettings = HorizonSettings(),
-                  parts: tuple[str, ...] = DAMAGE_PARTS) -> list[dict]:
+                  parts: tuple[str, ...] = DAMAGE_PARTS,
+                  yardstick: YardstickPca | None = None) -> list[dict]:
     """Rows for one held-out clip: every marker set, input and method (``live``: the live
-    solver's settings; ``parts``: the damage's). Live step times go to ``step_ms``; the sets'
-    observable joints and blackout markers to ``marker_sets``."""
+    solver's settings; ``parts``: the damage's; ``yardstick``: the fold's yardstick PCA, for
+    that method). Live step times go to ``step_ms``; the sets' observable joints and blackout
+    markers to ``marker_sets``."""
     skeleton = truth.skeleton
     layout = output_layout(model, skeleton)
     moving = np.flatnonzero(layout.modelled)
@@ -260,7 +271,8 @@ def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about
         for inp, markers in (("clean", clean), ("damaged", damage(clean, hand, rng, parts))):
             for method in methods:
                 start = time.perf_counter()
-                motion, step_ns = solve(method, model, skeleton, marker_set, markers, live)
+                motion, step_ns = solve(method, model, skeleton, marker_set, markers, live,
+                                        yardstick)
                 seconds = time.perf_counter() - start
                 if step_ns is not None:
                     step_ms[f"{set_name} {inp}"] += [ns / 1e6 for ns in step_ns]
@@ -335,6 +347,7 @@ def main() -> None:
     if args.quick:
         held_out = held_out[:1]
     rows, step_ms = [], {f"{m} {i}": [] for m in MARKER_SETS for i in INPUTS}
+    yardsticks = {}
     bundled = load_skeleton(BUNDLED_SKELETON)[0]
     marker_sets = {name: offset_ranges(load_marker_set(path, bundled), bundled)
                    for name, path in MARKER_SETS.items()}
@@ -347,11 +360,19 @@ def main() -> None:
         for subject in held_out:
             model = train_fold([c for c in clips if c.subject != subject],
                                training_settings(args), args.shared if args.bandai_walks else None)
+            yardstick = None
+            if "yardstick" in methods:
+                yardstick = fit_yardstick_pca([c.motion for c in clips if c.subject != subject
+                                               and c.path.parent.name == "walk"])
+                yardsticks[subject] = {"components": yardstick.num_components,
+                                       "variance_kept": yardstick.variance_kept}
+                print(f"yardstick PCA without {subject}: {yardstick.num_components} components, "
+                      f"{100 * yardstick.variance_kept:.2f} % of the variance", flush=True)
             for behaviour in behaviours:
                 for name, truth in held_out_clips(clips, subject, behaviour, max_frames):
                     rows += evaluate_clip(model, truth, methods, step_ms, marker_sets,
                                           {"subject": subject, "behaviour": behaviour,
-                                           "clip": name}, live, parts)
+                                           "clip": name}, live, parts, yardstick)
         c3d = run_c3d(args.shared / "c3d", max_frames)
     summary = summarise_weighted(rows, {"subject": ["all"] + held_out, "behaviour": behaviours,
                                         "markers": list(MARKER_SETS), "input": list(INPUTS),
@@ -378,6 +399,7 @@ def main() -> None:
               "horizon_settings": asdict(live),
               "training_settings": asdict(training_settings(args)),
               "bandai_walks": args.bandai_walks, "sha256": digest,
+              "yardstick_pca": yardsticks,
               "damage": {"seed": SEED, "noise_m": NOISE_M, "dropout": DROPOUT,
                          "blackout_frames": BLACKOUT_FRAMES, "blackout_joint": BLACKOUT_JOINT,
                          "swap_fraction": SWAP_FRACTION, "parts": list(parts)},

@@ -15,7 +15,8 @@ def pick(summary: list[dict], **keys) -> dict:
 
 
 def targets(summary: list[dict]) -> list[dict]:
-    """Issue 4's accuracy targets on held-out walking (subject and behaviour "all" = walk)."""
+    """Issue 4's accuracy targets on held-out walking (subject and behaviour "all" = walk),
+    and issue 17's floor: live below the yardstick in joint position and angle."""
     def at(markers, inp, method):
         return pick(summary, subject="all", behaviour="walk", markers=markers, input=inp,
                     method=method)
@@ -56,6 +57,13 @@ def targets(summary: list[dict]) -> list[dict]:
             check(f"{markers} damaged: blacked-out hand (cm, reported; below per-frame's)",
                   f"live {d['hand_cm']:.1f} vs {others}",
                   all(d["hand_cm"] < at(markers, "damaged", m)["hand_cm"] for m in per_frame))
+    for markers in ("six", "dense"):
+        for inp in INPUTS:
+            lv, ys = at(markers, inp, "live"), at(markers, inp, "yardstick")
+            if lv and ys:
+                check(f"{markers} {inp}: live below the yardstick (issue 17)",
+                      f"{lv['cm']:.2f} vs {ys['cm']:.2f} cm, {lv['deg']:.1f} vs "
+                      f"{ys['deg']:.1f} deg", lv["cm"] < ys["cm"] and lv["deg"] < ys["deg"])
     return out
 
 
@@ -68,7 +76,9 @@ def markdown(summary, target_rows, c3d, timing, behaviours, command, frames,
     lines = ["### Live accuracy (issue 4)", "", f"    {command}", "",
              f"Held-out walking, {frames} frames at 30 fps (leave-subject-out, "
              "module docstring of `bench/bench_live.py`); live: `HorizonSettings` "
-             f"(window {live.window}, {live.iterations} iterations, lag {live.lag}).", "",
+             f"(window {live.window}, {live.iterations} iterations, lag {live.lag})"
+             + ("; yardstick: issue 17's per-frame PCA-IK floor (`bench/yardstick.py`)"
+                if any(s.get("method") == "yardstick" for s in summary) else "") + ".", "",
              "| markers | input | method | joint position | angle (moving) | angle (observable) "
              "| jitter / truth | toe skate (truth) | hand in blackout | marker residual | "
              "time/frame |",

@@ -1,5 +1,6 @@
-"""The four methods of `bench.bench_live` on the same markers: live (the receding horizon),
-offline (the MAP solve of the whole clip), ik and pca-ik (per-frame, no prior).
+"""The methods of `bench.bench_live` on the same markers: live (the receding horizon),
+offline (the MAP solve of the whole clip), ik and pca-ik (per-frame, no prior), and issue 17's
+yardstick (per-frame PCA-IK, warm-started and damped; `bench.yardstick`).
 
 The benchmark is described in the docstring of `bench.bench_live`; "module docstring"
 below means that one.
@@ -11,6 +12,7 @@ import time
 
 import numpy as np
 
+from bench.yardstick import YardstickPca, solve_yardstick
 from runtime.marker_set import MarkerSet
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, PointPosition
@@ -21,7 +23,7 @@ from solver.synthesis import (SolverSettings, build_setup, heading_from_points, 
                               motion_from_variables, output_layout)
 
 FPS = 30.0
-METHODS = ("live", "offline", "ik", "pca-ik")
+METHODS = ("live", "offline", "ik", "pca-ik", "yardstick")
 
 #: Offline: the live objective over the whole clip (module docstring).
 OFFLINE_SETTINGS = SolverSettings(prior=HorizonSettings().prior)
@@ -103,9 +105,15 @@ def solve_per_frame(model, skeleton, marker_set, markers, space: str):
 
 
 def solve(method: str, model, skeleton, marker_set, markers,
-          live: HorizonSettings = HorizonSettings()) -> tuple:
+          live: HorizonSettings = HorizonSettings(),
+          yardstick: YardstickPca | None = None) -> tuple:
     """The motion and per-frame step times (live only, else None); ``live`` is the live
-    solver's settings."""
+    solver's settings, ``yardstick`` the fold's yardstick PCA (needed by that method only)."""
+    if method == "yardstick":
+        if yardstick is None:
+            raise ValueError("the yardstick method needs the fold's YardstickPca")
+        return solve_yardstick(yardstick, skeleton, marker_set.joints, marker_set.offsets_m,
+                               markers, FPS), None
     if method == "live":
         return solve_live(model, skeleton, marker_set, markers, settings=live)
     if method == "offline":
