@@ -63,8 +63,9 @@ def add_training_arguments(parser) -> None:
                         help="share of the innovation energy the controls keep (1: du = dx)")
     parser.add_argument("--components", type=int, default=DEFAULT_COMPONENTS,
                         help="Gaussians in each mixture prior")
-    parser.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
-                        help="pull of the transition towards its target (0: plain LS)")
+    parser.add_argument("--ridge", type=float, default=None,
+                        help="pull of the transition towards its target (0: plain LS; "
+                             "default: chosen by cross-validation)")
     parser.add_argument("--ridge-target", choices=RIDGE_TARGETS, default=RIDGE_TARGETS[0],
                         help="what --ridge pulls towards: constant velocity or a random walk")
 

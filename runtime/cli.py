@@ -52,9 +52,10 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
                    help="PCA dimensions dx (default: by retained variance)")
     p.add_argument("--components", type=_positive_int, default=DEFAULT_COMPONENTS,
                    help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
-    p.add_argument("--ridge", type=float, default=DEFAULT_RIDGE,
+    p.add_argument("--ridge", type=float, default=None,
                    help="pull of the dynamics fit towards its target, worth this many "
-                   f"frames of data (default {DEFAULT_RIDGE:g}; 0: plain least squares)")
+                   "frames of data (0: plain least squares; default: chosen by leave-subject-"
+                   f"out cross-validation, or {DEFAULT_RIDGE:g} with one subject)")
     p.add_argument("--ridge-target", choices=RIDGE_TARGETS, default=RIDGE_TARGETS[0],
                    help="what --ridge pulls the dynamics towards: motion that keeps its "
                    "velocity (default) or a random walk (in-betweens tend to linear "
@@ -93,7 +94,7 @@ def cmd_convert(args) -> int:
 def cmd_solve(args) -> int:
     from runtime.solve import run_solve
     run_solve(args.model, args.skeleton, args.constraints, args.out, args.method, args.log,
-              args.quiet, args.spline, args.head)
+              args.quiet, args.spline, args.head, args.uncertainty)
     return 0
 
 
@@ -115,7 +116,7 @@ def cmd_live(args) -> int:
     run_live(args.model, args.skeleton, args.markers, args.source, args.pace, args.record,
              args.stats, settings, args.up, args.quiet, sinks=args.sink, loop=args.loop,
              extra_sinks=viewer, record_raw=args.record_raw,
-             calibrate_s=args.calibrate_markers)
+             calibrate_s=args.calibrate_markers, uncertainty=args.uncertainty)
     return 0
 
 
@@ -285,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
                    default="map", help="map (default), or one of the paper's baselines "
                    "(per-frame: least squares in the PCA subspace, point models only)")
     p.add_argument("--log", type=Path, help="objective per iteration (.json)")
+    p.add_argument("--uncertainty", type=Path, metavar="FILE.csv",
+                   help="each frame's joints' posterior position scale: CSV "
+                   "frame,joint,sigma_m (frames numbered as in the BVH, from 0)")
     p.add_argument("--head", type=Path, metavar="POINTS.c3d|.csv", help="point models: put "
                    "back the rigid head motion of this file (its frame i on solved frame i)")
     p.add_argument("--spline", type=_positive_int, default=None, metavar="FRAMES",
@@ -322,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the performer stands in the rest pose for the first SECONDS: measure "
                    "the marker offsets on them before solving (as calibrate markers)")
     p.add_argument("--stats", type=Path, help="frame counts and timings (.json)")
+    p.add_argument("--uncertainty", type=Path, metavar="FILE.csv",
+                   help="each output frame's joints' posterior position scale: CSV "
+                   "frame,joint,sigma_m (frames numbered as in the recorded BVH, from 0)")
     p.add_argument("--lag", type=_positive_int, default=0, help="emit frame t-L (default 0)")
     p.add_argument("--predict", type=_positive_int, default=0,
                    help="extrapolate K frames ahead (default 0)")

@@ -35,7 +35,7 @@ from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
 from runtime.markers import MarkerTrack
 from solver.errors import InputError
-from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings,
+from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings, fit_linear_system,
                           spectral_radius, stabilised_transition, train_model)
 from solver.point_layout import PointLayout, alignment_indices
 from solver.resample import resample_points
@@ -179,7 +179,9 @@ def train_point_model(files: Sequence[Path], settings: TrainingSettings, up: str
                       ) -> StatisticalModel:
     """A point model of the files (module docstring), its dynamics scaled to
     ``max_spectral_radius`` (None: as learned; the learned radius is kept in the training
-    record as ``learned_spectral_radius``). InputError for bad data."""
+    record as ``learned_spectral_radius``) before its densities are calibrated, so that they
+    describe the dynamics the solver runs. InputError for bad data."""
+    settings = replace(settings, max_spectral_radius=max_spectral_radius)
     layout, clips = load_point_clips(files, settings.fps, up)
     features = [c.points_head_m.reshape(len(c.points_head_m), -1) for c in clips]
     info = {
@@ -193,9 +195,12 @@ def train_point_model(files: Sequence[Path], settings: TrainingSettings, up: str
                            + ", ".join(layout.names[i] for i in layout.alignment),
     }
     try:
-        model = train_model(layout, features, settings, info, progress=progress)
+        learned = spectral_radius(fit_linear_system(
+            features, replace(settings, max_spectral_radius=None))[1])
+        model = train_model(layout, features, settings,
+                            {**info, "learned_spectral_radius": learned,
+                             "max_spectral_radius": max_spectral_radius},
+                            progress=progress, clip_subjects=[c.path.stem for c in clips])
     except ValueError as exc:
         raise InputError(", ".join(str(p) for p in files), str(exc)) from None
-    learned = spectral_radius(model.dynamics.transition)
-    model = replace(model, training={**model.training, "learned_spectral_radius": learned})
-    return with_max_spectral_radius(model, max_spectral_radius)
+    return model

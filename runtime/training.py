@@ -38,12 +38,21 @@ def load_clips(data: Sequence[str | Path], fps: float, asf: Path | None = None,
     return clips
 
 
+#: A body model's transition is scaled to at most this spectral radius before its densities
+#: are calibrated (`TrainingSettings.max_spectral_radius`): the live solver runs it open-ended,
+#: where a growing learned mode (1.21 per frame in the finger and thumb channels of the
+#: default model) would carry the joints no marker pins off without bound.
+BODY_MAX_SPECTRAL_RADIUS = 1.0
+
+
 def train_from_clips(clips: Sequence[Clip], settings: TrainingSettings,
                      quiet: bool = False) -> StatisticalModel:
+    if settings.max_spectral_radius is None:
+        settings = replace(settings, max_spectral_radius=BODY_MAX_SPECTRAL_RADIUS)
     motions = [c.motion for c in clips]
     layout = layout_from_motions(motions)
     layout = replace(layout, skeleton=mean_skeleton(clips))
-    features = [features_from_motion(layout, m).y for m in motions]
+    poses = [features_from_motion(layout, m) for m in motions]
     info = {
         "files": sorted({c.path.name for c in clips}),
         "clips": len(clips),
@@ -53,7 +62,10 @@ def train_from_clips(clips: Sequence[Clip], settings: TrainingSettings,
         "settings": settings.__dict__,
     }
     with tqdm(total=len(TRAINING_STAGES), desc="training", unit="stage", disable=quiet) as bar:
-        return train_model(layout, features, settings, info, progress=_ticker(bar))
+        return train_model(layout, [p.y for p in poses], settings, info, progress=_ticker(bar),
+                           clip_subjects=[c.subject for c in clips],
+                           clip_roots=[np.concatenate([p.root_pos_world_m, p.heading_rad[:, None]],
+                                                      axis=1) for p in poses])
 
 
 def model_summary(model: StatisticalModel) -> str:
@@ -66,7 +78,27 @@ def model_summary(model: StatisticalModel) -> str:
             f"dy={pca.basis.shape[0]}, states dx={model.num_states} "
             f"({100 * kept:.2f}% variance), order m={model.dynamics.order}, "
             f"controls du={model.num_controls}, mixture components K="
-            f"{model.control_prior.num_components}")
+            f"{model.control_prior.num_components}\n" + calibration_summary(model))
+
+
+def calibration_summary(model: StatisticalModel) -> str:
+    """What the leave-subject-out calibration chose (`solver.calibration`)."""
+    cal = model.calibration
+    if not cal.report.get("calibrated"):
+        return f"  not calibrated ({cal.report.get('why', '?')}): ridge {cal.ridge:g}, " \
+               "temperatures 1"
+    text = (f"  calibrated leave-subject-out over {len(cal.report['subjects'])} subjects: "
+            f"dynamics ridge {cal.ridge:g} frames; innovation density "
+            f"{cal.report['innovation_components']} components, shrinkage "
+            f"{cal.report['innovation_shrinkage']:g}, temperature "
+            f"{cal.innovation_temperature:.3g}; state density "
+            f"{cal.report['state_components']} components, shrinkage "
+            f"{cal.report['state_shrinkage']:g}, temperature {cal.state_temperature:.3g}")
+    if cal.root_acceleration_sigma is not None:
+        s = cal.root_acceleration_sigma
+        text += (f"\n  root acceleration sigma {1000 * s[0]:.2f} {1000 * s[1]:.2f} "
+                 f"{1000 * s[2]:.2f} mm/frame^2, heading {np.degrees(s[3]):.2f} deg/frame^2")
+    return text
 
 
 def run_train(data, out: Path, settings: TrainingSettings, asf: Path | None = None,

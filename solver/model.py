@@ -13,10 +13,13 @@ subjects' average pose (DESIGN §2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from solver.calibration import (Calibration, calibrate, clip_innovations,
+                                innovation_prior_from_controls, root_acceleration_sigma,
+                                tempered, uncalibrated)
 from solver.gmm import GaussianMixture, fit_gaussian_mixture
 from solver.point_layout import PointLayout
 from solver.pose import PoseLayout
@@ -27,14 +30,17 @@ DEFAULT_VARIANCE_KEPT = 0.9995
 #: singular values) reaches this fraction of the total.
 DEFAULT_CONTROL_ENERGY = 0.80
 DEFAULT_ORDER = 3
-#: Strength of the dynamics fit's pull towards its target, in frames (`fit_transition`).
+#: Strength of the dynamics fit's pull towards its target, in frames (`fit_transition`), where
+#: none is given and none can be chosen (one training subject; `pantomap crossval`); `pantomap
+#: train` otherwise chooses it by leave-subject-out cross-validation (`solver.calibration`).
 DEFAULT_RIDGE = 300.0
 #: What the dynamics fit is pulled towards (`ridge_target`): motion that keeps its velocity,
 #: or a random walk (motion that keeps its pose, whose in-betweens are linear interpolation).
 RIDGE_TARGETS = ("constant-velocity", "random-walk")
 DEFAULT_COMPONENTS = 4
 #: What `train_model` reports to its progress callback, in order.
-TRAINING_STAGES = ("PCA and dynamics", "control prior (EM)", "initial-state prior (EM)")
+TRAINING_STAGES = ("calibration (leave-subject-out)", "PCA and dynamics", "control prior (EM)",
+                   "initial-state prior (EM)", "innovation prior (EM)")
 
 
 @dataclass(frozen=True)
@@ -45,6 +51,10 @@ class TrainingSettings:
     num_controls : du, or None to choose it by ``control_energy``
     num_states : dx, or None to choose it by ``variance_kept``
     num_components : K, Gaussians in each mixture prior
+    ridge : the dynamics fit's ridge (frames), or None to choose it by cross-validation
+    max_spectral_radius : the fitted transition is scaled to at most this spectral radius
+        (`stabilised_transition`) before its residuals are taken, so the densities are
+        calibrated for the dynamics the solvers run; None: as fitted
     """
 
     fps: float = 30.0
@@ -54,8 +64,9 @@ class TrainingSettings:
     num_components: int = DEFAULT_COMPONENTS
     variance_kept: float = DEFAULT_VARIANCE_KEPT
     control_energy: float = DEFAULT_CONTROL_ENERGY
-    ridge: float = DEFAULT_RIDGE
+    ridge: float | None = None
     ridge_target: str = RIDGE_TARGETS[0]
+    max_spectral_radius: float | None = None
     seed: int = 0
 
     def __post_init__(self):
@@ -69,7 +80,7 @@ class TrainingSettings:
             raise ValueError(f"--states must be >= 1, got {self.num_states}")
         if self.num_components < 1:
             raise ValueError(f"--components must be >= 1, got {self.num_components}")
-        if self.ridge < 0:
+        if self.ridge is not None and self.ridge < 0:
             raise ValueError(f"--ridge must be >= 0, got {self.ridge}")
         if self.ridge_target not in RIDGE_TARGETS:
             raise ValueError(f"--ridge-target must be one of {', '.join(RIDGE_TARGETS)}, got "
@@ -136,6 +147,18 @@ class StatisticalModel:
     control_prior: GaussianMixture
     initial_state_prior: GaussianMixture
     training: dict = field(default_factory=dict)
+    #: the calibrated densities the solvers use (`solver.calibration`); a model stored before
+    #: calibration existed gets the paper's innovation density at temperature 1
+    calibration: Calibration | None = None
+
+    def __post_init__(self):
+        if self.calibration is None:
+            dyn = self.dynamics
+            object.__setattr__(self, "calibration", uncalibrated(
+                innovation_prior_from_controls(self.control_prior, dyn.control_basis,
+                                               dyn.residual_variance_perp),
+                self.initial_state_prior, self.training.get("settings", {}).get("ridge", 0.0),
+                None, "stored without calibration"))
 
     @property
     def num_states(self) -> int:
@@ -277,29 +300,59 @@ def fit_linear_system(clip_features: list[np.ndarray], settings: TrainingSetting
     """
     pca = fit_pca(np.concatenate(clip_features), settings.num_states, settings.variance_kept)
     clip_states = [pca.states_from_features(y) for y in clip_features]
-    transition, residuals = fit_transition(clip_states, settings.order, settings.ridge,
+    ridge = DEFAULT_RIDGE if settings.ridge is None else settings.ridge
+    transition, residuals = fit_transition(clip_states, settings.order, ridge,
                                            settings.ridge_target)
+    if settings.max_spectral_radius is not None:
+        transition = stabilised_transition(transition, settings.max_spectral_radius)
+        residuals = np.concatenate([clip_innovations(x, transition) for x in clip_states])
     w, s, du = control_basis_from_residuals(residuals, settings.num_controls,
                                             settings.control_energy)
     return pca, transition, w, s, du, residuals
 
 
 def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray], settings: TrainingSettings,
-                training_info: dict | None = None, progress=None) -> StatisticalModel:
+                training_info: dict | None = None, progress=None,
+                clip_subjects: list[str] | None = None,
+                clip_roots: list[np.ndarray] | None = None) -> StatisticalModel:
     """Learn the whole model from per-clip feature sequences (each (T_c, dy) at settings.fps).
 
     progress : optional callable(str) told as each of the `TRAINING_STAGES` ends.
+    clip_subjects : each clip's subject, for the leave-subject-out calibration
+        (`solver.calibration`); without them (or with one subject) the model is not calibrated:
+        the settings' ridge, temperatures 1.
+    clip_roots : each clip's root track (T_c, 4: world position m, heading rad), for the
+        root acceleration scale (body models).
     """
     done = progress or (lambda _stage: None)
+    report = calibrate(clip_features, clip_subjects or ["one"] * len(clip_features), settings,
+                       fit_linear_system)
+    settings = replace(settings, ridge=report["ridge"])
+    done(TRAINING_STAGES[0])
     pca, transition, w, s, du, residuals = fit_linear_system(clip_features, settings)
     basis = w[:, :du].copy()
     dynamics = LinearDynamics(transition, basis, s, perpendicular_variance(residuals, basis))
-    done(TRAINING_STAGES[0])
+    done(TRAINING_STAGES[1])
     control_prior = fit_gaussian_mixture(residuals @ basis, settings.num_components,
                                          settings.seed)
-    done(TRAINING_STAGES[1])
+    done(TRAINING_STAGES[2])
     states = np.concatenate([pca.states_from_features(y) for y in clip_features])
     initial_prior = fit_gaussian_mixture(states, settings.num_components, settings.seed)
-    done(TRAINING_STAGES[2])
+    state_prior = (initial_prior if report["state_components"] == settings.num_components
+                   else fit_gaussian_mixture(states, report["state_components"], settings.seed))
+    done(TRAINING_STAGES[3])
+    innovation_prior = fit_gaussian_mixture(residuals, report["innovation_components"],
+                                            settings.seed)
+    done(TRAINING_STAGES[4])
+    root_sigma = None if clip_roots is None else root_acceleration_sigma(clip_roots)
+    calibration = Calibration(
+        tempered(innovation_prior, report["innovation_temperature"],
+                 report["innovation_shrinkage"]),
+        tempered(state_prior, report["state_temperature"], report["state_shrinkage"]),
+        report["ridge"],
+        report["innovation_temperature"], report["state_temperature"], root_sigma, report)
+    info = dict(training_info or {})
+    if "settings" in info:
+        info["settings"] = {**info["settings"], "ridge": report["ridge"]}
     return StatisticalModel(layout, settings.fps, pca, dynamics, control_prior, initial_prior,
-                            dict(training_info or {}))
+                            info, calibration)

@@ -3,7 +3,7 @@
 Layout (format ``pantomap-model``, version `FORMAT_VERSION`): every entry is a plain numeric
 or unicode array, so ``numpy.load(path, allow_pickle=False)`` reads it.
 
-    format, version, kind            "pantomap-model", 2, "body" | "points"
+    format, version, kind            "pantomap-model", 3, "body" | "points"
     metadata                         JSON text: fps, representation, order, dx, du, K,
                                      joint (or point) names, feature names, training set
                                      (files, digest, frames, subjects) and the settings used
@@ -19,8 +19,14 @@ or unicode array, so ``numpy.load(path, allow_pickle=False)`` reads it.
     dynamics_control_singular_values (dx,)                        dynamics_residual_variance_perp ()
     control_prior_{weights,means,covariances}        (K,), (K, du), (K, du, du)
     initial_state_prior_{weights,means,covariances}  (K,), (K, dx), (K, dx, dx)
+  the calibrated densities (`solver.calibration`; metadata "calibration": how they were
+  chosen, with ridge and temperatures):
+    calibration_innovation_prior_{weights,means,covariances}  (K,), (K, dx), (K, dx, dx)
+    calibration_state_prior_{weights,means,covariances}       (K,), (K, dx), (K, dx, dx)
+    calibration_root_acceleration_sigma (4,)   body models: m/frame^2 (x, y, z), rad/frame^2
 
-Version 1 files (no ``kind``) are body models and still load.
+Version 1 files (no ``kind``) are body models and still load; version 1 and 2 files have no
+calibration and get the paper's innovation density at temperature 1 (`StatisticalModel`).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.files import atomic_write_bytes
+from solver.calibration import Calibration
 from solver.gmm import GaussianMixture
 from solver.model import LinearDynamics, Pca, StatisticalModel
 from solver.point_layout import PointLayout
@@ -41,9 +48,10 @@ from solver.pose import PoseLayout
 from solver.skeleton import Skeleton
 
 FORMAT_NAME = "pantomap-model"
-FORMAT_VERSION = 2
-#: Versions this module reads (1: body models written before point models existed).
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: Versions this module reads (1: body models written before point models existed; 2: before
+#: the calibration).
+READABLE_VERSIONS = (1, 2, 3)
 REPRESENTATION = ("pantomap-pose-v1: y = [body-root tilt (x, z rotation-vector parts, rad), "
                   "per modelled joint rotation vector relative to reference_rot (rad)]; "
                   "root position and heading are not modelled")
@@ -67,6 +75,9 @@ def _common_arrays(model: StatisticalModel, metadata: dict) -> dict[str, np.ndar
         "feature_names": model.layout.feature_names(),
         "dynamics_centring": "per-clip mean",
         "training": model.training,
+        "calibration": {**model.calibration.report, "ridge": model.calibration.ridge,
+                        "innovation_temperature": model.calibration.innovation_temperature,
+                        "state_temperature": model.calibration.state_temperature},
         **metadata,
     }
     arrays = {
@@ -83,7 +94,36 @@ def _common_arrays(model: StatisticalModel, metadata: dict) -> dict[str, np.ndar
     }
     arrays.update(_mixture_arrays("control_prior", model.control_prior))
     arrays.update(_mixture_arrays("initial_state_prior", model.initial_state_prior))
+    cal = model.calibration
+    arrays.update(_mixture_arrays("calibration_innovation_prior", cal.innovation_prior))
+    arrays.update(_mixture_arrays("calibration_state_prior", cal.state_prior))
+    if cal.root_acceleration_sigma is not None:
+        arrays["calibration_root_acceleration_sigma"] = np.asarray(cal.root_acceleration_sigma,
+                                                                   float)
     return arrays
+
+
+def _mixture(arrays: dict[str, np.ndarray], prefix: str) -> GaussianMixture:
+    return GaussianMixture(arrays[f"{prefix}_weights"], arrays[f"{prefix}_means"],
+                           arrays[f"{prefix}_covariances"])
+
+
+def _calibration(arrays: dict[str, np.ndarray], meta: dict, dx: int) -> Calibration | None:
+    if int(arrays["version"]) < 3:
+        return None
+    report = meta["calibration"]
+    innovation = _mixture(arrays, "calibration_innovation_prior")
+    state = _mixture(arrays, "calibration_state_prior")
+    if innovation.dim != dx or state.dim != dx:
+        raise ValueError("calibrated prior dimensions do not match the model")
+    root = arrays.get("calibration_root_acceleration_sigma")
+    if root is not None and (root.shape != (4,) or np.any(root <= 0)):
+        raise ValueError("calibration_root_acceleration_sigma must be 4 positive numbers")
+    temps = (float(report["innovation_temperature"]), float(report["state_temperature"]))
+    if not all(t > 0 for t in temps) or float(report["ridge"]) < 0:
+        raise ValueError("calibration temperatures must be positive and the ridge >= 0")
+    return Calibration(innovation, state, float(report["ridge"]), *temps,
+                       None if root is None else root.astype(float), report)
 
 
 def model_arrays(model: StatisticalModel) -> dict[str, np.ndarray]:
@@ -172,12 +212,8 @@ def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
     bad = [name for name, ok in checks.items() if not ok]
     if bad:
         raise ValueError(f"inconsistent shapes in {', '.join(bad)}")
-    control_prior = GaussianMixture(arrays["control_prior_weights"],
-                                    arrays["control_prior_means"],
-                                    arrays["control_prior_covariances"])
-    initial_prior = GaussianMixture(arrays["initial_state_prior_weights"],
-                                    arrays["initial_state_prior_means"],
-                                    arrays["initial_state_prior_covariances"])
+    control_prior = _mixture(arrays, "control_prior")
+    initial_prior = _mixture(arrays, "initial_state_prior")
     if control_prior.dim != dynamics.control_basis.shape[1] or initial_prior.dim != dx:
         raise ValueError("prior dimensions do not match the model")
     finite = all(np.all(np.isfinite(a)) for k, a in arrays.items()
@@ -185,4 +221,5 @@ def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
     if not finite:
         raise ValueError("non-finite numbers in the model")
     return StatisticalModel(layout, float(meta["fps"]), pca, dynamics, control_prior,
-                            initial_prior, meta.get("training", {}))
+                            initial_prior, meta.get("training", {}),
+                            _calibration(arrays, meta, dx))

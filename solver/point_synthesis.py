@@ -148,7 +148,7 @@ def per_frame_model(model: StatisticalModel) -> StatisticalModel:
     no_controls = GaussianMixture(np.ones(1), np.zeros((1, 0)), np.zeros((1, 0, 0)))
     flat = GaussianMixture(np.ones(1), np.zeros((1, dx)), variance * np.eye(dx)[None])
     return replace(model, dynamics=dynamics, control_prior=no_controls,
-                   initial_state_prior=flat, training={**model.training,
+                   initial_state_prior=flat, calibration=None, training={**model.training,
                                                        "baseline": "per-frame"})
 
 

@@ -12,7 +12,7 @@ from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
 from solver.constraints import ConstraintSet, Distance, PinholeCamera, Projection
 from solver.errors import InputError
 from solver.model import TrainingSettings, spectral_radius
-from solver.model_file import load_model, model_arrays, save_model
+from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model
 from solver.objective import (PriorWeights, distance_residuals, point_cache, point_requests,
                               projection_residuals)
 from solver.point_layout import PointLayout, alignment_indices
@@ -281,13 +281,14 @@ distances = [{", ".join(f"{d:.6f}" for d in width)}]
 
 def test_body_model_files_of_version_1_still_load(tmp_path):
     from conftest import REPO_ROOT
-    path = REPO_ROOT / "runtime" / "data" / "default_model.npz"
+    path = REPO_ROOT / "tests" / "data" / "body_model_v1.npz"     # the default model of v1
     with np.load(path, allow_pickle=False) as npz:
         assert int(npz["version"]) == 1 and "kind" not in npz.files
     model = load_model(path)
     assert not isinstance(model.layout, PointLayout)
+    assert not model.calibration.report["calibrated"], "a v1 file has no calibration"
     arrays = model_arrays(model)
-    assert str(arrays["kind"]) == "body" and int(arrays["version"]) == 2
+    assert str(arrays["kind"]) == "body" and int(arrays["version"]) == FORMAT_VERSION == 3
     save_model(tmp_path / "v2.npz", model)
     np.testing.assert_array_equal(load_model(tmp_path / "v2.npz").pca.basis, model.pca.basis)
 

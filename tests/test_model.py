@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 
 from solver.errors import InputError
 from solver.gmm import GaussianMixture, fit_gaussian_mixture
-from solver.model import (RIDGE_TARGETS, TrainingSettings, control_basis_from_residuals,
+from solver.model import (RIDGE_TARGETS, TRAINING_STAGES, TrainingSettings, control_basis_from_residuals,
                           fit_pca, fit_transition, ridge_target_transition, train_model)
 from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model
 from solver.pose import features_from_motion, layout_from_motions
@@ -136,7 +136,7 @@ def small_model(components=2):
     settings = TrainingSettings(order=2, num_components=components, num_controls=2)
     stages = []
     model = train_model(layout, feats, settings, {"files": ["a", "b", "c"]}, stages.append)
-    assert len(stages) == 3
+    assert stages == list(TRAINING_STAGES), "every training stage is reported, in order"
     return model
 
 
