@@ -11,62 +11,67 @@ window, warm-starts and linearises there (markers' Jacobian, priors' majorisers 
 equations), and `step` adds the markers' part, so a caller with idle time between frames (the
 live loop) takes it off the frame's latency; `step` prepares itself otherwise.
 
-The terms are the offline objective's (`solver.objective`), per free frame t:
+The terms are negative log-densities of the model's calibrated densities
+(`solver.calibration`) and of the markers, per free frame t:
 
 markers
-    ``sqrt(w_i) (p_i(v_t) - target_i)`` for every observed marker, with Cauchy IRLS weights
-    (`robust_weights`) re-evaluated at each iteration, at a scale of `ROBUST_SCALE_M` or
-    `ROBUST_MEDIAN_FACTOR` times the median residual, whichever is larger: a swapped or ghost
-    marker far from the body loses its pull, a body that is off as a whole does not. NaN markers drop out. Jacobians from
+    every observed marker's likelihood in metres (`solver.marker_noise`): a Gaussian
+    measurement of the marker's own noise scale sigma_i (estimated from the fourth differences
+    of its track over the last ``noise_s`` seconds, so clean markers are fitted and noisy
+    ones filtered), or an outlier; each marker's probability of being a measurement is taken
+    as its frame arrives, from its prediction error under the predictive covariance
+    (`_inlier_probabilities`), and weights its residual for as long as the frame is in the
+    window. A swapped or ghost marker far outside what the body could do loses its pull; a
+    body that is off as a whole does not. NaN markers drop out. Jacobians from
     `solver.pose.pose_point_jacobian`, the same code as the offline solver's.
 dynamics
-    the offline dynamics residual (`dynamics_whitening`, controls eliminated, mixture
-    majorised) on ``x_t - mu - sum_i A_i (x_{t-i} - mu)``, the past frames taken from the
+    the calibrated innovation mixture over the whole ``z_t = x_t - mu - sum_i A_i (x_{t-i} -
+    mu)`` (majorised: responsibilities fixed for the frame), the past frames taken from the
     window or the committed history. The horizon runs open-ended, so it uses the transition
     scaled to a spectral radius of at most 1 (`stabilised_transition`): a learned mode that
-    grows (1.21 per frame in the default model, in the finger and thumb channels) would
-    otherwise carry the joints the markers do not pin off without bound (BENCHMARKS.md). The anchor ``mu`` is the mean state of the committed
-    frames over the last ``anchor_s`` seconds (the motion's own recent mean, as the offline
-    solver anchors on its keys' mean).
+    grows would otherwise carry the joints the markers do not pin off without bound
+    (BENCHMARKS.md). The anchor ``mu`` is the mean state of the committed frames over the last
+    ``anchor_s`` seconds (the motion's own recent mean, as the offline solver anchors on its
+    keys' mean).
 pose prior
-    the model's state prior p(x) (`initial_state_prior`, majorised) at every free frame, with
-    weight ``pose_prior``: what holds the joints the markers cannot see (fingers, toes, limb
-    twist) near the prior's likely poses instead of letting them wander under the
-    near-integrator dynamics.
+    the calibrated state mixture p(x) (majorised) at every free frame, raised to the power
+    ``pose_prior`` (1 by default): what holds the joints the markers cannot see near the
+    poses a held-out performer takes.
 root
-    root acceleration on position and heading (`PriorWeights.root_acceleration`).
+    a Gaussian on the root's per-frame acceleration, position and heading, with the scales
+    learned from the training clips (`Calibration.root_acceleration_sigma`).
 
-The window is short (two free frames by default, ``lag + 1`` at least): committed frames are
-exact history, and a wider window lets the newest markers revise more of the recent past, which
-helps the joint positions but costs time per frame (BENCHMARKS.md, issue 4, has both). The normal equations of a window of F
-frames are a dense (F n x F n) system, n = 4 + dx, solved by Cholesky.
+The window is 8 free frames by default (``lag + 1`` at least): committed frames are exact
+history, and a wider window lets the newest markers revise more of the recent past. The
+normal equations of a window of F frames are a dense (F n x F n) system, n = 4 + dx, solved by
+Cholesky.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet, PointPosition
+from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics, points_world
+from solver.marker_noise import DEFAULT_SIGMA_M, inlier_probability, robust_sigma_m
 from solver.model import StatisticalModel, stabilised_transition
-from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, dynamics_whitening,
-                              frame_states, mixture_whitening, robust_weights)
+from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
+                              mixture_whitening, root_acceleration_sqrt_precision)
 from solver.pose import (NUM_GLOBAL, PoseFeatures, local_rotations, local_translations,
                          pose_point_jacobian)
+from solver.posterior import dense_frame_covariance, joint_position_sigma_m
 from solver.skeleton import Skeleton
-from solver.synthesis import ROBUST_SCALE_M, heading_from_points, output_layout
+from solver.synthesis import heading_from_points, output_layout
 
-#: The robust loss's scale is the larger of `ROBUST_SCALE_M` and this many times the median
-#: marker residual: one swapped or ghost marker is an outlier among the others, but when the
-#: whole body is off (a fast move the warm start missed) every marker keeps its pull.
-ROBUST_MEDIAN_FACTOR = 3.0
 #: When the observed markers lie this far (median, metres) from the warm start, the body is
 #: lost (a performer re-entering, a recording looping back): the horizon starts afresh.
 RESET_DISTANCE_M = 0.5
+#: Fewest frames the markers' scales are estimated over.
+MIN_NOISE_FRAMES = 10
 #: Gauss-Newton iterations for the very first frame, which starts from the mean pose.
 FIRST_FRAME_ITERATIONS = 15
 #: Levenberg-Marquardt damping: initial value (relative to the normal matrix's diagonal), and
@@ -82,19 +87,22 @@ class HorizonSettings:
     iterations : Gauss-Newton iterations per new frame
     lag : emit frame t - lag (0: the newest)
     predict : extrapolate the emitted pose this many frames ahead with the dynamics
-    marker_weight : weight of each marker's position residual (robust loss)
-    pose_prior : weight of the state prior at every frame
+    pose_prior : the calibrated state density at every frame is raised to this power (1: the
+        density; 0: none)
     anchor_s : the dynamics move about the mean state of the last anchor_s seconds
+    noise_s : each marker's noise scale is estimated over its last noise_s seconds
+        (`solver.marker_noise`); a marker rejected as an outlier for that long is taken in
+        again
     prior : dynamics and root weights (`PriorWeights`; root_velocity is not used live)
     """
 
-    window: int = 2
+    window: int = 8
     iterations: int = 1
     lag: int = 0
     predict: int = 0
-    marker_weight: float = DEFAULT_WEIGHTS["position"]
-    pose_prior: float = 0.05
+    pose_prior: float = 1.0
     anchor_s: float = 1.0
+    noise_s: float = 1.0
     prior: PriorWeights = field(default_factory=lambda: PriorWeights(root_velocity=0.0))
 
     def __post_init__(self):
@@ -103,8 +111,8 @@ class HorizonSettings:
         if self.lag >= self.window:
             raise ValueError(f"lag {self.lag} needs a window of at least {self.lag + 1} "
                              f"frames, got {self.window}")
-        if self.pose_prior < 0 or self.marker_weight <= 0 or self.anchor_s <= 0:
-            raise ValueError("pose_prior must be >= 0, marker_weight and anchor_s > 0")
+        if self.pose_prior < 0 or self.anchor_s <= 0 or self.noise_s <= 0:
+            raise ValueError("pose_prior must be >= 0, anchor_s and noise_s > 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +120,8 @@ class _Linearisation:
     """The window's objective linearised at ``v`` (F, n), all but the marker observations:
     the priors' majorisers (``priors``, fixed for the frame), the markers' points on the body
     (F, M, 3) and their Jacobian in the window's variables (F, M, 3, n), and the priors'
-    stacked residuals, Gauss-Newton matrix (F n, F n) and gradient (F n,)."""
+    stacked residuals, Gauss-Newton matrix (F n, F n) and gradient (F n,); for a new
+    frame, its markers' predictive covariance."""
 
     v: np.ndarray
     priors: dict
@@ -121,6 +130,8 @@ class _Linearisation:
     prior_res: np.ndarray
     prior_normal: np.ndarray
     prior_gradient: np.ndarray
+    #: (M, 3, 3) the body's share J P J^T of the newest markers' predictive covariance (`prepare`)
+    predictive_m2: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,19 +187,39 @@ class RecedingHorizon:
         self.frame_size = NUM_GLOBAL + model.num_states
         self.transition = stabilised_transition(model.dynamics.transition)
         self._lag_operators: dict[int, np.ndarray] = {}            # per window length
+        self._dyn_normals: dict[int, tuple] = {}                   # per window length
         self.variables = np.zeros((0, self.frame_size))            # (F, n) free frames
         self.targets = np.zeros((0, len(self.marker_joints), 3))  # (F, M, 3)
         self.history: np.ndarray | None = None                    # (m, n) committed frames
         self._recent = np.zeros((0, model.num_states))            # states for the anchor
         self._anchor_frames = max(1, int(round(settings.anchor_s * self.fps)))
-        if model.control_prior.num_components == 1:
-            resp = np.ones((1, 1))
-            self._dyn_whiten = dynamics_whitening(model, settings.prior.dynamics, resp)
-        else:
-            self._dyn_whiten = None
+        cal = model.calibration
+        self._innovation_prior = cal.innovation_prior
+        self._dyn_whiten = None
+        if self._innovation_prior.num_components == 1:
+            self._dyn_whiten = self._whitening(self._innovation_prior, np.ones((1, 1)),
+                                               settings.prior.dynamics)
+        #: 1 / sigma of the root's per-frame acceleration (position m, heading rad)
+        self._root_sqrt_precision = root_acceleration_sqrt_precision(
+            model, settings.prior.root_acceleration)
+        #: the last frames' markers (m), for the markers' scales (`solver.marker_noise`)
+        self._recent_markers_m: deque = deque(maxlen=max(
+            MIN_NOISE_FRAMES, int(round(settings.noise_s * self.fps))))
+        self.marker_sigma_m = np.full(len(self.marker_joints), DEFAULT_SIGMA_M)
+        #: (F, M) each window frame's markers' inlier probabilities, taken as the frame
+        #: arrives (`_inlier_probabilities`)
+        self.inlier_probability = np.zeros((0, len(self.marker_joints)))
+        #: per marker, the frames in a row it was seen and not taken in
+        self._rejected_run = np.zeros(len(self.marker_joints), dtype=np.int64)
+        self._readmit_frames = max(1, int(round(settings.noise_s * self.fps)))
         self.committed = 0
+        #: history frames that stand in for frames before the first (copies of it): no root
+        #: acceleration reaches back to them (the root's velocity is unknown, not zero), and
+        #: no marker is judged an outlier while they are in (nothing predicts it yet)
+        self._padding = 0
         self.resets = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
+        self._posterior_normal: np.ndarray | None = None   # the last solve's J^T J
         self._last_forward: _Forward | None = None      # of the last `_marker_points`
         self._emitted: tuple[PoseFeatures, np.ndarray] | None = None   # and its variables
         #: frames between the one `step` last emitted and the newest (``lag``, fewer early on)
@@ -205,22 +236,71 @@ class RecedingHorizon:
         (root position, heading and features of one frame, arrays of shape (1, ...))."""
         markers_world_m = np.asarray(markers_world_m, dtype=float)
         if self.history is None:
+            self._take_noise(markers_world_m)
             first = self._first_frame(markers_world_m)
+            self.inlier_probability = np.ones((1, len(self.marker_joints)))
             self.variables = first[None]
             self.targets = markers_world_m[None]
             self.variables = self._solve(self._linearise(self.variables), FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
+            self._padding = self.model.dynamics.order
             self._recent = self.variables[:1, self._states].copy()
             return self._emit()
-        self.prepare()
+        self.prepare()                     # before the markers: as the live loop prepares
         prepared, self._prepared = self._prepared, None
+        self._take_noise(markers_world_m)
         self.targets = np.concatenate([self.targets, markers_world_m[None]])
+        self.inlier_probability = np.concatenate(
+            [self.inlier_probability, self._inlier_probabilities(prepared)[None]])
         solved = self._solve(prepared, self.settings.iterations, check_lost=True)
         if solved is None or not np.all(np.isfinite(solved)):   # lost: afresh on this frame
             self.reset()
+            self._recent_markers_m.pop()
             return self.step(markers_world_m)
         self.variables = solved
         return self._emit()
+
+    def _take_noise(self, markers_world_m: np.ndarray) -> None:
+        """The new frame's markers into the markers' noise scales (`robust_sigma_m`); a
+        marker without enough of its track seen keeps its last scale."""
+        self._recent_markers_m.append(markers_world_m)
+        sigma = robust_sigma_m(np.array(self._recent_markers_m))
+        self.marker_sigma_m = np.where(np.isnan(sigma), self.marker_sigma_m, sigma)
+
+    def _predictive_covariance(self, lin: "_Linearisation") -> np.ndarray:
+        """(M, 3, 3) ``J P J^T``, the newest frame's markers' covariance from the body, P the
+        warm start's posterior covariance of the newest frame given the priors and the
+        window's older markers: all that is known before the markers arrive (`prepare`)."""
+        f_count, n = lin.v.shape
+        older = self._marker_weights()["marker_weights"]                  # (F - 1, M)
+        normal, _ = self._with_marker_blocks(lin, older)
+        cov = dense_frame_covariance(normal, f_count - 1, n)
+        jac = lin.jac_v[-1]                                                  # (M, 3, n)
+        return np.einsum("man,nk,mbk->mab", jac, cov, jac)
+
+    def _inlier_probabilities(self, lin: "_Linearisation") -> np.ndarray:
+        """(M,) each newest marker's probability of being a measurement of its point rather
+        than a swap or a ghost (`solver.marker_noise.inlier_probability`), from its
+        prediction error (observed against the warm start's position) under the predictive
+        covariance (`_predictive_covariance`). When most markers fail it, the body is off,
+        not the markers: all are taken in. A marker that has failed it in every frame it was
+        seen in for ``noise_s`` seconds is taken in again: a swap or ghost lasts a frame or a
+        few, a marker the body keeps missing is the body's error (it lost the marker and
+        drifted)."""
+        if self._padding:          # no dynamics reach the newest frame yet: no prediction
+            return np.ones(len(self.marker_joints))
+        error = self.targets[-1] - lin.points[-1]
+        seen = ~np.any(np.isnan(error), axis=1)
+        prob = np.zeros(len(error))
+        predictive = lin.predictive_m2 + (self.marker_sigma_m ** 2)[:, None, None] * np.eye(3)
+        prob[seen] = inlier_probability(error[seen], predictive[seen])
+        if seen.any() and np.median(prob[seen]) < 0.5:
+            prob[seen] = 1.0
+        self._rejected_run = np.where(seen & (prob < 0.5), self._rejected_run + 1,
+                                      np.where(seen, 0, self._rejected_run))
+        back = self._rejected_run >= self._readmit_frames
+        prob[back], self._rejected_run[back] = 1.0, 0
+        return prob
 
     def prepare(self) -> None:
         """Do the next frame's work that needs no markers: shift the window (commit the frame
@@ -234,7 +314,10 @@ class RecedingHorizon:
         self.variables = np.concatenate([self.variables, self._warm_start()[None]])
         if len(self.variables) > self.settings.window:
             self._commit()
-        self._prepared = self._linearise(self.variables)
+        lin = self._linearise(self.variables)
+        if not self._padding:
+            lin = replace(lin, predictive_m2=self._predictive_covariance(lin))
+        self._prepared = lin
 
     def reset(self) -> None:
         """Forget the window and the history: the next frame starts afresh."""
@@ -243,14 +326,18 @@ class RecedingHorizon:
         self.history = None
         self._recent = np.zeros((0, self.model.num_states))
         self._prepared = None
+        self.inlier_probability = np.zeros((0, len(self.marker_joints)))
+        self._rejected_run[:] = 0
         self.resets += 1
 
     def _commit(self) -> None:
         committed = self.variables[:1]
         self.history = np.concatenate([self.history, committed])[-self.model.dynamics.order:]
+        self._padding = max(0, self._padding - 1)
         self._recent = np.concatenate([self._recent, committed[:, self._states]]
                                       )[-self._anchor_frames:]
         self.variables, self.targets = self.variables[1:], self.targets[1:]
+        self.inlier_probability = self.inlier_probability[1:]
         self.committed += 1
 
     def _known(self) -> np.ndarray:
@@ -332,7 +419,7 @@ class RecedingHorizon:
                 seen = ~np.isnan(err)
                 if seen.any() and np.median(err[seen]) > RESET_DISTANCE_M:
                     return None
-            terms = {**lin.priors, **self._marker_weights(lin.points)}
+            terms = {**lin.priors, **self._marker_weights()}
             res, normal, gradient = self._normal_equations(lin, terms)
             cost = float(res @ res)
             diagonal = np.maximum(np.diag(normal), 1e-9)
@@ -349,19 +436,32 @@ class RecedingHorizon:
                 damping *= DAMPING_GROWTH
             else:
                 break                                   # no step lowers it: converged
+        self._posterior_normal = normal
         return v
 
-    def _marker_weights(self, points: np.ndarray) -> dict:
-        """The IRLS marker weights at the markers' solved positions ``points`` (F, M, 3),
-        fixed for one iteration."""
-        err = np.linalg.norm(points - self.targets, axis=-1)              # (F, M), NaN
-        seen = ~np.isnan(err)
-        scale = ROBUST_SCALE_M
-        if seen.any():          # outliers are judged against the typical marker's residual
-            scale = max(scale, ROBUST_MEDIAN_FACTOR * float(np.median(err[seen])))
-        weights = np.where(seen, self.settings.marker_weight * robust_weights(
-            np.nan_to_num(err), scale), 0.0)
-        return {"seen": seen, "marker_weights": weights}
+    def joint_sigma_m(self, back: int = 0) -> np.ndarray:
+        """(J,) the posterior scale (m) of each joint's world position in the window's frame
+        ``back`` frames before the newest (`solver.posterior`), from the Gauss-Newton
+        Hessian of the last solve; the committed history is taken as known. The frame
+        ``emitted_lag`` back is the one `step` gave out; `trailing` gives the ones after it."""
+        f_count, n = self.variables.shape
+        k = f_count - 1 - back
+        if not 0 <= k < f_count:
+            raise ValueError(f"no frame {back} back in a window of {f_count}")
+        cov_v = dense_frame_covariance(self._posterior_normal, k, n)
+        return joint_position_sigma_m(self.layout, self.model.pca, self.variables[k:k + 1],
+                                      cov_v[None])[0]
+
+    def _marker_weights(self) -> dict:
+        """The markers' weights (per m^2): each window frame's markers' inlier probabilities
+        (taken as the frame arrived) over their noise variance (`solver.marker_noise`); NaN
+        markers drop out; a frame without probabilities yet (the newest, before they are
+        taken) counts as inliers."""
+        seen = ~np.any(np.isnan(self.targets), axis=-1)                     # (F, M)
+        prob = np.ones(seen.shape)
+        prob[:len(self.inlier_probability)] = self.inlier_probability[:len(prob)]
+        weights = prob / (self.marker_sigma_m ** 2)
+        return {"seen": seen, "marker_weights": np.where(seen, weights, 0.0)}
 
     def _prior_terms(self, v: np.ndarray) -> dict:
         """The dynamics' whitening and the pose prior's majoriser, with the mixtures'
@@ -375,15 +475,21 @@ class RecedingHorizon:
                 whiten = np.broadcast_to(whiten, (len(v),) + whiten.shape[1:])
                 target = np.broadcast_to(target, (len(v),) + target.shape[1:])
             else:
-                z = self._innovations(v)
-                resp = model.control_prior.responsibilities(z @ model.dynamics.control_basis)
-                whiten, target = dynamics_whitening(model, s.prior.dynamics, resp)
+                resp = self._innovation_prior.responsibilities(self._innovations(v))
+                whiten, target = self._whitening(self._innovation_prior, resp,
+                                                 s.prior.dynamics)
             terms["dyn"] = (whiten, target)
         if s.pose_prior > 0:
             x = v[:, self._states]
-            resp = model.initial_state_prior.responsibilities(x)
-            terms["pose"] = mixture_whitening(model.initial_state_prior, resp, s.pose_prior)
+            prior = model.calibration.state_prior
+            terms["pose"] = mixture_whitening(prior, prior.responsibilities(x), s.pose_prior)
         return terms
+
+    @staticmethod
+    def _whitening(gmm, resp: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
+        """A mixture majorised at resp (G, K) as the residual ``whiten @ z - target``."""
+        whiten, centre = mixture_whitening(gmm, resp, weight)
+        return whiten, np.einsum("gab,gb->ga", whiten, centre)
 
     def _marker_jacobian(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The markers' solved positions (F, M, 3) and their Jacobian (F, M, 3, 4 + dy)."""
@@ -391,12 +497,13 @@ class RecedingHorizon:
         return pose_point_jacobian(self.layout, v[:, FRAME_POS], v[:, FRAME_HEADING], y,
                                    self.marker_joints, self.marker_offsets_m)
 
-    def _marker_points(self, v: np.ndarray) -> np.ndarray:
-        """The markers' positions (F, M, 3) on the bodies of v; the forward kinematics is
-        kept for `transforms` (the accepted step's is the emitted pose's)."""
+    def _marker_points(self, v: np.ndarray, keep: bool = True) -> np.ndarray:
+        """The markers' positions (F, M, 3) on the bodies of v; with ``keep`` the forward
+        kinematics is kept for `transforms` (the accepted step's is the emitted pose's)."""
         y = self.model.pca.features_from_states(v[:, self._states])
         forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
-        self._last_forward = forward
+        if keep:
+            self._last_forward = forward
         return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
                             self.marker_offsets_m)
 
@@ -438,6 +545,24 @@ class RecedingHorizon:
         return _Forward.of(self.layout, None, pose.root_pos_world_m, pose.heading_rad,
                            pose.y).frame(0)
 
+    def _dynamics_jacobian(self, whiten: np.ndarray, f_count: int
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """The dynamics residuals' Jacobian in the free frames' states (F dx, F dx): the
+        frames' whitening times `lag_operator`'s free columns, and its Gauss-Newton block
+        (F, dx, F, dx). With a one-component innovation density the whitening is the same at
+        every frame, so both are the same for every window of F frames and are made once."""
+        shared = self._dyn_whiten is not None
+        key = f_count
+        if shared and key in self._dyn_normals:
+            return self._dyn_normals[key]
+        dx = self.model.num_states
+        free = self._lag_operator(f_count)[:, :, len(self.history) * dx:]   # (F, dx, F dx)
+        jac = (whiten @ free).reshape(f_count * dx, f_count * dx)
+        out = jac, (jac.T @ jac).reshape(f_count, dx, f_count, dx)
+        if shared:
+            self._dyn_normals[key] = out
+        return out
+
     def _lag_operator(self, num_frames: int) -> np.ndarray:
         if num_frames not in self._lag_operators:
             self._lag_operators[num_frames] = lag_operator(self.transition, num_frames)
@@ -451,8 +576,12 @@ class RecedingHorizon:
 
     def _root_acceleration(self, v: np.ndarray) -> np.ndarray:
         root = np.concatenate([self.history[-2:, :NUM_GLOBAL], v[:, :NUM_GLOBAL]])
-        return np.sqrt(self.settings.prior.root_acceleration) * (
+        return self._root_rows(len(v))[:, None] * self._root_sqrt_precision * (
             root[2:] - 2 * root[1:-1] + root[:-2])
+
+    def _root_rows(self, f_count: int) -> np.ndarray:
+        """(F,) 1 for the free frames whose root acceleration involves no padding, else 0."""
+        return (np.arange(f_count) + len(self.history) - 2 >= self._padding).astype(float)
 
     def _marker_residuals(self, points: np.ndarray, terms: dict) -> np.ndarray:
         """The markers' weighted residuals (F, 3 M) at their solved positions ``points``."""
@@ -501,15 +630,23 @@ class RecedingHorizon:
         """Residuals r, Gauss-Newton matrix J^T J (F n, F n) and gradient J^T r: the
         markers' per-frame blocks, with this iteration's IRLS weights, added to the priors'
         part prepared in ``lin``."""
-        f_count, n = lin.v.shape
         r_m = self._marker_residuals(lin.points, terms)                    # (F, 3 M)
-        root_w = np.sqrt(terms["marker_weights"])[..., None, None]          # (F, M, 1, 1)
-        jac_w = (lin.jac_v * root_w).reshape(f_count, -1, n)                # (F, 3 M, n)
-        normal = lin.prior_normal.copy()
-        for k in range(f_count):
-            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += jac_w[k].T @ jac_w[k]
+        normal, jac_w = self._with_marker_blocks(lin, terms["marker_weights"])
         gradient = lin.prior_gradient + np.einsum("kra,kr->ka", jac_w, r_m).ravel()
         return np.concatenate([r_m.ravel(), lin.prior_res]), normal, gradient
+
+    @staticmethod
+    def _with_marker_blocks(lin: "_Linearisation", weights: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """The priors' Gauss-Newton matrix plus the markers' per-frame blocks at weights
+        (F', M) for the first F' frames, and the weighted marker Jacobian (F', 3 M, n)."""
+        n = lin.v.shape[1]
+        jac_w = (lin.jac_v[:len(weights)] * np.sqrt(weights)[..., None, None]).reshape(
+            len(weights), -1, n) if len(weights) else np.zeros((0, 0, n))
+        normal = lin.prior_normal.copy()
+        for k in range(len(weights)):
+            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += jac_w[k].T @ jac_w[k]
+        return normal, jac_w
 
     def _prior_normal_equations(self, v: np.ndarray, terms: dict, blocks: dict
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -525,9 +662,8 @@ class RecedingHorizon:
         if "dyn" in terms:
             whiten, _ = terms["dyn"]
             dx = self.model.num_states
-            free = self._lag_operator(f_count)[:, :, len(self.history) * dx:]   # (F, dx, F dx)
-            jac = (whiten @ free).reshape(f_count * dx, f_count * dx)
-            normal[:, states, :, states] += (jac.T @ jac).reshape(f_count, dx, f_count, dx)
+            jac, jtj = self._dynamics_jacobian(whiten, f_count)
+            normal[:, states, :, states] += jtj
             gradient[:, states] += (jac.T @ blocks["dyn"].ravel()).reshape(f_count, dx)
         if "pose" in terms:
             pw, _ = terms["pose"]
@@ -535,12 +671,11 @@ class RecedingHorizon:
             normal[frames, states, frames, states] += np.swapaxes(pw, -1, -2) @ pw
             gradient[:, states] += np.einsum("kba,kb->ka", pw, blocks["pose"])
         if self.history is not None:
-            diff = second_differences(f_count)                              # (F, F)
-            w = np.sqrt(self.settings.prior.root_acceleration)
-            gradient[:, :NUM_GLOBAL] += w * diff.T @ blocks["root"]
-            root = (w * w) * diff.T @ diff
+            diff = self._root_rows(f_count)[:, None] * second_differences(f_count)
+            w = self._root_sqrt_precision                                   # (4,)
+            gradient[:, :NUM_GLOBAL] += diff.T @ blocks["root"] * w
             normal[:, :NUM_GLOBAL, :, :NUM_GLOBAL] += \
-                root[:, None, :, None] * np.eye(NUM_GLOBAL)[None, :, None, :]
+                (diff.T @ diff)[:, None, :, None] * np.diag(w * w)[None, :, None, :]
         size = f_count * n
         return normal.reshape(size, size), gradient.reshape(size)
 

@@ -53,16 +53,18 @@ def frame_states(dx: int) -> slice:
 
 @dataclass(frozen=True)
 class PriorWeights:
-    """Weights of the prior terms (each multiplies its squared residuals).
+    """Powers of the prior densities (1: the calibrated density as learned, 0: the term
+    dropped, as the per-frame baselines do), and one hand-set weight.
 
-    dynamics : multiplies alpha = 1 / sigma_perp^2
-    root_acceleration : per (m/frame^2)^2 and (rad/frame^2)^2
+    dynamics : the innovation density (`solver.calibration`)
+    root_acceleration : the root's per-frame acceleration density
+        (`root_acceleration_sqrt_precision`)
     root_velocity : per (m/frame)^2, pull to the initial guess's root velocity
-    initial_state : multiplies the initial-state prior
+    initial_state : the state density on the first m frames without history
     """
 
     dynamics: float = 1.0
-    root_acceleration: float = 1e4
+    root_acceleration: float = 1.0
     root_velocity: float = 10.0
     initial_state: float = 1.0
 
@@ -117,24 +119,12 @@ def features(setup: SynthesisSetup, v: np.ndarray, frames: np.ndarray | None = N
 
 # --- prior ----------------------------------------------------------------------------------
 
-def _majorised_mixture(gmm: GaussianMixture, resp: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """For responsibilities resp (G, K): precision P_g = sum_k r_k Sigma_k^-1 and centre
-    c_g = P_g^-1 sum_k r_k Sigma_k^-1 mean_k, so that
-    ``sum_k r_k |v - mean_k|^2_{Sigma_k^-1} = |v - c_g|^2_{P_g} + const``."""
-    inv = gmm.precisions                                          # (K, d, d)
-    precision = np.einsum("gk,kab->gab", resp, inv)
-    weighted_mean = np.einsum("gk,kab,kb->ga", resp, inv, gmm.means)
-    centre = np.linalg.solve(precision, weighted_mean[..., None])[..., 0]
-    return precision, centre
-
-
 @dataclass(frozen=True, eq=False)
 class Majoriser:
-    """Mixture responsibilities frozen for one Gauss-Newton iteration: control (G, K) per
+    """Mixture responsibilities frozen for one Gauss-Newton iteration: innovation (G, K) per
     dynamics frame, initial (m, K) per initial frame (None when there is history)."""
 
-    control: np.ndarray
+    innovation: np.ndarray
     initial: np.ndarray | None
 
 
@@ -158,50 +148,31 @@ def innovations(setup: SynthesisSetup, v: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def majoriser_at(setup: SynthesisSetup, v: np.ndarray) -> Majoriser:
-    model = setup.model
+    cal = setup.model.calibration
     _, z = innovations(setup, v)
-    control = model.control_prior.responsibilities(z @ model.dynamics.control_basis)
+    innovation = cal.innovation_prior.responsibilities(z)
     initial = None
     if setup.history_states is None:
-        m = min(model.dynamics.order, setup.num_frames)
-        initial = model.initial_state_prior.responsibilities(
-            v[:m, frame_states(model.num_states)])
-    return Majoriser(control, initial)
-
-
-def dynamics_whitening(model: StatisticalModel, weight: float, control_resp: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """The dynamics term's residual ``whiten_g @ z_g - target_g`` for innovations z_g, with
-    the control prior majorised at responsibilities control_resp (G, K) (module docstring).
-    weight multiplies alpha = 1 / sigma_perp^2. Returns whiten (G, dx, dx), target (G, dx)."""
-    dyn = model.dynamics
-    dx, du = model.num_states, model.num_controls
-    g = len(control_resp)
-    alpha = weight / max(dyn.residual_variance_perp, 1e-12)
-    basis = dyn.control_basis
-    whiten = np.empty((g, dx, dx))
-    whiten[:, du:, :] = np.sqrt(alpha) * dyn.perpendicular_basis.T
-    target = np.zeros((g, dx))
-    if du:
-        q, s_bar = _majorised_mixture(model.control_prior, control_resp)
-        eye = np.eye(du)
-        m_mat = alpha * np.linalg.solve(alpha * eye + q, q)
-        m_mat = 0.5 * (m_mat + np.swapaxes(m_mat, -1, -2))
-        chol = np.linalg.cholesky(m_mat)                              # M = L L^T
-        whiten[:, :du, :] = np.swapaxes(chol, -1, -2) @ basis.T
-        target[:, :du] = np.einsum("gba,gb->ga", chol, s_bar)       # L^T s_bar
-    return whiten, target
+        m = min(setup.model.dynamics.order, setup.num_frames)
+        initial = cal.state_prior.responsibilities(v[:m, frame_states(setup.model.num_states)])
+    return Majoriser(innovation, initial)
 
 
 def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
                        jacobians: bool = True) -> ResidualGroups:
+    """The calibrated innovation density's negative log (majorised): ``whiten_g (z_g -
+    centre_g)``; ``setup.prior.dynamics`` raises the density to that power (0: no term)."""
     model = setup.model
     dyn = model.dynamics
     m, dx = dyn.order, model.num_states
     idx, z = innovations(setup, v)
     g = len(idx)
-    whiten, target = dynamics_whitening(model, setup.prior.dynamics, major.control)
-    residuals = np.einsum("gab,gb->ga", whiten, z) - target
+    prior = model.calibration.innovation_prior
+    if setup.prior.dynamics > 0:
+        whiten, centre = mixture_whitening(prior, major.innovation, setup.prior.dynamics)
+    else:
+        whiten, centre = np.zeros((g, dx, dx)), np.zeros((g, dx))
+    residuals = np.einsum("gab,gb->ga", whiten, z - centre)
     frames = np.where(idx >= 0, idx, -1)
     if not jacobians:
         return ResidualGroups(frames, residuals, np.zeros((g, dx, m + 1, 0)))
@@ -210,8 +181,20 @@ def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
     jac[:, :, m, cols] = whiten
     for i in range(1, m + 1):
         jac[:, :, m - i, cols] = -whiten @ dyn.transition[i - 1]
-    constant = model.num_controls == 0 or model.control_prior.num_components == 1
-    return ResidualGroups(frames, residuals, jac, shared_jacobian=constant)
+    return ResidualGroups(frames, residuals, jac,
+                          shared_jacobian=prior.num_components == 1)
+
+
+def _majorised_mixture(gmm: GaussianMixture, resp: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """For responsibilities resp (G, K): precision P_g = sum_k r_k Sigma_k^-1 and centre
+    c_g = P_g^-1 sum_k r_k Sigma_k^-1 mean_k, so that
+    ``sum_k r_k |v - mean_k|^2_{Sigma_k^-1} = |v - c_g|^2_{P_g} + const``."""
+    inv = gmm.precisions                                          # (K, d, d)
+    precision = np.einsum("gk,kab->gab", resp, inv)
+    weighted_mean = np.einsum("gk,kab,kb->ga", resp, inv, gmm.means)
+    centre = np.linalg.solve(precision, weighted_mean[..., None])[..., 0]
+    return precision, centre
 
 
 def mixture_whitening(gmm: GaussianMixture, resp: np.ndarray, weight: float
@@ -229,7 +212,7 @@ def initial_state_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoris
     dx = model.num_states
     m = min(model.dynamics.order, setup.num_frames)
     x = v[:m, frame_states(dx)]
-    whiten, centre = mixture_whitening(model.initial_state_prior, major.initial,
+    whiten, centre = mixture_whitening(model.calibration.state_prior, major.initial,
                                        setup.prior.initial_state)
     residuals = np.einsum("gab,gb->ga", whiten, x - centre)
     jac = np.zeros((m, dx, 1, setup.frame_size))
@@ -237,18 +220,32 @@ def initial_state_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoris
     return ResidualGroups(np.arange(m)[:, None], residuals, jac)
 
 
+#: The root's per-frame acceleration scale (m/frame^2 for x, y, z; rad/frame^2 for the
+#: heading) of a model stored without one (before calibration): the weight 1e4 it had then.
+DEFAULT_ROOT_ACCELERATION_SIGMA = np.full(NUM_GLOBAL, 0.01)
+
+
+def root_acceleration_sqrt_precision(model: StatisticalModel, power: float) -> np.ndarray:
+    """(4,) 1 / sigma of the root's per-frame acceleration (position, heading), the density
+    raised to ``power``: learned (`Calibration.root_acceleration_sigma`), or
+    `DEFAULT_ROOT_ACCELERATION_SIGMA` for a model without it."""
+    sigma = model.calibration.root_acceleration_sigma
+    sigma = DEFAULT_ROOT_ACCELERATION_SIGMA if sigma is None else np.asarray(sigma, float)
+    return np.sqrt(power) / sigma
+
+
 def root_residuals(setup: SynthesisSetup, v: np.ndarray) -> list[ResidualGroups]:
     """Root acceleration and velocity terms on [root position, heading]."""
     t_count, n = setup.num_frames, setup.frame_size
     root = v[:, :NUM_GLOBAL]
     out = []
-    if t_count >= 3:
-        w = np.sqrt(setup.prior.root_acceleration)
+    if t_count >= 3 and setup.prior.root_acceleration > 0:
+        w = root_acceleration_sqrt_precision(setup.model, setup.prior.root_acceleration)
         g = t_count - 2
         res = w * (root[2:] - 2 * root[1:-1] + root[:-2])
         jac = np.zeros((g, NUM_GLOBAL, 3, n))
         for a, c in enumerate((1.0, -2.0, 1.0)):
-            jac[:, :, a, :NUM_GLOBAL] = w * c * np.eye(NUM_GLOBAL)
+            jac[:, :, a, :NUM_GLOBAL] = c * np.diag(w)
         out.append(ResidualGroups(np.arange(g)[:, None] + np.arange(3), res, jac))
     if t_count >= 2 and setup.prior.root_velocity > 0:
         w = np.sqrt(setup.prior.root_velocity)

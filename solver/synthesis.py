@@ -21,6 +21,7 @@ from solver.objective import (FRAME_HEADING, FRAME_POS, Majoriser, PriorWeights,
                               root_pose_residuals, root_residuals, state_residuals)
 from solver.pose import (NUM_GLOBAL, PoseFeatures, PoseLayout, features_from_motion,
                          motion_from_features)
+from solver.posterior import banded_frame_covariances, joint_position_sigma_m
 from solver.rotations import relative_rotvec, slerp
 from solver.skeleton import Motion, Skeleton
 from solver.spline import SplineBasis, spline_basis
@@ -44,7 +45,8 @@ class SolverSettings:
 @dataclass(frozen=True, eq=False)
 class SolveResult:
     """The synthesised motion, its frame variables (T, n), and the objective per iteration
-    (index 0: the initial guess)."""
+    (index 0: the initial guess); with ``uncertainty``, each frame's joints' posterior scale
+    (T, J), m (`joint_sigma_m`)."""
 
     motion: Motion
     variables: np.ndarray
@@ -52,6 +54,7 @@ class SolveResult:
     iterations: int
     seconds: float
     converged: bool
+    joint_sigma_m: np.ndarray | None = None
 
 
 def output_layout(model: StatisticalModel, skeleton: Skeleton) -> PoseLayout:
@@ -326,11 +329,27 @@ def motion_from_variables(setup: SynthesisSetup, v: np.ndarray) -> Motion:
     return motion_from_features(setup.layout, feats, setup.constraints.fps)
 
 
+def joint_sigma_m(setup: SynthesisSetup, v: np.ndarray) -> np.ndarray:
+    """(T, J) each frame's joints' posterior world-position scale (m) at the solution v
+    (`solver.posterior`: the block-banded Gauss-Newton Hessian of the objective, frame
+    unknowns, the mixtures' responsibilities and robust weights taken at v)."""
+    groups = residual_groups(setup, v, majoriser_at(setup, v), True, _robust_scales(setup, v))
+    eq = NormalEquations(setup.num_frames, setup.frame_size, setup.bandwidth)
+    for _, g in groups:
+        eq.add(g)
+    return joint_position_sigma_m(setup.layout, setup.model.pca, v,
+                                  banded_frame_covariances(eq), features(setup, v))
+
+
 def synthesise(model: StatisticalModel, skeleton: Skeleton, constraints: ConstraintSet,
-               settings: SolverSettings = SolverSettings(), on_iteration=None) -> SolveResult:
-    """The MAP motion for the constraints on the given skeleton."""
+               settings: SolverSettings = SolverSettings(), on_iteration=None,
+               uncertainty: bool = False) -> SolveResult:
+    """The MAP motion for the constraints on the given skeleton (and with ``uncertainty``
+    its joints' posterior scales, not in ``seconds``)."""
     start = time.perf_counter()
     setup, v0 = build_setup(model, skeleton, constraints, settings.prior)
     v, history, iterations, converged = minimise(setup, v0, settings, on_iteration)
     motion = motion_from_variables(setup, v)
-    return SolveResult(motion, v, history, iterations, time.perf_counter() - start, converged)
+    seconds = time.perf_counter() - start
+    sigma = joint_sigma_m(setup, v) if uncertainty else None
+    return SolveResult(motion, v, history, iterations, seconds, converged, sigma)

@@ -54,7 +54,7 @@ def test_normal_equations_match_finite_differences(setting, window):
     rng = np.random.default_rng(0)
     v = horizon.variables + 1e-3 * rng.standard_normal(horizon.variables.shape)
     lin = horizon._linearise(v)
-    terms = {**lin.priors, **horizon._marker_weights(lin.points)}
+    terms = {**lin.priors, **horizon._marker_weights()}
     res, normal, gradient = horizon._normal_equations(lin, terms)
     np.testing.assert_allclose(res, horizon._residuals(v, terms))
     eps = 1e-6

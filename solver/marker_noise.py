@@ -1,0 +1,93 @@
+"""Measured markers' likelihood (issue 17): each marker is either a measurement of its point
+on the body with Gaussian noise of a scale sigma_i in metres, estimated from the marker's own
+track, or an outlier (a swapped label, a ghost) anywhere in the capture volume:
+
+    p(m_i | body) = (1 - OUTLIER_RATE) N(m_i; p_i(body), sigma_i^2 I)
+                    + OUTLIER_RATE / OUTLIER_VOLUME_M3.
+
+The solver takes this mixture by EM: as a frame arrives, each marker's probability of being a
+measurement (`inlier_probability`) is taken from its prediction error (the observed position
+against the solver's warm start) under the predictive covariance ``S = sigma^2 I + J P J^T``
+(P the warm start's uncertainty given the model and the window's older markers); the marker's
+residual is then weighted by that probability over sigma_i^2. A swap or a ghost far outside
+what the body could do loses its pull; a foot that swings faster than predicted, whose
+predictive covariance is wide, keeps it.
+
+sigma_i, the measurement noise (`robust_sigma_m`), is what the marker's own recent track
+shows: the residual of each sample against the cubic through the four before it, i.e. its
+fourth difference, which holds 70 sigma^2 of white noise and next to nothing of a smooth
+motion at the model's rate, taken as a robust scale (the median of |d|^2 over the recent
+frames divided by the median of a chi-square with 3 degrees of freedom, so a swap or ghost
+does not move it). It needs no solve: a solver's own residuals would feed its misfit back
+into the scale. Clean markers settle at `SIGMA_FLOOR_M` and are fitted closely; noisy ones
+settle at their noise and are filtered by the prior.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The floor of a marker's noise scale: the stereo pipeline's measured triangulation error
+#: (BENCHMARKS.md, capture: 0.78 mm RMS for six markers, 1.32 mm for 41), rounded up.
+SIGMA_FLOOR_M = 0.0015
+#: A marker's noise scale before `MIN_FRAMES` fourth differences of its track are in: the
+#: README's stated accuracy of a worn marker (1 cm off its marker-set offset is typical).
+DEFAULT_SIGMA_M = 0.01
+#: Samples a robust scale needs.
+MIN_FRAMES = 5
+#: The fourth difference's coefficients: white noise of variance s^2 gives it sum(c^2) s^2.
+FOURTH_DIFFERENCE = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
+#: Median of the chi-square distribution with 3 degrees of freedom: |r|^2 / sigma^2 of a
+#: 3-D Gaussian residual.
+CHI2_3_MEDIAN = 2.365973884375338
+#: The prior share of marker-frames that are outliers (swapped labels, ghosts): a design
+#: value, not measured (BENCHMARKS.md: the damaged benchmark swaps 2 % of the frames).
+OUTLIER_RATE = 0.05
+#: The volume an outlier may lie anywhere in (m^3): a 2 m cube about the performer.
+OUTLIER_VOLUME_M3 = 8.0
+
+
+def nan_median(a: np.ndarray, axis: int) -> np.ndarray:
+    """The median along ``axis`` of a 2-D array over its non-NaN entries (NaN where there are
+    none): `numpy.nanmedian`'s answer at a fraction of its cost on small arrays."""
+    a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    count = np.sum(~np.isnan(a), axis=-1)
+    ordered = np.sort(a, axis=-1)                                        # NaN sort last
+    lo = np.take_along_axis(ordered, np.maximum((count - 1) // 2, 0)[..., None], -1)[..., 0]
+    hi = np.take_along_axis(ordered, np.maximum(count // 2, 0)[..., None], -1)[..., 0]
+    return np.where(count > 0, 0.5 * (lo + hi), np.nan)
+
+
+def robust_scale_m(residuals_m: np.ndarray) -> np.ndarray:
+    """Per-marker per-coordinate scale (M,) of recent 3-D residuals (N, M, 3), NaN = not seen:
+    sqrt(median |r|^2 / median chi-square(3)); NaN where fewer than `MIN_FRAMES` are seen."""
+    residuals_m = np.asarray(residuals_m, dtype=float)
+    sq = np.sum(residuals_m * residuals_m, axis=-1)                      # (N, M), NaN
+    scale = np.full(sq.shape[1], np.nan)
+    enough = np.sum(~np.isnan(sq), axis=0) >= MIN_FRAMES
+    if enough.any():
+        scale[enough] = np.sqrt(nan_median(sq[:, enough], axis=0) / CHI2_3_MEDIAN)
+    return scale
+
+
+def robust_sigma_m(markers_m: np.ndarray) -> np.ndarray:
+    """Per-marker noise scale (M,) in metres from a recent stretch of the marker track
+    (N, M, 3), NaN = not seen (module docstring); NaN for a marker with fewer than
+    `MIN_FRAMES` fourth differences (its last scale, or `DEFAULT_SIGMA_M`, stands)."""
+    markers_m = np.asarray(markers_m, dtype=float)
+    if len(markers_m) < len(FOURTH_DIFFERENCE) + MIN_FRAMES - 1:
+        return np.full(markers_m.shape[1], np.nan)
+    diff = np.diff(markers_m, n=4, axis=0) / np.sqrt(np.sum(FOURTH_DIFFERENCE ** 2))
+    return np.maximum(robust_scale_m(diff), SIGMA_FLOOR_M)
+
+
+def inlier_probability(error_m: np.ndarray, predictive_m2: np.ndarray) -> np.ndarray:
+    """(N,) posterior probability that markers with prediction errors (N, 3) under predictive
+    covariances (N, 3, 3) are measurements, not outliers (module docstring)."""
+    chol = np.linalg.cholesky(predictive_m2)
+    white = np.linalg.solve(chol, error_m[..., None])[..., 0]
+    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    log_in = np.log1p(-OUTLIER_RATE) - 0.5 * (np.sum(white * white, axis=-1) + log_det
+                                             + 3.0 * np.log(2.0 * np.pi))
+    log_out = np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3)
+    return 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -700.0, 700.0)))
