@@ -26,35 +26,46 @@ from runtime.sinks.url import SinkContext, make_sink, parse_sink_url
 from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
 from solver.files import atomic_write_text
+from runtime.sinks.uncertainty_recorder import UncertaintyRecorder
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.kinematics import points_world
 from solver.model_file import load_model
 from solver.pose import PoseFeatures
 
 
-def pose_frame(horizon: RecedingHorizon, frame, pose: PoseFeatures) -> PoseFrame:
+def pose_frame(horizon: RecedingHorizon, frame, pose: PoseFeatures,
+               joint_sigma_m: np.ndarray | None = None) -> PoseFrame:
     """The sinks' view of one emitted pose: local rotations and translations on the output
     skeleton, and where the marker set's markers lie on it."""
     rot_local, pos_local, rot_w, pos_w = horizon.transforms(pose)
     solved = points_world(rot_w, pos_w, horizon.marker_joints, horizon.marker_offsets_m)
     return PoseFrame(frame.index, frame.timestamp_ns, rot_local, pos_local, solved,
-                     frame.positions_world_m, rot_world=rot_w, pos_world_m=pos_w)
+                     frame.positions_world_m, rot_world=rot_w, pos_world_m=pos_w,
+                     joint_sigma_m=joint_sigma_m)
 
 
 class FramePoses:
     """Each frame's PoseFrame once, in order, labelled with the frame it depicts
     (`solver.horizon.AlignedOutput`): a recording lines up frame for frame with its input
-    whatever the lag."""
+    whatever the lag. With ``uncertainty`` each carries its joints' posterior scales (the
+    window's frame it was given out from)."""
 
-    def __init__(self, horizon: RecedingHorizon):
+    def __init__(self, horizon: RecedingHorizon, uncertainty: bool = False):
         self.horizon = horizon
+        self.uncertainty = uncertainty
         self._aligned = AlignedOutput(horizon)
 
     def poses(self, frame, pose: PoseFeatures) -> list[PoseFrame]:
-        return [pose_frame(self.horizon, f, p) for f, p in self._aligned.covered(frame, pose)]
+        pairs = self._aligned.covered(frame, pose)
+        sigma = (self.horizon.joint_sigma_m(self.horizon.emitted_lag)
+                 if self.uncertainty and pairs else None)
+        return [pose_frame(self.horizon, f, p, sigma) for f, p in pairs]
 
     def finish(self) -> list[PoseFrame]:
-        return [pose_frame(self.horizon, f, p) for f, p in self._aligned.finish()]
+        pairs = self._aligned.finish()            # the window's last frames, oldest first
+        return [pose_frame(self.horizon, f, p, self.horizon.joint_sigma_m(len(pairs) - 1 - i)
+                           if self.uncertainty else None)
+                for i, (f, p) in enumerate(pairs)]
 
 
 class MarkerPredictor:
@@ -96,12 +107,14 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
              settings: HorizonSettings = HorizonSettings(), up: str | None = None,
              quiet: bool = False, sinks: Sequence[str] = (), loop: int = 1,
              extra_sinks: Sequence = (), record_raw: Path | None = None,
-             calibrate_s: float | None = None) -> dict:
+             calibrate_s: float | None = None, uncertainty: Path | None = None) -> dict:
     """Run the live loop; returns the statistics (also written to ``stats``).
 
     sinks : sink URLs (`runtime.sinks.url`); ``record`` adds ``bvh://record``. Poses come
         out at the model's rate (`rate_step`: a faster source is decimated)
     extra_sinks : already-made sink objects (e.g. the viewer), opened and closed like the rest
+    uncertainty : a CSV of every output frame's joints' posterior position scale
+        (`runtime.sinks.uncertainty_recorder`)
     calibrate_s : the performer stands in the rest pose for the source's first seconds: the
         marker offsets are measured on them (`runtime.calibrate_markers`) before the solver
         starts (a camera source labels with them too), and those frames are then solved
@@ -116,6 +129,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         check_seconds(calibrate_s, "--calibrate-markers")
     context = SinkContext(bvh_template=template, bvh_unit_m=unit_m)
     outputs = [make_sink(spec, context) for spec in specs] + list(extra_sinks)
+    if uncertainty is not None:
+        outputs.append(UncertaintyRecorder(uncertainty))
     with open_source(source, marker_set, pace=pace, up=up, loop=loop, skeleton=skeleton,
                      record_raw=record_raw) as frames:
         step = rate_step(frames.fps, model.fps, source)
@@ -153,7 +168,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                               settings.lag)
         keep_freed_memory()                  # each frame's arrays reuse the last frame's pages
         with opened_sinks(outputs, session):
-            poses = FramePoses(horizon)
+            poses = FramePoses(horizon, uncertainty=uncertainty is not None)
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
                             outputs, drop_late=(pace == "realtime"),
                             on_frame=None if predictor is None else (

@@ -42,6 +42,9 @@ class PoseFrame:
     rot_world, pos_world_m : (J, 3, 3), (J, 3) the joints' world transforms, when the maker
         of the frame has them (the live loop does: it needs them for the solved markers), so
         that sinks need not run forward kinematics again; None otherwise
+    joint_sigma_m : (J,) each joint's posterior position scale (m,
+        `solver.horizon.RecedingHorizon.joint_sigma_m`) when asked for (``--uncertainty``),
+        else None
     """
 
     index: int
@@ -53,6 +56,7 @@ class PoseFrame:
     solve_ns: int = 0
     rot_world: np.ndarray | None = None
     pos_world_m: np.ndarray | None = None
+    joint_sigma_m: np.ndarray | None = None
 
     def __post_init__(self):
         j = self.rot_local.shape[0]

@@ -8,6 +8,7 @@ from pathlib import Path
 from runtime.constraint_file import load_constraints
 from runtime.constraint_summary import constraint_summary
 from runtime.formats.bvh import bvh_from_motion, write_bvh
+from runtime.sinks.uncertainty_recorder import HEADER, uncertainty_rows
 from runtime.skeleton_file import load_skeleton
 from solver.baselines import smoothness_model
 from solver.errors import InputError
@@ -31,10 +32,17 @@ def record_result(log: dict, method: str, result, quiet: bool) -> None:
 
 def run_solve(model_path: Path, skeleton_path: Path | None, constraints_path: Path, out: Path,
               method: str = "map", log_path: Path | None = None, quiet: bool = False,
-              spline_spacing: int | None = None, head: Path | None = None) -> None:
+              spline_spacing: int | None = None, head: Path | None = None,
+              uncertainty: Path | None = None) -> None:
     """Solve and write the result: a BVH on ``skeleton_path`` for a body model, a C3D of
-    every model point (`runtime.point_solve`) for a point model (no skeleton)."""
+    every model point (`runtime.point_solve`) for a point model (no skeleton); with
+    ``uncertainty`` (body models, not interp) the joints' posterior scales as CSV
+    (`runtime.sinks.uncertainty_recorder`)."""
     model = load_model(model_path)
+    if uncertainty is not None and (isinstance(model.layout, PointLayout)
+                                    or method == "interp"):
+        raise InputError("--uncertainty", "needs a body model and a method with an objective "
+                         "(map, ik or pca-ik)")
     if isinstance(model.layout, PointLayout):
         from runtime.point_solve import run_point_solve
         run_point_solve(model, constraints_path, out, method, log_path, quiet, spline_spacing,
@@ -67,12 +75,17 @@ def run_solve(model_path: Path, skeleton_path: Path | None, constraints_path: Pa
             model, "pose" if method == "ik" else "pca")
         try:
             result = synthesise(solver_model, skeleton, constraints,
-                                SolverSettings(spline_spacing=spline_spacing or None))
+                                SolverSettings(spline_spacing=spline_spacing or None),
+                                uncertainty=uncertainty is not None)
         except ValueError as exc:          # e.g. a constraint on a joint the model holds fixed
             raise InputError(constraints_path, str(exc)) from None
         motion = result.motion
         record_result(log, method, result, quiet)
     write_bvh(out, bvh_from_motion(motion, template, unit_m))
+    if uncertainty is not None:
+        atomic_write_text(uncertainty, HEADER + "\n" + "".join(
+            uncertainty_rows(t, skeleton.names, sigma)
+            for t, sigma in enumerate(result.joint_sigma_m)))
     if log_path is not None:
         atomic_write_text(log_path, json.dumps(log, indent=1) + "\n")
     if not quiet:

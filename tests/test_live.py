@@ -110,3 +110,23 @@ def test_a_faster_source_is_decimated_and_an_odd_rate_refused(tmp_path, take, ca
     assert main(["live", "--model", str(MODEL), "--skeleton", str(TAKE), "--markers", str(SIX),
                  "--source", f"replay:{odd}"]) == 2
     assert "runs at 45 fps and the model at 30 fps" in capsys.readouterr().err
+
+
+def test_uncertainty_csv_has_a_row_per_output_frame_and_joint(tmp_path, take):
+    truth, pos, markers = take
+    stamps = (np.arange(FRAMES) * NS_PER_S // 30).astype(np.int64)
+    csv = tmp_path / "sigma.csv"
+    out, _ = run(tmp_path, markers, stamps, ["--uncertainty", str(csv), "--lag", "2"])
+    lines = csv.read_text().splitlines()
+    assert lines[0] == "frame,joint,sigma_m"
+    rows = [line.split(",") for line in lines[1:]]
+    names = truth.skeleton.names
+    assert len(rows) == FRAMES * len(names) == read_bvh(out).num_frames * len(names)
+    assert [int(r[0]) for r in rows] == [f for f in range(FRAMES) for _ in names]
+    assert [r[1] for r in rows[:len(names)]] == list(names)
+    sigma = np.array([float(r[2]) for r in rows]).reshape(FRAMES, len(names))
+    assert np.all(np.isfinite(sigma)) and np.all(sigma > 0)
+    marked = [names.index(n) for n in SIX_JOINTS]
+    others = [j for j in range(len(names)) if j not in marked]
+    assert sigma[:, marked].mean() < 0.5 * sigma[:, others].mean(), \
+        "the joints the markers pin are the surest"

@@ -71,3 +71,28 @@ def test_interp_needs_key_frames(tmp_path):
                            "--out", str(tmp_path / "o.bvh"), "--method", "interp"],
                           cwd=REPO_ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "needs [keyframes]" in proc.stderr
+
+
+def test_solve_uncertainty_csv_is_smallest_at_the_keys(tmp_path):
+    out, csv = tmp_path / "out.bvh", tmp_path / "sigma.csv"
+    assert main(["solve", "--model", str(MODEL), "--skeleton", str(TAKE), "--constraints",
+                 str(WALK_KEYS), "--out", str(out), "--uncertainty", str(csv), "--quiet"]) == 0
+    lines = csv.read_text().splitlines()
+    assert lines[0] == "frame,joint,sigma_m"
+    names = [j.name for j in read_bvh(TAKE).joints]
+    rows = [line.split(",") for line in lines[1:]]
+    assert len(rows) == 120 * len(names) == read_bvh(out).num_frames * len(names)
+    assert [int(r[0]) for r in rows] == [t for t in range(120) for _ in names]
+    sigma = np.array([float(r[2]) for r in rows]).reshape(120, len(names))
+    assert np.all(np.isfinite(sigma)) and np.all(sigma > 0)
+    keys, between = [24, 48, 72, 96], [12, 36, 60, 84]
+    assert sigma[keys].mean() < 0.5 * sigma[between].mean(), \
+        "a key frame pins the pose; the frames between keys are less certain"
+
+
+def test_solve_uncertainty_needs_an_objective(tmp_path, capsys):
+    assert main(["solve", "--model", str(MODEL), "--skeleton", str(TAKE), "--constraints",
+                 str(WALK_KEYS), "--out", str(tmp_path / "o.bvh"), "--method", "interp",
+                 "--uncertainty", str(tmp_path / "s.csv")]) == 2
+    assert "--uncertainty" in capsys.readouterr().err
+    assert not (tmp_path / "o.bvh").exists() and not (tmp_path / "s.csv").exists()
