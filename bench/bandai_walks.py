@@ -207,9 +207,44 @@ def bandai_clips(shared: Path, model: StatisticalModel, fps: float,
     return clips, rows
 
 
+#: Environment variable naming a folder where `train_fold` keeps the fold models it trains,
+#: keyed by the clips, the settings and the training code (a developer's re-runs skip the
+#: training; unset, nothing is kept).
+FOLD_CACHE_VARIABLE = "PANTOMAP_FOLD_CACHE"
+
+
+def _fold_key(clips: list[Clip], settings, shared: Path | None) -> str:
+    import hashlib
+
+    repo = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256(repr((sorted((str(c.path), tuple(c.span)) for c in clips),
+                                  repr(settings), str(shared))).encode())
+    for source in ("solver/model.py", "solver/calibration.py", "solver/gmm.py",
+                   "solver/pose.py", "runtime/training.py", "bench/bandai_walks.py"):
+        digest.update((repo / source).read_bytes())
+    return digest.hexdigest()[:24]
+
+
 def train_fold(clips: list[Clip], settings, shared: Path | None = None) -> StatisticalModel:
     """A benchmark fold's model on ``clips``; with ``shared`` (the shared motion capture),
-    on the Bandai walks as well, retargeted with the first model's PCA onto its skeleton."""
+    on the Bandai walks as well, retargeted with the first model's PCA onto its skeleton.
+    Kept in and read from the folder `FOLD_CACHE_VARIABLE` names, when it is set."""
+    import os
+
+    from solver.model_file import load_model, save_model
+
+    cache = os.environ.get(FOLD_CACHE_VARIABLE)
+    path = None if not cache else Path(cache) / f"fold-{_fold_key(clips, settings, shared)}.npz"
+    if path is not None and path.exists():
+        return load_model(path)
+    model = _train_fold(clips, settings, shared)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_model(path, model)
+    return model
+
+
+def _train_fold(clips: list[Clip], settings, shared: Path | None) -> StatisticalModel:
     from runtime.training import train_from_clips
 
     model = train_from_clips(clips, settings, quiet=True)

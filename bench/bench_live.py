@@ -216,7 +216,7 @@ def run_c3d(folder: Path, max_frames: int) -> list[dict]:
     out = []
     for path in sorted(folder.glob("*.c3d")):
         markers, fps, info = c3d_markers(path, marker_set, model.fps, max_frames)
-        motion, step_ns = solve_live(model, skeleton, marker_set, markers, fps)
+        motion, step_ns, _ = solve_live(model, skeleton, marker_set, markers, fps)
         residual = marker_residuals_cm(motion, marker_set, markers)
         finite = bool(np.all(np.isfinite(motion.rot_local)) and np.all(np.isfinite(residual)))
         ms = np.asarray(step_ns) / 1e6
@@ -271,14 +271,14 @@ def evaluate_clip(model, truth, methods, step_ms: dict, marker_sets: dict, about
         for inp, markers in (("clean", clean), ("damaged", damage(clean, hand, rng, parts))):
             for method in methods:
                 start = time.perf_counter()
-                motion, step_ns = solve(method, model, skeleton, marker_set, markers, live,
-                                        yardstick)
+                motion, step_ns, sigma = solve(method, model, skeleton, marker_set,
+                                               markers, live, yardstick)
                 seconds = time.perf_counter() - start
                 if step_ns is not None:
                     step_ms[f"{set_name} {inp}"] += [ns / 1e6 for ns in step_ns]
                 rows.append({**about, "markers": set_name, "input": inp, "method": method,
                              **score(motion, truth, marker_set, markers, clean, hand, moving,
-                                     observable),
+                                     observable, sigma),
                              "ms_per_frame": 1000 * seconds / truth.num_frames})
             print(f"{about['subject']} {about['clip']} {set_name} {inp}: " + ", ".join(
                 f"{r['method']} {r['cm']:.2f} cm {r['deg']:.1f}°" for r in rows[-len(methods):]),

@@ -133,10 +133,10 @@ def clip_rows(model, truth, about: dict, methods=METHODS, own_model=None) -> lis
     rows = []
     for method in methods:
         if method in OWN_DATA_METHODS:
-            motion, _ = solve(method.removesuffix("-own-data"), own_model, skeleton, marker_set,
+            motion, _, _ = solve(method.removesuffix("-own-data"), own_model, skeleton, marker_set,
                               markers)
         elif method in ("live", "offline"):
-            motion, _ = solve(method, model, skeleton, marker_set, markers)
+            motion, _, _ = solve(method, model, skeleton, marker_set, markers)
         elif method == "offline-true-root":
             motion = solve_true_root(model, skeleton, marker_set, markers, truth)
         elif method == "truth-unseen-at-mean":

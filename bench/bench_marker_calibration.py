@@ -97,7 +97,7 @@ def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> lis
                     "offset_cm_after": float(100 * np.linalg.norm(
                         cal.offsets_m - worn.offsets_m, axis=1).mean())}
             for name in OFFSETS:
-                motion, _ = solve_live(model, skeleton, sets[name], markers, FPS)
+                motion, _, _ = solve_live(model, skeleton, sets[name], markers, FPS)
                 rows.append({**base, "offsets": name, "frames": truth.num_frames,
                              **errors(motion.frames(lead, take.num_frames),
                                       take.frames(lead, take.num_frames), moving)})
@@ -126,7 +126,7 @@ def real_c3d_rows(folder) -> list[dict]:
         row = {"file": path.name, "frames": len(markers), "calibration_frames": first,
                "mean_shift_cm": float(100 * cal.shift_m[cal.seen].mean())}
         for name, marker_set in (("marker set", nominal), ("measured", measured)):
-            motion, _ = solve_live(model, skeleton, marker_set, markers, fps)
+            motion, _, _ = solve_live(model, skeleton, marker_set, markers, fps)
             after = marker_residuals_cm(motion.frames(first, len(markers)), marker_set,
                                         markers[first:])
             row[f"{name} residual_cm_p50"] = float(np.median(after))

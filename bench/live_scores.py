@@ -17,10 +17,11 @@ from solver.kinematics import ancestor_mask, forward_kinematics, points_world
 from solver.rotations import geodesic_angle
 
 METRICS = ("cm", "deg", "deg_obs", "jitter", "skate_cm", "skate_truth_cm", "hand_cm",
-           "marker_cm", "ms_per_frame")
+           "marker_cm", "ms_per_frame", "coverage", "sigma_marked_cm", "sigma_unmarked_cm")
 WEIGHTS = {"cm": "frames", "deg": "frames", "deg_obs": "frames", "jitter": "frames",
            "skate_cm": "contact_steps", "skate_truth_cm": "contact_steps",
-           "hand_cm": "blackout_frames", "marker_cm": "frames", "ms_per_frame": "frames"}
+           "hand_cm": "blackout_frames", "marker_cm": "frames", "ms_per_frame": "frames",
+           "coverage": "frames", "sigma_marked_cm": "frames", "sigma_unmarked_cm": "frames"}
 
 
 def observable_joints(layout, marker_set: MarkerSet) -> np.ndarray:
@@ -48,7 +49,10 @@ def mean_acceleration(pos_world: np.ndarray) -> float:
                                 axis=-1).mean())
 
 
-def score(motion, truth, marker_set, inputs, clean, hand, moving, observable) -> dict:
+def score(motion, truth, marker_set, inputs, clean, hand, moving, observable,
+          sigma_m: np.ndarray | None = None) -> dict:
+    """The metrics of one solved clip (module docstring of `bench.bench_live`); with the
+    joints' posterior scales sigma_m (T, J), their coverage too (`uncertainty_scores`)."""
     parents = truth.skeleton.parents
     rot_w, pos_w = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)
     _, pos_t = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
@@ -72,4 +76,22 @@ def score(motion, truth, marker_set, inputs, clean, hand, moving, observable) ->
     if steps:
         out["skate_cm"] = 100 * skate / steps
         out["skate_truth_cm"] = 100 * skate_truth / steps
+    if sigma_m is not None:
+        out.update(uncertainty_scores(np.linalg.norm(pos_w - pos_t, axis=-1), sigma_m,
+                                      np.unique(marker_set.joints)))
     return out
+
+
+#: |e| of a 3-D Gaussian error with per-axis scale sigma is within this many sigma 95 % of
+#: the time (sqrt of the chi-square(3) 95 % quantile).
+COVERAGE_SIGMAS = 2.795
+
+
+def uncertainty_scores(error_m: np.ndarray, sigma_m: np.ndarray, marked: np.ndarray) -> dict:
+    """Calibration of posterior scales (T, J) against true joint errors (T, J): the share
+    within `COVERAGE_SIGMAS` sigma (issue 17: 85-99 %), and the mean sigma of the joints that
+    carry a marker and of the others (cm)."""
+    unmarked = np.setdiff1d(np.arange(error_m.shape[1]), marked)
+    return {"coverage": float(np.mean(error_m <= COVERAGE_SIGMAS * sigma_m)),
+            "sigma_marked_cm": float(100 * sigma_m[:, marked].mean()),
+            "sigma_unmarked_cm": float(100 * sigma_m[:, unmarked].mean())}

@@ -15,7 +15,7 @@ import numpy as np
 from bench.yardstick import YardstickPca, solve_yardstick
 from runtime.marker_set import MarkerSet
 from solver.baselines import smoothness_model
-from solver.constraints import ConstraintSet, PointPosition
+from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet, PointPosition
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.objective import FRAME_HEADING, FRAME_POS, PriorWeights
 from solver.pose import PoseFeatures, motion_from_features
@@ -32,7 +32,7 @@ NO_PRIOR = PriorWeights(dynamics=0.0, root_acceleration=0.0, root_velocity=0.0)
 
 
 def marker_constraints(marker_set: MarkerSet, markers: np.ndarray,
-                       weight: float = HorizonSettings().marker_weight) -> ConstraintSet:
+                       weight: float = DEFAULT_WEIGHTS["position"]) -> ConstraintSet:
     t = len(markers)
     return ConstraintSet(t, FPS, positions=tuple(
         PointPosition(int(j), off, np.arange(t), markers[:, i], weight, robust=True)
@@ -42,21 +42,29 @@ def marker_constraints(marker_set: MarkerSet, markers: np.ndarray,
 def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
                settings: HorizonSettings = HorizonSettings()) -> tuple:
     """The motion given out, frame for frame with ``markers`` whatever the lag
-    (`AlignedOutput`), and each step's time (ns), one fresh solver."""
+    (`AlignedOutput`), each step's time (ns), one fresh solver, and each output frame's joints'
+    posterior scales (T, J) as `pantomap live --uncertainty` writes them (`FramePoses`; not
+    in the step times)."""
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
                               settings)
     aligned = AlignedOutput(horizon)
-    poses, step_ns = [], []
+    poses, sigma, step_ns = [], [], []
     for i, frame in enumerate(markers):
         start = time.perf_counter_ns()
         pose = horizon.step(frame)
         step_ns.append(time.perf_counter_ns() - start)
-        poses += [p for _, p in aligned.covered(i, pose)]
-    poses += [p for _, p in aligned.finish()]
+        covered = aligned.covered(i, pose)
+        poses += [p for _, p in covered]
+        if covered:
+            sigma += [horizon.joint_sigma_m(horizon.emitted_lag)] * len(covered)
+    trailing = aligned.finish()
+    poses += [p for _, p in trailing]
+    sigma += [horizon.joint_sigma_m(len(trailing) - 1 - k) for k in range(len(trailing))]
     feats = PoseFeatures(np.concatenate([p.root_pos_world_m for p in poses]),
                          np.concatenate([p.heading_rad for p in poses]),
                          np.concatenate([p.y for p in poses]))
-    return motion_from_features(output_layout(model, skeleton), feats, fps), step_ns
+    return (motion_from_features(output_layout(model, skeleton), feats, fps), step_ns,
+            np.array(sigma))
 
 
 def solve_offline(model, skeleton, marker_set, markers):
@@ -107,16 +115,17 @@ def solve_per_frame(model, skeleton, marker_set, markers, space: str):
 def solve(method: str, model, skeleton, marker_set, markers,
           live: HorizonSettings = HorizonSettings(),
           yardstick: YardstickPca | None = None) -> tuple:
-    """The motion and per-frame step times (live only, else None); ``live`` is the live
-    solver's settings, ``yardstick`` the fold's yardstick PCA (needed by that method only)."""
+    """The motion, per-frame step times and joint posterior scales (T, J) (live only, else
+    None); ``live`` is the live solver's settings, ``yardstick`` the fold's yardstick PCA
+    (needed by that method only)."""
     if method == "yardstick":
         if yardstick is None:
             raise ValueError("the yardstick method needs the fold's YardstickPca")
         return solve_yardstick(yardstick, skeleton, marker_set.joints, marker_set.offsets_m,
-                               markers, FPS), None
+                               markers, FPS), None, None
     if method == "live":
         return solve_live(model, skeleton, marker_set, markers, settings=live)
     if method == "offline":
-        return solve_offline(model, skeleton, marker_set, markers), None
+        return solve_offline(model, skeleton, marker_set, markers), None, None
     return solve_per_frame(model, skeleton, marker_set, markers,
-                           {"ik": "pose", "pca-ik": "pca"}[method]), None
+                           {"ik": "pose", "pca-ik": "pca"}[method]), None, None
