@@ -35,8 +35,8 @@ from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
 from runtime.markers import MarkerTrack
 from solver.errors import InputError
-from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings, fit_linear_system,
-                          spectral_radius, stabilised_transition, train_model)
+from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings,
+                          stabilised_transition, train_model)
 from solver.point_layout import PointLayout, alignment_indices
 from solver.resample import resample_points
 from solver.rigid import head_from_world
@@ -195,11 +195,8 @@ def train_point_model(files: Sequence[Path], settings: TrainingSettings, up: str
                            + ", ".join(layout.names[i] for i in layout.alignment),
     }
     try:
-        learned = spectral_radius(fit_linear_system(
-            features, replace(settings, max_spectral_radius=None))[1])
         model = train_model(layout, features, settings,
-                            {**info, "learned_spectral_radius": learned,
-                             "max_spectral_radius": max_spectral_radius},
+                            {**info, "max_spectral_radius": max_spectral_radius},
                             progress=progress, clip_subjects=[c.path.stem for c in clips])
     except ValueError as exc:
         raise InputError(", ".join(str(p) for p in files), str(exc)) from None

@@ -41,7 +41,7 @@ root
     a Gaussian on the root's per-frame acceleration, position and heading, with the scales
     learned from the training clips (`Calibration.root_acceleration_sigma`).
 
-The window is 8 free frames by default (``lag + 1`` at least): committed frames are exact
+The window is `DEFAULT_WINDOW` free frames (``lag + 1`` at least): committed frames are exact
 history, and a wider window lets the newest markers revise more of the recent past. The
 normal equations of a window of F frames are a dense (F n x F n) system, n = 4 + dx, solved by
 Cholesky.
@@ -70,6 +70,11 @@ from solver.synthesis import heading_from_points, output_layout
 #: When the observed markers lie this far (median, metres) from the warm start, the body is
 #: lost (a performer re-entering, a recording looping back): the horizon starts afresh.
 RESET_DISTANCE_M = 0.5
+#: Free frames re-solved per new frame by default: the widest window with which `pantomap
+#: live --pace realtime` keeps up with the bundled 30 fps take on this project's machine
+#: (BENCHMARKS.md, issue 17: window 2 solves all 150 frames of the demo, window 3 drops 13,
+#: window 4 20-38; in the benchmark loop window 4 takes 15 ms a frame and 8 takes 36 ms).
+DEFAULT_WINDOW = 2
 #: Fewest frames the markers' scales are estimated over.
 MIN_NOISE_FRAMES = 10
 #: Gauss-Newton iterations for the very first frame, which starts from the mean pose.
@@ -96,7 +101,7 @@ class HorizonSettings:
     prior : dynamics and root weights (`PriorWeights`; root_velocity is not used live)
     """
 
-    window: int = 8
+    window: int = DEFAULT_WINDOW
     iterations: int = 1
     lag: int = 0
     predict: int = 0

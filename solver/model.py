@@ -328,6 +328,8 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
     report = calibrate(clip_features, clip_subjects or ["one"] * len(clip_features), settings,
                        fit_linear_system)
     settings = replace(settings, ridge=report["ridge"])
+    learned_radius = spectral_radius(fit_linear_system(
+        clip_features, replace(settings, max_spectral_radius=None))[1])
     done(TRAINING_STAGES[0])
     pca, transition, w, s, du, residuals = fit_linear_system(clip_features, settings)
     basis = w[:, :du].copy()
@@ -351,7 +353,7 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
         tempered(state_prior, report["state_temperature"], report["state_shrinkage"]),
         report["ridge"],
         report["innovation_temperature"], report["state_temperature"], root_sigma, report)
-    info = dict(training_info or {})
+    info = {**(training_info or {}), "learned_spectral_radius": learned_radius}
     if "settings" in info:
         info["settings"] = {**info["settings"], "ridge": report["ridge"]}
     return StatisticalModel(layout, settings.fps, pca, dynamics, control_prior, initial_prior,

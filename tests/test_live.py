@@ -128,5 +128,6 @@ def test_uncertainty_csv_has_a_row_per_output_frame_and_joint(tmp_path, take):
     assert np.all(np.isfinite(sigma)) and np.all(sigma > 0)
     marked = [names.index(n) for n in SIX_JOINTS]
     others = [j for j in range(len(names)) if j not in marked]
-    assert sigma[:, marked].mean() < 0.5 * sigma[:, others].mean(), \
+    settled = slice(15, None)                        # the markers' noise measured by then
+    assert np.all(sigma[settled][:, marked].mean(axis=1) < sigma[settled][:, others].mean(axis=1)), \
         "the joints the markers pin are the surest"
