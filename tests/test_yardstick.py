@@ -69,11 +69,12 @@ def test_pca_keeps_95_percent_with_the_fewest_components(walks, pca):
     kept = float(np.sum(coeffs ** 2)) / total
     fewer = float(np.sum(coeffs[:, :-1] ** 2)) / total
     assert kept >= 0.95, f"the PCA keeps {100 * kept:.2f} % of the variance, not 95 %"
-    assert fewer < 0.95, (f"{pca.num_components - 1} components already keep "
-                          f"{100 * fewer:.2f} %; the PCA is not the smallest")
+    assert fewer < 0.95, \
+        f"{pca.num_components - 1} components already keep {100 * fewer:.2f} %; " \
+        "the PCA is not the smallest"
     assert abs(kept - pca.variance_kept) < 1e-9, "variance_kept disagrees with the basis"
-    assert np.allclose(pca.basis @ pca.basis.T, np.eye(pca.num_components), atol=1e-10), \
-        "the basis rows are not orthonormal"
+    orthonormal = np.allclose(pca.basis @ pca.basis.T, np.eye(pca.num_components), atol=1e-10)
+    assert orthonormal, "the basis rows are not orthonormal"
     assert np.allclose(pca.sigma_c, coeffs.std(axis=0, ddof=1), rtol=1e-9), \
         "sigma_c is not the standard deviation of the training coefficients"
     assert 5 <= pca.num_components <= 40, f"{pca.num_components} components is implausible"
@@ -116,17 +117,18 @@ def test_exact_markers_of_an_in_span_pose_are_met(pca, take, heading_deg):
     assert solved.rot_local.shape == truth.rot_local.shape, "wrong output shape"
     _, got = joint_markers(solved)
     worst_mm = 1000 * float(np.max(np.linalg.norm(got - markers, axis=-1)))
-    assert worst_mm < 1.0, (f"turned {heading_deg:g} deg: a marked joint is {worst_mm:.2f} mm "
-                            f"from its exact marker")
+    assert worst_mm < 1.0, \
+        f"turned {heading_deg:g} deg: a marked joint is {worst_mm:.2f} mm from its exact marker"
     # The first frame (no damping) is at a minimum no worse than the truth's own unknowns.
     x_truth = np.concatenate([truth.pos_local_m[0, 0], rotvec_from_matrix(truth.rot_local[0, 0]),
                               pca.coefficients(truth.rot_local[0])])
     cost = [0.5 * float(r @ r) for r in (
         ys.residuals_and_jacobian(pca, truth.skeleton, joints, offsets, markers[0], v, None,
                                   jacobian=False)[0] for v in (x[0], x_truth))]
-    assert cost[0] <= cost[1] * (1 + 1e-6), (f"turned {heading_deg:g} deg: the first frame's "
-                                             f"cost {cost[0]:.3e} is above the truth's "
-                                             f"{cost[1]:.3e}")
+    assert cost[0] <= cost[1] * (1 + 1e-6), \
+        f"turned {heading_deg:g} deg: the first frame's " \
+        f"cost {cost[0]:.3e} is above the truth's " \
+        f"{cost[1]:.3e}"
 
 
 def test_first_frame_is_solved_whichever_way_the_performer_faces(pca, take):
@@ -147,9 +149,9 @@ def test_first_frame_is_solved_whichever_way_the_performer_faces(pca, take):
                                          marker_set.offsets_m, markers[0], x[0], None,
                                          jacobian=False)
         costs.append(0.5 * float(r @ r))
-    assert abs(costs[1] - costs[0]) < 1e-3 * costs[0], (
-        f"turned by 180 deg the first frame ends at cost {costs[1]:.4e}, facing the other "
-        f"way at {costs[0]:.4e}")
+    assert abs(costs[1] - costs[0]) < 1e-3 * costs[0], \
+        f"turned by 180 deg the first frame ends at cost {costs[1]:.4e}, facing the other " \
+        f"way at {costs[0]:.4e}"
 
 
 def test_nan_markers_drop_out(pca, take):
@@ -190,8 +192,9 @@ def test_an_unseen_frame_is_held_by_the_damping(pca, take):
         err = float(np.max(np.abs(x[t, 6:] - expected)))
         scale = float(np.max(np.abs(expected)))
         assert scale > 1e-3, "the test pose has no coefficients to hold"
-        assert err < 0.01 * scale, (f"frame {t}: coefficients off the damped optimum by {err:.2e} "
-                                    f"(of {scale:.2e})")
+        assert err < 0.01 * scale, \
+            f"frame {t}: coefficients off the damped optimum by {err:.2e} " \
+            f"(of {scale:.2e})"
 
 
 def test_previous_frame_pulls_a_partly_seen_frame(pca, take):
@@ -204,8 +207,9 @@ def test_previous_frame_pulls_a_partly_seen_frame(pca, take):
                                         np.zeros((len(joints), 3)), markers)
     moved = float(np.linalg.norm(x[2, 6:] - x[1, 6:]))
     to_mean = float(np.linalg.norm(x[1, 6:]))
-    assert moved < 0.9 * to_mean, (f"the hips-only frame's coefficients moved {moved:.3f} from "
-                                   f"the previous frame's, {to_mean:.3f} from the mean pose")
+    assert moved < 0.9 * to_mean, \
+        f"the hips-only frame's coefficients moved {moved:.3f} from " \
+        f"the previous frame's, {to_mean:.3f} from the mean pose"
 
 
 def test_bad_shapes_and_empty_input_are_refused(pca, take):
