@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
 from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
@@ -176,7 +177,10 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                                     horizon.newest_markers_world_m())),
                             prepare=horizon.prepare, finish=poses.finish,
                             lockstep=predictor is not None)
-            with handle_signals(live):
+            # one BLAS thread: the solver's matrices are small, and a second thread only
+            # contends with the source's and sinks' threads (BENCHMARKS.md, issue 17: the demo
+            # solved 65 of 150 frames at p50 60 ms with OpenBLAS's default, 143 at 5.6 ms so)
+            with handle_signals(live), threadpool_limits(limits=1):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)
     if calibration is not None:

@@ -1,18 +1,25 @@
 """The receding horizon (DESIGN §3): the MAP objective over a short sliding window, per frame.
 
-Each new marker frame joins a window of at most ``window`` free frames; the frame that falls out
-of the window is committed and becomes fixed history for the dynamics and root terms. The new
-frame is warm-started by extrapolating the learned dynamics (states) and constant velocity
-(root position and heading); then at most ``iterations`` damped Gauss-Newton
-(Levenberg-Marquardt) steps run on the window, and a pose is emitted: the newest frame
-(``lag = 0``) or frame ``t - lag``, optionally extrapolated ``predict`` frames ahead. All of
-this up to the markers is known before the frame arrives: `RecedingHorizon.prepare` shifts the
-window, warm-starts and linearises there (markers' Jacobian, priors' majorisers and normal
-equations), and `step` adds the markers' part, so a caller with idle time between frames (the
-live loop) takes it off the frame's latency; `step` prepares itself otherwise.
+Each new marker frame joins a window of at most ``window`` frames. The frame that falls out of
+the window is committed to the history: the m frames the window's dynamics reach back to.
+The history is not taken as exact. It is solved with the window, under a Gaussian prior that
+holds what the terms of every earlier frame said about it: when a frame leaves the window, its
+terms (markers, pose prior, dynamics, root) and the old prior are marginalised onto the new
+history (`solver.marginal`; a sliding-window filter, the arrival cost of moving-horizon
+estimation). So a short window forgets nothing, the posterior's uncertainty carries the
+history's (a hand unseen for a second is uncertain by as much as it could have moved), and a
+marker back after a gap is judged against that. The new frame is warm-started by
+extrapolating the learned dynamics (states) and constant velocity (root position and
+heading); then at most ``iterations`` damped Gauss-Newton (Levenberg-Marquardt) steps run on
+history and window, and a pose is emitted: the newest frame (``lag = 0``) or frame
+``t - lag``, optionally extrapolated ``predict`` frames ahead. All of this up to the markers
+is known before the frame arrives: `RecedingHorizon.prepare` shifts the window (the
+marginalisation), warm-starts and linearises there (markers' Jacobian, priors' majorisers and
+normal equations), and `step` adds the markers' part, so a caller with idle time between
+frames (the live loop) takes it off the frame's latency; `step` prepares itself otherwise.
 
 The terms are negative log-densities of the model's calibrated densities
-(`solver.calibration`) and of the markers, per free frame t:
+(`solver.calibration`) and of the markers, per window frame t:
 
 markers
     every observed marker's likelihood in metres (`solver.marker_noise`): a Gaussian
@@ -26,25 +33,29 @@ markers
     `solver.pose.pose_point_jacobian`, the same code as the offline solver's.
 dynamics
     the calibrated innovation mixture over the whole ``z_t = x_t - mu - sum_i A_i (x_{t-i} -
-    mu)`` (majorised: responsibilities fixed for the frame), the past frames taken from the
-    window or the committed history. The horizon runs open-ended, so it uses the transition
+    mu)`` (majorised: responsibilities fixed for the frame), the past frames from the window
+    or the history. The horizon runs open-ended, so it uses the transition
     scaled to a spectral radius of at most 1 (`stabilised_transition`): a learned mode that
     grows would otherwise carry the joints the markers do not pin off without bound
     (BENCHMARKS.md). The anchor ``mu`` is the mean state of the committed frames over the last
     ``anchor_s`` seconds (the motion's own recent mean, as the offline solver anchors on its
     keys' mean).
 pose prior
-    the calibrated state mixture p(x) (majorised) at every free frame, raised to the power
+    the calibrated state mixture p(x) (majorised) at every window frame, raised to the power
     ``pose_prior`` (1 by default): what holds the joints the markers cannot see near the
     poses a held-out performer takes.
 root
     a Gaussian on the root's per-frame acceleration, position and heading, with the scales
     learned from the training clips (`Calibration.root_acceleration_sigma`).
+history prior
+    the Gaussian over the m history frames from the marginalisation above. The frames before
+    a take's first are unknown: draws from the calibrated state density, with vague roots
+    (`_padding_prior`); the markers of the first frames, which arrive before anything predicts
+    them and so are never judged, do not join the history (a wrong first fit is forgotten).
 
-The window is `DEFAULT_WINDOW` free frames (``lag + 1`` at least): committed frames are exact
-history, and a wider window lets the newest markers revise more of the recent past. The
-normal equations of a window of F frames are a dense (F n x F n) system, n = 4 + dx, solved by
-Cholesky.
+The window is `DEFAULT_WINDOW` frames (``lag + 1`` at least); a wider one relinearises the
+markers of more of the recent past. The normal equations over the m history and F window
+frames are a dense ((m + F) n x (m + F) n) system, n = 4 + dx, solved by Cholesky.
 """
 
 from __future__ import annotations
@@ -57,6 +68,7 @@ from scipy.linalg import cho_factor, cho_solve
 
 from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics, points_world
+from solver.marginal import GaussianPrior, marginalised
 from solver.marker_noise import DEFAULT_SIGMA_M, inlier_probability, robust_sigma_m
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
@@ -70,14 +82,20 @@ from solver.synthesis import heading_from_points, output_layout
 #: When the observed markers lie this far (median, metres) from the warm start, the body is
 #: lost (a performer re-entering, a recording looping back): the horizon starts afresh.
 RESET_DISTANCE_M = 0.5
-#: Free frames re-solved per new frame by default: the widest window with which `pantomap
-#: live --pace realtime` keeps up with the bundled 30 fps take on this project's machine
-#: (BENCHMARKS.md, issue 17: window 2 solves all 150 frames of the demo, window 3 drops 13,
-#: window 4 20-38; in the benchmark loop window 4 takes 15 ms a frame and 8 takes 36 ms).
-DEFAULT_WINDOW = 2
+#: Frames whose markers are relinearised per new frame by default. The history prior keeps
+#: what every older frame said, so a wider window changes little (BENCHMARKS.md, issue 17:
+#: on the held-out walks windows 1 and 2 are within 0.05 cm of each other, six markers clean
+#: and damaged, dense clean and damaged), and window 1 is the cheapest: `pantomap live --pace
+#: realtime` solved 148 of 150 frames of the bundled take at a solve p50 of 4.7 ms, window 2
+#: 140 at 6.0 ms, on this project's machine.
+DEFAULT_WINDOW = 1
+#: The scale (m, rad) of what is known of a root no term reaches (the frames before a take's
+#: first, `RecedingHorizon._padding_prior`): vague, and immaterial while nothing else touches it.
+VAGUE_ROOT_SIGMA = 1.0
 #: Fewest frames the markers' scales are estimated over.
 MIN_NOISE_FRAMES = 10
-#: Gauss-Newton iterations for the very first frame, which starts from the mean pose.
+#: Gauss-Newton iterations for a take's first frames (while the history is the padding before
+#: it): the body is being found from the mean pose (the swapped-first-frame test needs them).
 FIRST_FRAME_ITERATIONS = 15
 #: Levenberg-Marquardt damping: initial value (relative to the normal matrix's diagonal), and
 #: the factor it grows by when a step does not lower the objective.
@@ -88,7 +106,7 @@ MAX_DAMPING_TRIALS = 4
 
 @dataclass(frozen=True)
 class HorizonSettings:
-    """window : free frames re-solved at each new frame (>= lag + 1)
+    """window : frames whose markers are relinearised at each new frame (>= lag + 1)
     iterations : Gauss-Newton iterations per new frame
     lag : emit frame t - lag (0: the newest)
     predict : extrapolate the emitted pose this many frames ahead with the dynamics
@@ -122,13 +140,15 @@ class HorizonSettings:
 
 @dataclass(frozen=True, eq=False)
 class _Linearisation:
-    """The window's objective linearised at ``v`` (F, n), all but the marker observations:
-    the priors' majorisers (``priors``, fixed for the frame), the markers' points on the body
-    (F, M, 3) and their Jacobian in the window's variables (F, M, 3, n), and the priors'
-    stacked residuals, Gauss-Newton matrix (F n, F n) and gradient (F n,); for a new
-    frame, its markers' predictive covariance."""
+    """The objective linearised at ``v`` (H + F, n), the ``num_history`` history frames then
+    the window's F, all but the marker observations: the priors' majorisers (``priors``,
+    fixed for the frame), the window's markers' points on the body (F, M, 3) and their
+    Jacobian in each frame's variables (F, M, 3, n), and the priors' stacked residuals,
+    Gauss-Newton matrix ((H + F) n, (H + F) n) and gradient ((H + F) n,); for a new frame,
+    its markers' predictive covariance."""
 
     v: np.ndarray
+    num_history: int
     priors: dict
     points: np.ndarray
     jac_v: np.ndarray
@@ -174,14 +194,18 @@ def lag_operator(transition: np.ndarray, num_frames: int) -> np.ndarray:
     return op.reshape(num_frames, dx, (m + num_frames) * dx)
 
 
-def second_differences(num_frames: int) -> np.ndarray:
-    """(F, F): row k is ``x_k - 2 x_{k-1} + x_{k-2}`` over F frames, the frames before the
-    first left out (they are fixed history)."""
-    return np.eye(num_frames) - 2 * np.eye(num_frames, k=-1) + np.eye(num_frames, k=-2)
+def second_differences(num_frames: int, num_history: int) -> np.ndarray:
+    """(F, H + F): row k is ``x_k - 2 x_{k-1} + x_{k-2}`` of the F frames after H history
+    frames, over all H + F in time order; with fewer than two history frames the terms
+    before the first frame are left out."""
+    size = num_history + num_frames
+    full = np.eye(size) - 2 * np.eye(size, k=-1) + np.eye(size, k=-2)
+    return full[num_history:]
 
 
 class RecedingHorizon:
-    """The live solver's state: the window's free frames and the committed history."""
+    """The live solver's state: the window's frames and the history's, and the history's
+    prior."""
 
     def __init__(self, model: StatisticalModel, skeleton: Skeleton, marker_joints: np.ndarray,
                  marker_offsets_m: np.ndarray, fps: float, settings: HorizonSettings):
@@ -193,9 +217,13 @@ class RecedingHorizon:
         self.transition = stabilised_transition(model.dynamics.transition)
         self._lag_operators: dict[int, np.ndarray] = {}            # per window length
         self._dyn_normals: dict[int, tuple] = {}                   # per window length
-        self.variables = np.zeros((0, self.frame_size))            # (F, n) free frames
+        self.variables = np.zeros((0, self.frame_size))            # (F, n) window frames
         self.targets = np.zeros((0, len(self.marker_joints), 3))  # (F, M, 3)
-        self.history: np.ndarray | None = None                    # (m, n) committed frames
+        #: (m, n) the committed frames the window's dynamics reach back to, solved with the
+        #: window under `history_prior`, what the terms of all frames before the window said
+        #: about them (marginalised: `_commit`); None before the first frame
+        self.history: np.ndarray | None = None
+        self.history_prior: GaussianPrior | None = None
         self._recent = np.zeros((0, model.num_states))            # states for the anchor
         self._anchor_frames = max(1, int(round(settings.anchor_s * self.fps)))
         cal = model.calibration
@@ -224,7 +252,10 @@ class RecedingHorizon:
         self._padding = 0
         self.resets = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
-        self._posterior_normal: np.ndarray | None = None   # the last solve's J^T J
+        #: the last solve's J^T J (over its history and window frames) and its history count
+        self._posterior: tuple[np.ndarray, int] | None = None
+        self._solved: tuple | None = None               # the last solve's (`_solve`)
+        self._last_points: np.ndarray | None = None     # of the last `_marker_points`
         self._last_forward: _Forward | None = None      # of the last `_marker_points`
         self._emitted: tuple[PoseFeatures, np.ndarray] | None = None   # and its variables
         #: frames between the one `step` last emitted and the newest (``lag``, fewer early on)
@@ -233,6 +264,10 @@ class RecedingHorizon:
     @property
     def _states(self) -> slice:
         return frame_states(self.model.num_states)
+
+    @property
+    def _num_history(self) -> int:
+        return 0 if self.history is None else len(self.history)
 
     # --- per frame -------------------------------------------------------------------------
 
@@ -248,6 +283,7 @@ class RecedingHorizon:
             self.targets = markers_world_m[None]
             self.variables = self._solve(self._linearise(self.variables), FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
+            self.history_prior = self._padding_prior(self.variables[0])
             self._padding = self.model.dynamics.order
             self._recent = self.variables[:1, self._states].copy()
             return self._emit()
@@ -257,12 +293,15 @@ class RecedingHorizon:
         self.targets = np.concatenate([self.targets, markers_world_m[None]])
         self.inlier_probability = np.concatenate(
             [self.inlier_probability, self._inlier_probabilities(prepared)[None]])
-        solved = self._solve(prepared, self.settings.iterations, check_lost=True)
+        # while the take's first frames are still in the history, the body is still being
+        # found from the mean pose: solve to convergence, as the first frame
+        iterations = FIRST_FRAME_ITERATIONS if self._padding else self.settings.iterations
+        solved = self._solve(prepared, iterations, check_lost=True)
         if solved is None or not np.all(np.isfinite(solved)):   # lost: afresh on this frame
             self.reset()
             self._recent_markers_m.pop()
             return self.step(markers_world_m)
-        self.variables = solved
+        self.history, self.variables = solved[:len(self.history)], solved[len(self.history):]
         return self._emit()
 
     def _take_noise(self, markers_world_m: np.ndarray) -> None:
@@ -272,14 +311,33 @@ class RecedingHorizon:
         sigma = robust_sigma_m(np.array(self._recent_markers_m))
         self.marker_sigma_m = np.where(np.isnan(sigma), self.marker_sigma_m, sigma)
 
+    def _padding_prior(self, first: np.ndarray) -> GaussianPrior:
+        """What is known of the m frames before a take's first, ``first`` (n,): their states
+        are draws from the calibrated state density (its mean and covariance), their roots
+        the first frame's (no term reaches them: `_root_rows`, so their scale is immaterial)."""
+        prior = self.model.calibration.state_prior
+        mean_x = prior.weights @ prior.means
+        spread = prior.means - mean_x
+        cov_x = np.einsum("k,kab->ab", prior.weights, prior.covariances) + \
+            np.einsum("k,ka,kb->ab", prior.weights, spread, spread)
+        n, m = self.frame_size, self.model.dynamics.order
+        info = np.zeros((m, n, m, n))
+        mean = np.repeat(first[None], m, axis=0)
+        mean[:, self._states] = mean_x
+        frames = np.arange(m)
+        info[frames, :NUM_GLOBAL, frames, :NUM_GLOBAL] = np.eye(NUM_GLOBAL) / VAGUE_ROOT_SIGMA ** 2
+        info[frames, self._states, frames, self._states] = np.linalg.inv(cov_x)
+        return GaussianPrior.of_information(info.reshape(m * n, m * n), mean)
+
     def _predictive_covariance(self, lin: "_Linearisation") -> np.ndarray:
         """(M, 3, 3) ``J P J^T``, the newest frame's markers' covariance from the body, P the
-        warm start's posterior covariance of the newest frame given the priors and the
-        window's older markers: all that is known before the markers arrive (`prepare`)."""
-        f_count, n = lin.v.shape
+        warm start's posterior covariance of the newest frame given the history's prior, the
+        priors and the window's older markers: all that is known before the markers arrive
+        (`prepare`)."""
+        n = lin.v.shape[1]
         older = self._marker_weights()["marker_weights"]                  # (F - 1, M)
         normal, _ = self._with_marker_blocks(lin, older)
-        cov = dense_frame_covariance(normal, f_count - 1, n)
+        cov = dense_frame_covariance(normal, len(lin.v) - 1, n)
         jac = lin.jac_v[-1]                                                  # (M, 3, n)
         return np.einsum("man,nk,mbk->mab", jac, cov, jac)
 
@@ -319,7 +377,7 @@ class RecedingHorizon:
         self.variables = np.concatenate([self.variables, self._warm_start()[None]])
         if len(self.variables) > self.settings.window:
             self._commit()
-        lin = self._linearise(self.variables)
+        lin = self._linearise(self._known())
         if not self._padding:
             lin = replace(lin, predictive_m2=self._predictive_covariance(lin))
         self._prepared = lin
@@ -328,7 +386,7 @@ class RecedingHorizon:
         """Forget the window and the history: the next frame starts afresh."""
         self.variables = np.zeros((0, self.frame_size))
         self.targets = np.zeros((0, len(self.marker_joints), 3))
-        self.history = None
+        self.history, self.history_prior = None, None
         self._recent = np.zeros((0, self.model.num_states))
         self._prepared = None
         self.inlier_probability = np.zeros((0, len(self.marker_joints)))
@@ -336,8 +394,24 @@ class RecedingHorizon:
         self.resets += 1
 
     def _commit(self) -> None:
+        """The oldest window frame joins the history, and the oldest history frame leaves it:
+        the history's prior becomes the marginal, over the new history, of the old prior and
+        the leaving window frame's terms (its markers, pose prior, dynamics and root), taken
+        at the last solve's estimate with its majorisers, marker weights and markers'
+        Jacobian (`solver.marginal`). The terms of the frames still in the window stay out of it: they
+        are taken afresh at every solve."""
         committed = self.variables[:1]
-        self.history = np.concatenate([self.history, committed])[-self.model.dynamics.order:]
+        u = np.concatenate([self.history, committed])
+        solved_priors, points, jac_v = self._solved
+        priors = {name: tuple(a[:1] for a in term) for name, term in solved_priors.items()}
+        lin = self._linearise(u, priors, (points[:1], jac_v[:1]))
+        _, normal, gradient = self._normal_equations(lin, {**priors, **self._committed_markers()})
+        if self._padding:      # its markers stay out: its root is as vague as the padding's
+            at = len(self.history) * self.frame_size
+            normal[at:at + NUM_GLOBAL, at:at + NUM_GLOBAL] += np.eye(NUM_GLOBAL) / \
+                VAGUE_ROOT_SIGMA ** 2
+        self.history_prior = marginalised(normal, gradient, u, self.frame_size)
+        self.history = u[1:]
         self._padding = max(0, self._padding - 1)
         self._recent = np.concatenate([self._recent, committed[:, self._states]]
                                       )[-self._anchor_frames:]
@@ -345,7 +419,22 @@ class RecedingHorizon:
         self.inlier_probability = self.inlier_probability[1:]
         self.committed += 1
 
+    def _committed_markers(self) -> dict:
+        """The leaving frame's markers as they join the history's prior, weighted as in the
+        solves (their probabilities of being measurements, judged as the frame arrived). The
+        markers of a frame that arrived while the history was still the padding before the
+        take's first frame were never judged (nothing predicted them: `_inlier_probabilities`)
+        and stay out of the history: a wrong first fit (a swap, a ghost, an ambiguous
+        pose) is then forgotten as soon as the frames after it leave the window."""
+        markers = self._marker_weights(1)
+        if self._padding:
+            markers["marker_weights"] = np.zeros_like(markers["marker_weights"])
+        return markers
+
     def _known(self) -> np.ndarray:
+        """(H + F, n) the history frames, then the window's: what a solve solves for."""
+        if self.history is None:
+            return self.variables
         return np.concatenate([self.history, self.variables])
 
     def _anchor(self) -> np.ndarray:
@@ -409,16 +498,17 @@ class RecedingHorizon:
 
     def _solve(self, lin: "_Linearisation", iterations: int, check_lost: bool = False
                ) -> np.ndarray | None:
-        """Levenberg-Marquardt on the free frames from the linearisation ``lin`` (at the
-        warm start); a step is kept only if the objective (with the iteration's IRLS weights
-        and the frame's mixture responsibilities) falls. With ``check_lost``, None when the
-        newest frame's markers lie `RESET_DISTANCE_M` (median) from its warm start: the body
-        is lost."""
-        v = lin.v
+        """Levenberg-Marquardt on the history and window frames from the linearisation
+        ``lin`` (at the warm start); a step is kept only if the objective (with the
+        iteration's marker weights and the frame's mixture responsibilities) falls. Returns
+        the frames (H + F, n). With ``check_lost``, None when the newest frame's markers lie
+        `RESET_DISTANCE_M` (median) from its warm start: the body is lost."""
+        v, points = lin.v, lin.points
         damping = INITIAL_DAMPING
         for iteration in range(iterations):
             if iteration > 0:
                 lin = self._linearise(v, lin.priors)
+                points = lin.points
             if check_lost and iteration == 0:
                 err = np.linalg.norm(lin.points[-1] - self.targets[-1], axis=-1)
                 seen = ~np.isnan(err)
@@ -435,57 +525,68 @@ class RecedingHorizon:
                 trial = v + step.reshape(v.shape)
                 trial_res = self._residuals(trial, terms)
                 if float(trial_res @ trial_res) < cost:
-                    v = trial
+                    v, points = trial, self._last_points
                     damping = max(damping / 3.0, 1e-9)
                     break
                 damping *= DAMPING_GROWTH
             else:
                 break                                   # no step lowers it: converged
-        self._posterior_normal = normal
+        self._posterior = normal, lin.num_history
+        #: the majorisers, and the markers' points at the solution and Jacobian (at the last
+        #: linearisation), for the frame that leaves the window next (`_commit`)
+        self._solved = lin.priors, points, lin.jac_v
         return v
 
     def joint_sigma_m(self, back: int = 0) -> np.ndarray:
         """(J,) the posterior scale (m) of each joint's world position in the window's frame
         ``back`` frames before the newest (`solver.posterior`), from the Gauss-Newton
-        Hessian of the last solve; the committed history is taken as known. The frame
-        ``emitted_lag`` back is the one `step` gave out; `trailing` gives the ones after it."""
+        Hessian of the last solve, the history's uncertainty included (`history_prior`). The
+        frame ``emitted_lag`` back is the one `step` gave out; `trailing` gives the ones after
+        it."""
         f_count, n = self.variables.shape
         k = f_count - 1 - back
         if not 0 <= k < f_count:
             raise ValueError(f"no frame {back} back in a window of {f_count}")
-        cov_v = dense_frame_covariance(self._posterior_normal, k, n)
+        normal, num_history = self._posterior
+        cov_v = dense_frame_covariance(normal, num_history + k, n)
         return joint_position_sigma_m(self.layout, self.model.pca, self.variables[k:k + 1],
                                       cov_v[None])[0]
 
-    def _marker_weights(self) -> dict:
-        """The markers' weights (per m^2): each window frame's markers' inlier probabilities
-        (taken as the frame arrived) over their noise variance (`solver.marker_noise`); NaN
-        markers drop out; a frame without probabilities yet (the newest, before they are
-        taken) counts as inliers."""
-        seen = ~np.any(np.isnan(self.targets), axis=-1)                     # (F, M)
+    def _marker_weights(self, count: int | None = None) -> dict:
+        """The markers' observations (m) and weights (per m^2) of the window's first
+        ``count`` frames (all by default): each frame's markers' inlier probabilities (taken
+        as the frame arrived) over their noise variance (`solver.marker_noise`); NaN markers
+        drop out; a frame without probabilities yet (the newest, before they are taken)
+        counts as inliers."""
+        targets = self.targets[:count]
+        seen = ~np.any(np.isnan(targets), axis=-1)                          # (F, M)
         prob = np.ones(seen.shape)
-        prob[:len(self.inlier_probability)] = self.inlier_probability[:len(prob)]
+        known = min(len(prob), len(self.inlier_probability))
+        prob[:known] = self.inlier_probability[:known]
         weights = prob / (self.marker_sigma_m ** 2)
-        return {"seen": seen, "marker_weights": np.where(seen, weights, 0.0)}
+        return {"seen": seen, "marker_weights": np.where(seen, weights, 0.0),
+                "targets": np.nan_to_num(targets)}
 
-    def _prior_terms(self, v: np.ndarray) -> dict:
-        """The dynamics' whitening and the pose prior's majoriser, with the mixtures'
-        responsibilities taken at v and fixed for the frame's iterations (each step that
-        lowers this majoriser lowers the objective: Jensen, as in `solver.objective`)."""
+    def _prior_terms(self, u: np.ndarray) -> dict:
+        """The dynamics' whitening and the pose prior's majoriser of the window frames of u
+        (H + F, n), with the mixtures' responsibilities taken at u and fixed for the frame's
+        iterations (each step that lowers this majoriser lowers the objective: Jensen, as in
+        `solver.objective`)."""
         model, s = self.model, self.settings
         terms = {}
+        f_count = len(u) - self._num_history
         if self.history is not None:             # not on the first frame
             if self._dyn_whiten is not None:
                 whiten, target = self._dyn_whiten
-                whiten = np.broadcast_to(whiten, (len(v),) + whiten.shape[1:])
-                target = np.broadcast_to(target, (len(v),) + target.shape[1:])
+                whiten = np.broadcast_to(whiten, (f_count,) + whiten.shape[1:])
+                target = np.broadcast_to(target, (f_count,) + target.shape[1:])
             else:
-                resp = self._innovation_prior.responsibilities(self._innovations(v))
+                resp = self._innovation_prior.responsibilities(self._innovations(u))
                 whiten, target = self._whitening(self._innovation_prior, resp,
                                                  s.prior.dynamics)
             terms["dyn"] = (whiten, target)
         if s.pose_prior > 0:
-            x = v[:, self._states]
+            x = u[self._num_history:, self._states]
             prior = model.calibration.state_prior
             terms["pose"] = mixture_whitening(prior, prior.responsibilities(x), s.pose_prior)
         return terms
@@ -507,10 +608,11 @@ class RecedingHorizon:
         kinematics is kept for `transforms` (the accepted step's is the emitted pose's)."""
         y = self.model.pca.features_from_states(v[:, self._states])
         forward = _Forward.of(self.layout, v, v[:, FRAME_POS], v[:, FRAME_HEADING], y)
+        points = points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
+                              self.marker_offsets_m)
         if keep:
-            self._last_forward = forward
-        return points_world(forward.rot_world, forward.pos_world_m, self.marker_joints,
-                            self.marker_offsets_m)
+            self._last_forward, self._last_points = forward, points
+        return points
 
     def trailing(self) -> list[PoseFeatures]:
         """The frames after the one `step` last emitted, oldest first, as the window holds
@@ -552,18 +654,19 @@ class RecedingHorizon:
 
     def _dynamics_jacobian(self, whiten: np.ndarray, f_count: int
                            ) -> tuple[np.ndarray, np.ndarray]:
-        """The dynamics residuals' Jacobian in the free frames' states (F dx, F dx): the
-        frames' whitening times `lag_operator`'s free columns, and its Gauss-Newton block
-        (F, dx, F, dx). With a one-component innovation density the whitening is the same at
-        every frame, so both are the same for every window of F frames and are made once."""
+        """The dynamics residuals' Jacobian in the history's and window's states (F dx,
+        (m + F) dx): the frames' whitening times `lag_operator`, and its Gauss-Newton block
+        (m + F, dx, m + F, dx). With a one-component innovation density the whitening is the
+        same at every frame, so both are the same for every window of F frames and are made
+        once."""
         shared = self._dyn_whiten is not None
         key = f_count
         if shared and key in self._dyn_normals:
             return self._dyn_normals[key]
         dx = self.model.num_states
-        free = self._lag_operator(f_count)[:, :, len(self.history) * dx:]   # (F, dx, F dx)
-        jac = (whiten @ free).reshape(f_count * dx, f_count * dx)
-        out = jac, (jac.T @ jac).reshape(f_count, dx, f_count, dx)
+        size = len(self.history) + f_count
+        jac = (whiten @ self._lag_operator(f_count)).reshape(f_count * dx, size * dx)
+        out = jac, (jac.T @ jac).reshape(size, dx, size, dx)
         if shared:
             self._dyn_normals[key] = out
         return out
@@ -573,116 +676,135 @@ class RecedingHorizon:
             self._lag_operators[num_frames] = lag_operator(self.transition, num_frames)
         return self._lag_operators[num_frames]
 
-    def _innovations(self, v: np.ndarray) -> np.ndarray:
-        """z_t (F, dx) of every free frame, about the anchor."""
-        x = np.concatenate([self.history[:, self._states], v[:, self._states]]) - \
-            self._anchor()
-        return self._lag_operator(len(v)) @ x.ravel()
+    def _innovations(self, u: np.ndarray) -> np.ndarray:
+        """z_t (F, dx) of every window frame of u (m + F, n), about the anchor."""
+        x = u[:, self._states] - self._anchor()
+        return self._lag_operator(len(u) - len(self.history)) @ x.ravel()
 
-    def _root_acceleration(self, v: np.ndarray) -> np.ndarray:
-        root = np.concatenate([self.history[-2:, :NUM_GLOBAL], v[:, :NUM_GLOBAL]])
-        return self._root_rows(len(v))[:, None] * self._root_sqrt_precision * (
-            root[2:] - 2 * root[1:-1] + root[:-2])
+    def _root_acceleration(self, u: np.ndarray) -> np.ndarray:
+        """(F, 4) the window frames' whitened root accelerations, u (m + F, n)."""
+        root = u[:, :NUM_GLOBAL]
+        f_count = len(u) - len(self.history)
+        accel = (root[2:] - 2 * root[1:-1] + root[:-2])[-f_count:]
+        return self._root_rows(f_count)[:, None] * self._root_sqrt_precision * accel
 
     def _root_rows(self, f_count: int) -> np.ndarray:
-        """(F,) 1 for the free frames whose root acceleration involves no padding, else 0."""
+        """(F,) 1 for the window frames whose root acceleration involves no padding, else 0."""
         return (np.arange(f_count) + len(self.history) - 2 >= self._padding).astype(float)
 
-    def _marker_residuals(self, points: np.ndarray, terms: dict) -> np.ndarray:
+    @staticmethod
+    def _marker_residuals(points: np.ndarray, terms: dict) -> np.ndarray:
         """The markers' weighted residuals (F, 3 M) at their solved positions ``points``."""
         root_w = np.sqrt(terms["marker_weights"])[..., None]
-        return np.where(terms["seen"][..., None], root_w * (
-            points - np.nan_to_num(self.targets)), 0.0).reshape(len(points), -1)
+        return np.where(terms["seen"][..., None], root_w * (points - terms["targets"]),
+                        0.0).reshape(len(points), -1)
 
-    def _prior_blocks(self, v: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
-        """The priors' residuals at v, each (F, r): dynamics, pose prior, root acceleration
-        (the terms that apply)."""
+    def _prior_blocks(self, u: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
+        """The priors' residuals at u (H + F, n): per window frame (F, r), dynamics, pose
+        prior, root acceleration, and the history's prior (the terms that apply)."""
         blocks = {}
+        h = self._num_history
         if "dyn" in terms:
             whiten, target = terms["dyn"]
-            blocks["dyn"] = np.einsum("gab,gb->ga", whiten, self._innovations(v)) - target
+            blocks["dyn"] = np.einsum("gab,gb->ga", whiten, self._innovations(u)) - target
         if "pose" in terms:
             pw, centre = terms["pose"]
-            blocks["pose"] = np.einsum("gab,gb->ga", pw, v[:, self._states] - centre)
-        if self.history is not None:
-            blocks["root"] = self._root_acceleration(v)
+            blocks["pose"] = np.einsum("gab,gb->ga", pw, u[h:, self._states] - centre)
+        if h:
+            blocks["root"] = self._root_acceleration(u)
+            blocks["history"] = self.history_prior.residuals(u[:h])
         return blocks
 
-    def _residuals(self, v: np.ndarray, terms: dict) -> np.ndarray:
-        """All the residuals at v, stacked: markers, then `_prior_blocks` in order."""
-        blocks = [self._marker_residuals(self._marker_points(v), terms),
-                  *self._prior_blocks(v, terms).values()]
+    def _residuals(self, u: np.ndarray, terms: dict) -> np.ndarray:
+        """All the residuals at u (H + F, n), stacked: markers, then `_prior_blocks` in
+        order."""
+        blocks = [self._marker_residuals(self._marker_points(u[self._num_history:]), terms),
+                  *self._prior_blocks(u, terms).values()]
         return np.concatenate([b.ravel() for b in blocks])
 
-    def _linearise(self, v: np.ndarray, priors: dict | None = None) -> "_Linearisation":
-        """The objective's linearisation at v that needs no marker observations: the markers'
-        points and Jacobian, and the priors' residuals, Gauss-Newton matrix and gradient
-        (with the priors' majorisers taken at v unless given)."""
+    def _linearise(self, u: np.ndarray, priors: dict | None = None,
+                   markers: tuple[np.ndarray, np.ndarray] | None = None) -> "_Linearisation":
+        """The objective's linearisation at u (H + F, n) that needs no marker observations:
+        the window's markers' points and Jacobian (F, M, 3) and (F, M, 3, n) (computed
+        unless given), and the priors' residuals, Gauss-Newton matrix and gradient (with the
+        priors' majorisers taken at u unless given)."""
         if priors is None:
-            priors = self._prior_terms(v)
-        points, jac_q = self._marker_jacobian(v)
-        n = v.shape[1]
-        jac_v = np.empty(jac_q.shape[:-1] + (n,))                           # (F, M, 3, n)
-        jac_v[..., :NUM_GLOBAL] = jac_q[..., :NUM_GLOBAL]
-        jac_v[..., NUM_GLOBAL:] = jac_q[..., NUM_GLOBAL:] @ self.model.pca.basis
-        blocks = self._prior_blocks(v, priors)
-        normal, gradient = self._prior_normal_equations(v, priors, blocks)
+            priors = self._prior_terms(u)
+        h = self._num_history
+        n = u.shape[1]
+        if markers is None:
+            points, jac_q = self._marker_jacobian(u[h:])
+            jac_v = np.empty(jac_q.shape[:-1] + (n,))                       # (F, M, 3, n)
+            jac_v[..., :NUM_GLOBAL] = jac_q[..., :NUM_GLOBAL]
+            jac_v[..., NUM_GLOBAL:] = jac_q[..., NUM_GLOBAL:] @ self.model.pca.basis
+        else:
+            points, jac_v = markers
+        blocks = self._prior_blocks(u, priors)
+        normal, gradient = self._prior_normal_equations(u, priors, blocks)
         res = np.concatenate([b.ravel() for b in blocks.values()]) if blocks else np.zeros(0)
-        return _Linearisation(v, priors, points, jac_v, res, normal, gradient)
+        return _Linearisation(u, h, priors, points, jac_v, res, normal, gradient)
 
     def _normal_equations(self, lin: "_Linearisation", terms: dict
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Residuals r, Gauss-Newton matrix J^T J (F n, F n) and gradient J^T r: the
-        markers' per-frame blocks, with this iteration's IRLS weights, added to the priors'
+        """Residuals r, Gauss-Newton matrix J^T J ((H + F) n, (H + F) n) and gradient J^T r:
+        the markers' per-frame blocks, with this iteration's weights, added to the priors'
         part prepared in ``lin``."""
         r_m = self._marker_residuals(lin.points, terms)                    # (F, 3 M)
         normal, jac_w = self._with_marker_blocks(lin, terms["marker_weights"])
-        gradient = lin.prior_gradient + np.einsum("kra,kr->ka", jac_w, r_m).ravel()
+        gradient = lin.prior_gradient.copy()
+        gradient[lin.num_history * lin.v.shape[1]:] += np.einsum("kra,kr->ka", jac_w,
+                                                                 r_m).ravel()
         return np.concatenate([r_m.ravel(), lin.prior_res]), normal, gradient
 
     @staticmethod
     def _with_marker_blocks(lin: "_Linearisation", weights: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
         """The priors' Gauss-Newton matrix plus the markers' per-frame blocks at weights
-        (F', M) for the first F' frames, and the weighted marker Jacobian (F', 3 M, n)."""
+        (F', M) for the window's first F' frames, and the weighted marker Jacobian
+        (F', 3 M, n)."""
         n = lin.v.shape[1]
         jac_w = (lin.jac_v[:len(weights)] * np.sqrt(weights)[..., None, None]).reshape(
             len(weights), -1, n) if len(weights) else np.zeros((0, 0, n))
         normal = lin.prior_normal.copy()
-        for k in range(len(weights)):
-            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += jac_w[k].T @ jac_w[k]
+        for k in range(lin.num_history, lin.num_history + len(weights)):
+            block = jac_w[k - lin.num_history]
+            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += block.T @ block
         return normal, jac_w
 
-    def _prior_normal_equations(self, v: np.ndarray, terms: dict, blocks: dict
+    def _prior_normal_equations(self, u: np.ndarray, terms: dict, blocks: dict
                                 ) -> tuple[np.ndarray, np.ndarray]:
-        """The priors' Gauss-Newton matrix (F n, F n) and gradient (F n,) from their
-        residual ``blocks`` at v, term by term: the pose prior's blocks are per
-        frame, frame k's dynamics residual touches frames k-m..k and its root residual
-        k-2..k (history frames are fixed). The dynamics' Jacobian in the free frames' states
-        is the frames' whitening times `lag_operator`'s free columns, one dense product."""
-        f_count, n = v.shape
+        """The priors' Gauss-Newton matrix ((H + F) n, (H + F) n) and gradient ((H + F) n,)
+        from their residual ``blocks`` at u (H + F, n), term by term: the pose prior's blocks
+        are per window frame, frame k's dynamics residual touches frames k-m..k and its root
+        residual k-2..k, and the history's prior the H history frames. The dynamics'
+        Jacobian is the frames' whitening times `lag_operator`, one dense product."""
+        size, n = u.shape
+        h = self._num_history
+        f_count = size - h
         states = self._states
-        normal = np.zeros((f_count, n, f_count, n))
-        gradient = np.zeros((f_count, n))
+        normal = np.zeros((size, n, size, n))
+        gradient = np.zeros((size, n))
         if "dyn" in terms:
             whiten, _ = terms["dyn"]
             dx = self.model.num_states
             jac, jtj = self._dynamics_jacobian(whiten, f_count)
             normal[:, states, :, states] += jtj
-            gradient[:, states] += (jac.T @ blocks["dyn"].ravel()).reshape(f_count, dx)
+            gradient[:, states] += (jac.T @ blocks["dyn"].ravel()).reshape(size, dx)
         if "pose" in terms:
             pw, _ = terms["pose"]
-            frames = np.arange(f_count)
+            frames = h + np.arange(f_count)
             normal[frames, states, frames, states] += np.swapaxes(pw, -1, -2) @ pw
-            gradient[:, states] += np.einsum("kba,kb->ka", pw, blocks["pose"])
-        if self.history is not None:
-            diff = self._root_rows(f_count)[:, None] * second_differences(f_count)
+            gradient[h:, states] += np.einsum("kba,kb->ka", pw, blocks["pose"])
+        if h:
+            diff = self._root_rows(f_count)[:, None] * second_differences(f_count, h)
             w = self._root_sqrt_precision                                   # (4,)
             gradient[:, :NUM_GLOBAL] += diff.T @ blocks["root"] * w
             normal[:, :NUM_GLOBAL, :, :NUM_GLOBAL] += \
                 (diff.T @ diff)[:, None, :, None] * np.diag(w * w)[None, :, None, :]
-        size = f_count * n
-        return normal.reshape(size, size), gradient.reshape(size)
+            prior = self.history_prior
+            normal[:h, :, :h, :] += prior.information.reshape(h, n, h, n)
+            gradient[:h] += (prior.sqrt_information.T @ blocks["history"]).reshape(h, n)
+        return normal.reshape(size * n, size * n), gradient.reshape(size * n)
 
 
 class AlignedOutput:

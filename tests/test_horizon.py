@@ -41,10 +41,12 @@ def test_lag_operator_and_second_differences_are_the_innovations_and_acceleratio
     direct = [x[m + k] - sum(transition[i - 1] @ x[m + k - i] for i in range(1, m + 1))
               for k in range(frames)]
     np.testing.assert_allclose(lag_operator(transition, frames) @ x.ravel(), direct)
-    free = x[m:]
+    accel = [x[m + k] - 2 * x[m + k - 1] + x[m + k - 2] for k in range(frames)]
+    np.testing.assert_allclose(second_differences(frames, m) @ x, accel)
+    free = x[m:]                                  # no history: the terms before frame 0 out
     accel = [free[k] - 2 * (free[k - 1] if k >= 1 else 0) + (free[k - 2] if k >= 2 else 0)
              for k in range(frames)]
-    np.testing.assert_allclose(second_differences(frames) @ free, accel)
+    np.testing.assert_allclose(second_differences(frames, 0) @ free, accel)
 
 
 @pytest.mark.parametrize("window", [1, 3, 5])
@@ -52,7 +54,8 @@ def test_normal_equations_match_finite_differences(setting, window):
     _, _, _, _, markers = setting
     horizon, _ = run(setting, markers[:12], window=window)
     rng = np.random.default_rng(0)
-    v = horizon.variables + 1e-3 * rng.standard_normal(horizon.variables.shape)
+    known = horizon._known()                      # the history frames, then the window's
+    v = known + 1e-3 * rng.standard_normal(known.shape)
     lin = horizon._linearise(v)
     terms = {**lin.priors, **horizon._marker_weights()}
     res, normal, gradient = horizon._normal_equations(lin, terms)
@@ -241,3 +244,22 @@ def test_the_newest_frames_markers_are_the_labellers_prediction_whatever_the_lag
     # seen: the newest 1.7 cm from frame 19's markers, 9.3 cm from frame 16's; the pose 1.2 / 9.6
     assert off(newest, markers[19]) < 0.5 * off(newest, markers[16])
     assert off(lagged, markers[16]) < 0.5 * off(lagged, markers[19])
+
+
+def test_a_hidden_hands_uncertainty_grows_while_hidden_and_falls_when_seen(setting):
+    """The committed history is a Gaussian (`RecedingHorizon.history_prior`), not exact: a
+    hand unseen for half a second becomes less and less certain, frame by frame, and certain
+    again once its marker is back (seen: 0.5 cm on its first hidden frame, 3.9 cm on its last,
+    0.15 cm a few frames after)."""
+    model, truth, _, joints, markers = setting
+    hidden = markers.copy()
+    hidden[15:30, 2] = np.nan
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings())
+    sigma = []
+    for m in hidden:
+        horizon.step(m)
+        sigma.append(horizon.joint_sigma_m()[joints[2]])
+    assert np.all(np.diff(sigma[15:30]) > 0)
+    assert sigma[29] > 4 * sigma[15]
+    assert sigma[35] < sigma[29] / 4
