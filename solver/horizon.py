@@ -94,9 +94,12 @@ DEFAULT_WINDOW = 1
 VAGUE_ROOT_SIGMA = 1.0
 #: Fewest frames the markers' scales are estimated over.
 MIN_NOISE_FRAMES = 10
-#: Gauss-Newton iterations for a take's first frames (while the history is the padding before
-#: it): the body is being found from the mean pose (the swapped-first-frame test needs them).
+#: Gauss-Newton iterations for a take's first frame, which starts from the mean pose, and for
+#: the frames after it while the history is still the padding before it: the body is still
+#: being found (`test_a_swapped_pair_on_the_first_frame_is_outgrown_within_a_second` is met
+#: from 8 on, not at 4; each costs about a frame's time at 30 fps).
 FIRST_FRAME_ITERATIONS = 15
+START_ITERATIONS = 8
 #: Levenberg-Marquardt damping: initial value (relative to the normal matrix's diagonal), and
 #: the factor it grows by when a step does not lower the objective.
 INITIAL_DAMPING = 1e-4
@@ -293,9 +296,7 @@ class RecedingHorizon:
         self.targets = np.concatenate([self.targets, markers_world_m[None]])
         self.inlier_probability = np.concatenate(
             [self.inlier_probability, self._inlier_probabilities(prepared)[None]])
-        # while the take's first frames are still in the history, the body is still being
-        # found from the mean pose: solve to convergence, as the first frame
-        iterations = FIRST_FRAME_ITERATIONS if self._padding else self.settings.iterations
+        iterations = START_ITERATIONS if self._padding else self.settings.iterations
         solved = self._solve(prepared, iterations, check_lost=True)
         if solved is None or not np.all(np.isfinite(solved)):   # lost: afresh on this frame
             self.reset()
