@@ -86,8 +86,8 @@ RESET_DISTANCE_M = 0.5
 #: what every older frame said, so a wider window changes little (BENCHMARKS.md, issue 17:
 #: on the held-out walks windows 1 and 2 are within 0.05 cm of each other, six markers clean
 #: and damaged, dense clean and damaged), and window 1 is the cheapest: `pantomap live --pace
-#: realtime` solved 148 of 150 frames of the bundled take at a solve p50 of 4.7 ms, window 2
-#: 140 at 6.0 ms, on this project's machine.
+#: realtime` solved all 150 frames of the bundled take at a solve p50 of 4.7 ms (window 2:
+#: 140 at 6.0 ms, with 15 start iterations), on this project's machine.
 DEFAULT_WINDOW = 1
 #: The scale (m, rad) of what is known of a root no term reaches (the frames before a take's
 #: first, `RecedingHorizon._padding_prior`): vague, and immaterial while nothing else touches it.
