@@ -30,12 +30,6 @@ class GaussianPrior:
         return self.sqrt_information @ (np.ravel(u) - self.mean)
 
     @classmethod
-    def of_scales(cls, mean: np.ndarray, sigma: np.ndarray) -> "GaussianPrior":
-        """Independent variables of the given scales (d,)."""
-        sigma = np.ravel(sigma).astype(float)
-        return cls(np.diag(1.0 / sigma), np.ravel(mean).astype(float), np.diag(sigma ** -2.0))
-
-    @classmethod
     def of_information(cls, information: np.ndarray, mean: np.ndarray) -> "GaussianPrior":
         return cls(cholesky(information, lower=False, check_finite=False),
                    np.ravel(mean).astype(float), np.asarray(information, dtype=float))

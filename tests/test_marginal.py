@@ -30,5 +30,3 @@ def test_the_residual_form_is_the_quadratic():
     u = np.random.default_rng(2).standard_normal(6)
     r = prior.residuals(u)
     np.testing.assert_allclose(r @ r, (u - mean) @ normal @ (u - mean))
-    scaled = GaussianPrior.of_scales(mean, np.arange(1.0, 7.0))
-    np.testing.assert_allclose(scaled.residuals(mean + np.arange(1.0, 7.0)), np.ones(6))
