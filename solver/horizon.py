@@ -306,9 +306,15 @@ class RecedingHorizon:
         return self._emit()
 
     def _take_noise(self, markers_world_m: np.ndarray) -> None:
-        """The new frame's markers into the markers' noise scales (`robust_sigma_m`); a
-        marker without enough of its track seen keeps its last scale."""
+        """The new frame's markers into the track the markers' noise scales are measured
+        on (`_measure_noise`)."""
         self._recent_markers_m.append(markers_world_m)
+
+    def _measure_noise(self) -> None:
+        """The markers' noise scales (`robust_sigma_m`) from their tracks up to the last
+        frame, for the next one's weights and arrival test (`prepare`: off the frame's
+        latency; a frame's own markers would move its scale by a thirtieth at most); a marker
+        without enough of its track seen keeps its last scale."""
         sigma = robust_sigma_m(np.array(self._recent_markers_m))
         self.marker_sigma_m = np.where(np.isnan(sigma), self.marker_sigma_m, sigma)
 
@@ -375,6 +381,7 @@ class RecedingHorizon:
         it twice, or before the first frame, does nothing."""
         if self.history is None or self._prepared is not None:
             return
+        self._measure_noise()
         self.variables = np.concatenate([self.variables, self._warm_start()[None]])
         if len(self.variables) > self.settings.window:
             self._commit()
