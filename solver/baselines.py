@@ -35,11 +35,8 @@ def smoothness_variance(model: StatisticalModel) -> float:
     dyn = model.dynamics
     if dyn.residual_variance_perp > 0:
         return dyn.residual_variance_perp
-    prior = model.control_prior
-    mean = prior.weights @ prior.means
-    second = np.einsum("k,kab->ab", prior.weights, prior.covariances + np.einsum(
-        "ka,kb->kab", prior.means, prior.means))
-    return float(np.trace(second - np.outer(mean, mean)) / model.num_states)
+    _, cov = model.control_prior.moments()
+    return float(np.trace(cov) / model.num_states)
 
 
 def smoothness_model(model: StatisticalModel, space: str) -> StatisticalModel:

@@ -50,6 +50,14 @@ class GaussianMixture:
     def dim(self) -> int:
         return self.means.shape[1]
 
+    def moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mixture's mean (d,) and covariance (d, d)."""
+        mean = self.weights @ self.means
+        spread = self.means - mean
+        cov = np.einsum("k,kab->ab", self.weights, self.covariances) + \
+            np.einsum("k,ka,kb->ab", self.weights, spread, spread)
+        return mean, cov
+
     def component_log_densities(self, v: np.ndarray) -> np.ndarray:
         """``log(weights[k] N(v; means[k], covariances[k]))``. v: (..., d) -> (..., K)."""
         v = np.asarray(v, dtype=float)

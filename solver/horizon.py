@@ -322,11 +322,7 @@ class RecedingHorizon:
         """What is known of the m frames before a take's first, ``first`` (n,): their states
         are draws from the calibrated state density (its mean and covariance), their roots
         the first frame's (no term reaches them: `_root_rows`, so their scale is immaterial)."""
-        prior = self.model.calibration.state_prior
-        mean_x = prior.weights @ prior.means
-        spread = prior.means - mean_x
-        cov_x = np.einsum("k,kab->ab", prior.weights, prior.covariances) + \
-            np.einsum("k,ka,kb->ab", prior.weights, spread, spread)
+        mean_x, cov_x = self.model.calibration.state_prior.moments()
         n, m = self.frame_size, self.model.dynamics.order
         info = np.zeros((m, n, m, n))
         mean = np.repeat(first[None], m, axis=0)

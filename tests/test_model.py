@@ -197,3 +197,13 @@ def test_stabilised_transition_scales_every_mode():
     np.testing.assert_allclose(after, before * 0.95 / radius, atol=1e-9)
     calm = stabilised_transition(stable, 1.0)
     np.testing.assert_array_equal(calm, stable)
+
+
+def test_a_mixtures_moments_are_its_mean_and_total_covariance():
+    gmm = GaussianMixture(np.array([0.25, 0.75]), np.array([[0.0], [4.0]]),
+                          np.array([[[1.0]], [[2.0]]]))
+    mean, cov = gmm.moments()
+    # mean 0.25 * 0 + 0.75 * 4; variance: the components' 0.25 * 1 + 0.75 * 2, plus the
+    # means' spread 0.25 * 3^2 + 0.75 * 1^2
+    np.testing.assert_allclose(mean, [3.0])
+    np.testing.assert_allclose(cov, [[4.75]])
