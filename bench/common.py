@@ -56,8 +56,7 @@ def bench_arguments(doc: str, result_name: str, extra=None):
 def add_training_arguments(parser) -> None:
     """Options for the training settings of the models a benchmark trains (the defaults are
     `solver.model.TrainingSettings`'s); `training_settings` reads them back."""
-    from solver.model import (DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, DEFAULT_RIDGE,
-                              RIDGE_TARGETS)
+    from solver.model import DEFAULT_COMPONENTS, DEFAULT_CONTROL_ENERGY, RIDGE_TARGETS
 
     parser.add_argument("--control-energy", type=float, default=DEFAULT_CONTROL_ENERGY,
                         help="share of the innovation energy the controls keep (1: du = dx)")

@@ -23,11 +23,11 @@ from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_set import load_marker_set
 from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import opened_sinks
+from runtime.sinks.uncertainty_recorder import UncertaintyRecorder
 from runtime.sinks.url import SinkContext, make_sink, parse_sink_url
 from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
 from solver.files import atomic_write_text
-from runtime.sinks.uncertainty_recorder import UncertaintyRecorder
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.kinematics import points_world
 from solver.model_file import load_model
