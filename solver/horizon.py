@@ -64,7 +64,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics, points_world
@@ -360,7 +360,7 @@ class RecedingHorizon:
         prob = np.zeros(len(error))
         predictive = lin.predictive_m2 + (self.marker_sigma_m ** 2)[:, None, None] * np.eye(3)
         prob[seen] = inlier_probability(error[seen], predictive[seen])
-        if seen.any() and np.median(prob[seen]) < 0.5:
+        if seen.any() and _median(prob[seen]) < 0.5:
             prob[seen] = 1.0
         self._rejected_run = np.where(seen & (prob < 0.5), self._rejected_run + 1,
                                       np.where(seen, 0, self._rejected_run))
@@ -516,7 +516,7 @@ class RecedingHorizon:
             if check_lost and iteration == 0:
                 err = np.linalg.norm(lin.points[-1] - self.targets[-1], axis=-1)
                 seen = ~np.isnan(err)
-                if seen.any() and np.median(err[seen]) > RESET_DISTANCE_M:
+                if seen.any() and _median(err[seen]) > RESET_DISTANCE_M:
                     return None
             terms = {**lin.priors, **self._marker_weights()}
             res, normal, gradient = self._normal_equations(lin, terms)
@@ -524,8 +524,7 @@ class RecedingHorizon:
             diagonal = np.maximum(np.diag(normal), 1e-9)
             for _ in range(MAX_DAMPING_TRIALS):
                 lhs = normal + np.diag(damping * diagonal)
-                step = -cho_solve(cho_factor(lhs, check_finite=False), gradient,
-                                  check_finite=False)
+                step = -_solve_positive_definite(lhs, gradient)
                 trial = v + step.reshape(v.shape)
                 trial_res = self._residuals(trial, terms)
                 if float(trial_res @ trial_res) < cost:
@@ -599,7 +598,7 @@ class RecedingHorizon:
     def _whitening(gmm, resp: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
         """A mixture majorised at resp (G, K) as the residual ``whiten @ z - target``."""
         whiten, centre = mixture_whitening(gmm, resp, weight)
-        return whiten, np.einsum("gab,gb->ga", whiten, centre)
+        return whiten, (whiten @ centre[..., None])[..., 0]
 
     def _marker_jacobian(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The markers' solved positions (F, M, 3) and their Jacobian (F, M, 3, 4 + dy)."""
@@ -710,10 +709,10 @@ class RecedingHorizon:
         h = self._num_history
         if "dyn" in terms:
             whiten, target = terms["dyn"]
-            blocks["dyn"] = np.einsum("gab,gb->ga", whiten, self._innovations(u)) - target
+            blocks["dyn"] = (whiten @ self._innovations(u)[..., None])[..., 0] - target
         if "pose" in terms:
             pw, centre = terms["pose"]
-            blocks["pose"] = np.einsum("gab,gb->ga", pw, u[h:, self._states] - centre)
+            blocks["pose"] = (pw @ (u[h:, self._states] - centre)[..., None])[..., 0]
         if h:
             blocks["root"] = self._root_acceleration(u)
             blocks["history"] = self.history_prior.residuals(u[:h])
@@ -839,3 +838,21 @@ class AlignedOutput:
         out = list(zip(self._owed, trailing[len(trailing) - len(self._owed):]))
         self._owed.clear()
         return out
+
+
+def _median(values: np.ndarray) -> float:
+    """The median of a few values (1-D, no NaN), without `numpy.median`'s per-call cost."""
+    ordered = np.sort(values)
+    return 0.5 * float(ordered[(len(ordered) - 1) // 2] + ordered[len(ordered) // 2])
+
+
+def _solve_positive_definite(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``matrix^-1 rhs`` for a symmetric positive-definite matrix, by LAPACK's Cholesky
+    (potrf/potrs) without scipy's wrappers' per-call checks; LinAlgError if it is not
+    positive definite."""
+    factor, info = dpotrf(matrix, lower=False, clean=False)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the Levenberg-Marquardt system is not positive definite "
+                                    f"(potrf info {info})")
+    solution, info = dpotrs(factor, rhs, lower=False)
+    return solution

@@ -8,49 +8,57 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def depth_levels(parents: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Joints grouped by depth below the root, each level with its joints' parents:
-    [(joints (L,), parents (L,)), ...] from depth 1 down. The joints of one level depend only
-    on earlier levels, so forward kinematics runs a level at a time."""
-    parents = np.asarray(parents, dtype=np.int64)
-    depth = np.zeros(len(parents), dtype=np.int64)
-    for j, p in enumerate(parents):
-        if p >= 0:
-            depth[j] = depth[p] + 1
-    return [(np.flatnonzero(depth == d), parents[depth == d])
-            for d in range(1, int(depth.max(initial=0)) + 1)]
+from solver.kernels import joint_chain
 
 
-_LEVELS: dict[bytes, list[tuple[np.ndarray, np.ndarray]]] = {}
+def is_topological(parents: np.ndarray) -> bool:
+    """True for a joint tree in topological order: ``-1`` for joint 0 only, each other
+    joint's parent an earlier joint."""
+    p = np.asarray(parents)
+    return bool(p.ndim == 1 and len(p) and p[0] == -1 and np.all(p[1:] >= 0)
+                and np.all(p[1:] < np.arange(1, len(p))))
 
 
-def _levels(parents: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    key = np.asarray(parents, dtype=np.int64).tobytes()
-    if key not in _LEVELS:
-        _LEVELS[key] = depth_levels(parents)
-    return _LEVELS[key]
+_CHECKED_PARENTS: dict[bytes, np.ndarray] = {}
+
+
+def checked_parents(parents: np.ndarray) -> np.ndarray:
+    """``parents`` as contiguous int64, checked once per joint tree: ``-1`` for joint 0 only,
+    each parent before its children (what `forward_kinematics` needs)."""
+    parents = np.asarray(parents)
+    key = parents.dtype.char.encode() + parents.tobytes()
+    if key not in _CHECKED_PARENTS:
+        p = np.array(parents, dtype=np.int64)
+        if not is_topological(p):
+            raise ValueError("parents must be -1 for joint 0 and an earlier joint for the rest")
+        p.setflags(write=False)
+        _CHECKED_PARENTS[key] = p
+    return _CHECKED_PARENTS[key]
 
 
 def forward_kinematics(parents: np.ndarray, rot_local: np.ndarray, pos_local: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Global joint rotations and positions.
+    """Global joint rotations and positions (`solver.kernels.joint_chain`).
 
     parents : (J,) int, ``-1`` for the root (joint 0 only), each parent before its children
     rot_local : (..., J, 3, 3)
     pos_local : (..., J, 3)
     Returns rot_world (..., J, 3, 3) and pos_world (..., J, 3).
     """
-    rot_world = np.empty(np.broadcast_shapes(rot_local.shape, pos_local.shape[:-1] + (3, 3)))
-    pos_world = np.empty(rot_world.shape[:-1])
-    rot_world[..., 0, :, :] = rot_local[..., 0, :, :]
-    pos_world[..., 0, :] = pos_local[..., 0, :]
-    for joints, par in _levels(parents):
-        rot_parent = rot_world[..., par, :, :]
-        rot_world[..., joints, :, :] = rot_parent @ rot_local[..., joints, :, :]
-        pos_world[..., joints, :] = pos_world[..., par, :] + (
-            rot_parent @ pos_local[..., joints, :, None])[..., 0]
-    return rot_world, pos_world
+    parents = checked_parents(parents)
+    num_joints = len(parents)
+    rot = np.asarray(rot_local, dtype=float)
+    pos = np.asarray(pos_local, dtype=float)
+    if rot.shape[:-3] != pos.shape[:-2]:
+        lead = np.broadcast_shapes(rot.shape[:-3], pos.shape[:-2])
+        rot = np.broadcast_to(rot, lead + rot.shape[-3:])
+        pos = np.broadcast_to(pos, lead + pos.shape[-2:])
+    lead = rot.shape[:-3]
+    rot = np.ascontiguousarray(rot).reshape(-1, num_joints, 3, 3)
+    pos = np.ascontiguousarray(pos).reshape(-1, num_joints, 3)
+    rot_world, pos_world = joint_chain(parents, rot, pos)
+    return (rot_world.reshape(lead + (num_joints, 3, 3)),
+            pos_world.reshape(lead + (num_joints, 3)))
 
 
 _ANCESTORS: dict[bytes, np.ndarray] = {}

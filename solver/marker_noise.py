@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from solver.kernels import gaussian_log_density_3d
+
 #: The floor of a marker's noise scale: the stereo pipeline's measured triangulation error
 #: (BENCHMARKS.md, capture: 0.78 mm RMS for six markers, 1.32 mm for 41), rounded up.
 SIGMA_FLOOR_M = 0.0015
@@ -84,10 +86,8 @@ def robust_sigma_m(markers_m: np.ndarray) -> np.ndarray:
 def inlier_probability(error_m: np.ndarray, predictive_m2: np.ndarray) -> np.ndarray:
     """(N,) posterior probability that markers with prediction errors (N, 3) under predictive
     covariances (N, 3, 3) are measurements, not outliers (module docstring)."""
-    chol = np.linalg.cholesky(predictive_m2)
-    white = np.linalg.solve(chol, error_m[..., None])[..., 0]
-    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    log_in = np.log1p(-OUTLIER_RATE) - 0.5 * (np.sum(white * white, axis=-1) + log_det
-                                             + 3.0 * np.log(2.0 * np.pi))
+    log_in = np.log1p(-OUTLIER_RATE) + gaussian_log_density_3d(
+        np.ascontiguousarray(error_m, dtype=float), np.ascontiguousarray(predictive_m2,
+                                                                          dtype=float))
     log_out = np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3)
     return 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -700.0, 700.0)))

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.conventions import UP_AXIS_INDEX, WORLD_UP
+from solver.kernels import posed_rotations
 from solver.kinematics import (ancestor_mask, forward_kinematics, orientation_jacobian,
                                point_jacobian, points_world)
 from solver.rotations import (ROTATION_JUMP_RAD, chordal_mean, continuous_rotvecs, geodesic_angle,
@@ -171,15 +172,17 @@ def features_from_motion(layout: PoseLayout, motion: Motion) -> PoseFeatures:
 
 
 def local_rotations(layout: PoseLayout, heading_rad: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Local joint rotations (..., J, 3, 3) from headings (...) and features (..., dy)."""
+    """Local joint rotations (..., J, 3, 3) from headings (...) and features (..., dy)
+    (`solver.kernels.posed_rotations`)."""
     y = np.asarray(y, dtype=float)
     lead = y.shape[:-1]
-    rot = np.broadcast_to(layout.reference_rot, lead + layout.reference_rot.shape).copy()
-    exp = matrix_from_rotvec(_rotation_parameters(y))          # (..., 1 + K, 3, 3)
-    rot[..., layout.body_root, :, :] = yaw_matrix(heading_rad) @ exp[..., 0, :, :]
-    joints = layout.modelled_joints
-    rot[..., joints, :, :] = layout.reference_rot[joints] @ exp[..., 1:, :, :]
-    return rot
+    heading = np.empty(lead)
+    heading[...] = heading_rad
+    reference = np.ascontiguousarray(layout.reference_rot, dtype=float)
+    rot = posed_rotations(reference, int(layout.body_root), UP_AXIS_INDEX,
+                          heading.reshape(-1), layout.modelled_joints,
+                          np.ascontiguousarray(y).reshape(-1, y.shape[-1]))
+    return rot.reshape(lead + reference.shape)
 
 
 def _rotation_parameters(y: np.ndarray) -> np.ndarray:
@@ -196,8 +199,8 @@ def local_translations(layout: PoseLayout, root_pos_world_m: np.ndarray) -> np.n
     """Local joint translations (..., J, 3): skeleton offsets, the body root's from its world
     position."""
     root_pos_world_m = np.asarray(root_pos_world_m, dtype=float)
-    pos = np.broadcast_to(layout.skeleton.offsets_m,
-                          root_pos_world_m.shape[:-1] + layout.skeleton.offsets_m.shape).copy()
+    pos = np.empty(root_pos_world_m.shape[:-1] + layout.skeleton.offsets_m.shape)
+    pos[...] = layout.skeleton.offsets_m
     pos[..., layout.body_root, :] = root_pos_world_m - _root_offset_above(layout)
     return pos
 

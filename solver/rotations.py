@@ -11,9 +11,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from solver.conventions import UP_AXIS_INDEX
+from solver.kernels import SMALL_ANGLE_RAD as _SMALL_ANGLE
+from solver.kernels import rodrigues
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
-_SMALL_ANGLE = 1e-6
 #: A change of rotation between two frames larger than this is a jump, not motion
 #: (`continuous_rotvecs`).
 ROTATION_JUMP_RAD = np.pi / 2
@@ -33,24 +34,12 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rodrigues_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``sin(t)/t`` and ``(1 - cos(t))/t**2``, with their Taylor series near 0."""
-    small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / (t * t))
-    return a, b
-
-
 def matrix_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula. rotvec: (..., 3) radians -> (..., 3, 3)."""
+    """Rodrigues' formula (`solver.kernels.rodrigues`). rotvec: (..., 3) radians ->
+    (..., 3, 3)."""
     rotvec = np.asarray(rotvec, dtype=float)
-    theta = np.linalg.norm(rotvec, axis=-1)
-    a, b = _rodrigues_coefficients(theta)
-    k = skew(rotvec)
-    eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    flat = np.ascontiguousarray(rotvec.reshape(-1, 3))
+    return rodrigues(flat).reshape(rotvec.shape[:-1] + (3, 3))
 
 
 def rotvec_from_matrix(matrix: np.ndarray) -> np.ndarray:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver.kinematics import is_topological
+
 
 @dataclass(frozen=True, eq=False)
 class Skeleton:
@@ -38,8 +40,7 @@ class Skeleton:
                 else np.asarray(self.end_sites_m, dtype=float))
         if parents.shape != (n,) or offsets.shape != (n, 3) or ends.shape != (n, 3):
             raise ValueError("names, parents, offsets_m and end_sites_m disagree on joint count")
-        if n == 0 or parents[0] != -1 or np.any(parents[1:] < 0) or np.any(
-                parents[1:] >= np.arange(1, n)):
+        if not is_topological(parents):
             raise ValueError("joints must be in topological order with the root first")
         if len(set(self.names)) != n:
             raise ValueError("joint names must be unique")
