@@ -68,7 +68,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 
 from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics, points_world
-from solver.marginal import GaussianPrior, marginalised
+from solver.marginal import Elimination, GaussianPrior, eliminated, marginalised
 from solver.marker_noise import DEFAULT_SIGMA_M, inlier_probability, robust_sigma_m
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
@@ -100,6 +100,10 @@ MIN_NOISE_FRAMES = 10
 #: from 8 on, not at 4; each costs about a frame's time at 30 fps).
 FIRST_FRAME_ITERATIONS = 15
 START_ITERATIONS = 8
+#: An iteration that lowers the objective (-2 log posterior, so a chi-square) by less than
+#: this ends the solve: a posterior density ratio of exp(5e-4), far below what any data or
+#: test could tell apart. Start frames converge in 3-5 iterations by it, not their 8 or 15.
+CONVERGED_DECREASE = 1e-3
 #: Levenberg-Marquardt damping: initial value (relative to the normal matrix's diagonal), and
 #: the factor it grows by when a step does not lower the objective.
 INITIAL_DAMPING = 1e-4
@@ -160,6 +164,11 @@ class _Linearisation:
     prior_gradient: np.ndarray
     #: (M, 3, 3) the body's share J P J^T of the newest markers' predictive covariance (`prepare`)
     predictive_m2: np.ndarray | None = None
+
+    #: (damping, the priors' system with the history frames damped by it and eliminated):
+    #: the window frames' Schur complement the markers add to in a solve (`_eliminated`; made
+    #: in `prepare`, off the frame's latency; None where no solve starts here: `_commit`)
+    elimination: tuple[float, Elimination] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +265,8 @@ class RecedingHorizon:
         self.resets = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
         #: the last solve's J^T J (over its history and window frames) and its history count
-        self._posterior: tuple[np.ndarray, int] | None = None
+        #: the last solve's linearisation and terms: its Gauss-Newton matrix, the posterior's
+        self._posterior: tuple | None = None
         self._solved: tuple | None = None               # the last solve's (`_solve`)
         self._last_points: np.ndarray | None = None     # of the last `_marker_points`
         self._last_forward: _Forward | None = None      # of the last `_marker_points`
@@ -284,7 +294,8 @@ class RecedingHorizon:
             self.inlier_probability = np.ones((1, len(self.marker_joints)))
             self.variables = first[None]
             self.targets = markers_world_m[None]
-            self.variables = self._solve(self._linearise(self.variables), FIRST_FRAME_ITERATIONS)
+            self.variables = self._solve(self._linearise(self.variables, eliminate_at=INITIAL_DAMPING),
+                                         FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
             self.history_prior = self._padding_prior(self.variables[0])
             self._padding = self.model.dynamics.order
@@ -339,8 +350,9 @@ class RecedingHorizon:
         (`prepare`)."""
         n = lin.v.shape[1]
         older = self._marker_weights()["marker_weights"]                  # (F - 1, M)
-        normal, _ = self._with_marker_blocks(lin, older)
-        cov = dense_frame_covariance(normal, len(lin.v) - 1, n)
+        exact = self._eliminated(lin, 0.0)
+        normal = _with_marker_blocks(exact.normal, self._weighted_jacobian(lin, older), 0)
+        cov = dense_frame_covariance(normal, len(lin.v) - lin.num_history - 1, n)
         jac = lin.jac_v[-1]                                                  # (M, 3, n)
         return np.einsum("man,nk,mbk->mab", jac, cov, jac)
 
@@ -381,7 +393,7 @@ class RecedingHorizon:
         self.variables = np.concatenate([self.variables, self._warm_start()[None]])
         if len(self.variables) > self.settings.window:
             self._commit()
-        lin = self._linearise(self._known())
+        lin = self._linearise(self._known(), eliminate_at=INITIAL_DAMPING)
         if not self._padding:
             lin = replace(lin, predictive_m2=self._predictive_covariance(lin))
         self._prepared = lin
@@ -511,7 +523,7 @@ class RecedingHorizon:
         damping = INITIAL_DAMPING
         for iteration in range(iterations):
             if iteration > 0:
-                lin = self._linearise(v, lin.priors)
+                lin = self._linearise(v, lin.priors, eliminate_at=damping)
                 points = lin.points
             if check_lost and iteration == 0:
                 err = np.linalg.norm(lin.points[-1] - self.targets[-1], axis=-1)
@@ -519,22 +531,30 @@ class RecedingHorizon:
                 if seen.any() and _median(err[seen]) > RESET_DISTANCE_M:
                     return None
             terms = {**lin.priors, **self._marker_weights()}
-            res, normal, gradient = self._normal_equations(lin, terms)
-            cost = float(res @ res)
-            diagonal = np.maximum(np.diag(normal), 1e-9)
+            r_m, jac_w, marker_gradient = self._marker_equations(lin, terms)
+            cost = float(r_m.ravel() @ r_m.ravel() + lin.prior_res @ lin.prior_res)
+            window = slice(lin.num_history * v.shape[1], None)
+            diagonal = np.maximum(np.diag(lin.prior_normal)[window]
+                                  + np.sum(jac_w * jac_w, axis=1).ravel(), 1e-9)
             for _ in range(MAX_DAMPING_TRIALS):
-                lhs = normal + np.diag(damping * diagonal)
-                step = -_solve_positive_definite(lhs, gradient)
-                trial = v + step.reshape(v.shape)
+                elimination = self._eliminated(lin, damping)
+                lhs = _with_marker_blocks(elimination.normal, jac_w, 0)
+                lhs[np.diag_indices_from(lhs)] += damping * diagonal
+                step = -_solve_positive_definite(lhs, elimination.gradient + marker_gradient)
+                trial = v + np.concatenate([elimination.dropped_step(step), step]
+                                           ).reshape(v.shape)
                 trial_res = self._residuals(trial, terms)
-                if float(trial_res @ trial_res) < cost:
+                trial_cost = float(trial_res @ trial_res)
+                if trial_cost < cost:
                     v, points = trial, self._last_points
                     damping = max(damping / 3.0, 1e-9)
                     break
                 damping *= DAMPING_GROWTH
             else:
                 break                                   # no step lowers it: converged
-        self._posterior = normal, lin.num_history
+            if cost - trial_cost < CONVERGED_DECREASE:
+                break
+        self._posterior = lin, terms
         #: the majorisers, and the markers' points at the solution and Jacobian (at the last
         #: linearisation), for the frame that leaves the window next (`_commit`)
         self._solved = lin.priors, points, lin.jac_v
@@ -550,8 +570,9 @@ class RecedingHorizon:
         k = f_count - 1 - back
         if not 0 <= k < f_count:
             raise ValueError(f"no frame {back} back in a window of {f_count}")
-        normal, num_history = self._posterior
-        cov_v = dense_frame_covariance(normal, num_history + k, n)
+        lin, terms = self._posterior
+        _, normal, _ = self._normal_equations(lin, terms)
+        cov_v = dense_frame_covariance(normal, lin.num_history + k, n)
         return joint_position_sigma_m(self.layout, self.model.pca, self.variables[k:k + 1],
                                       cov_v[None])[0]
 
@@ -726,7 +747,8 @@ class RecedingHorizon:
         return np.concatenate([b.ravel() for b in blocks])
 
     def _linearise(self, u: np.ndarray, priors: dict | None = None,
-                   markers: tuple[np.ndarray, np.ndarray] | None = None) -> "_Linearisation":
+                   markers: tuple[np.ndarray, np.ndarray] | None = None,
+                   eliminate_at: float | None = None) -> "_Linearisation":
         """The objective's linearisation at u (H + F, n) that needs no marker observations:
         the window's markers' points and Jacobian (F, M, 3) and (F, M, 3, n) (computed
         unless given), and the priors' residuals, Gauss-Newton matrix and gradient (with the
@@ -745,34 +767,55 @@ class RecedingHorizon:
         blocks = self._prior_blocks(u, priors)
         normal, gradient = self._prior_normal_equations(u, priors, blocks)
         res = np.concatenate([b.ravel() for b in blocks.values()]) if blocks else np.zeros(0)
-        return _Linearisation(u, h, priors, points, jac_v, res, normal, gradient)
+        lin = _Linearisation(u, h, priors, points, jac_v, res, normal, gradient)
+        if eliminate_at is None:
+            return lin
+        return replace(lin, elimination=(eliminate_at, self._eliminated(lin, eliminate_at)))
+
+    @staticmethod
+    def _eliminated(lin: "_Linearisation", damping: float) -> Elimination:
+        """The priors' system of ``lin`` with the history frames' diagonal damped by
+        ``damping`` times itself (Levenberg-Marquardt, as the window's in `_solve`) and the
+        history frames eliminated (`solver.marginal.eliminated`); ``lin.elimination`` when
+        made at this damping."""
+        if lin.elimination is not None and lin.elimination[0] == damping:
+            return lin.elimination[1]
+        drop = lin.num_history * lin.v.shape[1]
+        normal = lin.prior_normal
+        if damping:
+            normal = normal.copy()
+            history = np.arange(drop)
+            normal[history, history] += damping * np.maximum(normal[history, history], 1e-9)
+        return eliminated(normal, lin.prior_gradient, drop)
 
     def _normal_equations(self, lin: "_Linearisation", terms: dict
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Residuals r, Gauss-Newton matrix J^T J ((H + F) n, (H + F) n) and gradient J^T r:
-        the markers' per-frame blocks, with this iteration's weights, added to the priors'
-        part prepared in ``lin``."""
-        r_m = self._marker_residuals(lin.points, terms)                    # (F, 3 M)
-        normal, jac_w = self._with_marker_blocks(lin, terms["marker_weights"])
+        """Residuals r, Gauss-Newton matrix J^T J ((H + F) n, (H + F) n) and gradient J^T r of
+        the history and window frames: the markers' per-frame blocks, with this iteration's
+        weights, added to the priors' part prepared in ``lin``."""
+        r_m, jac_w, marker_gradient = self._marker_equations(lin, terms)
         gradient = lin.prior_gradient.copy()
-        gradient[lin.num_history * lin.v.shape[1]:] += np.einsum("kra,kr->ka", jac_w,
-                                                                 r_m).ravel()
+        gradient[lin.num_history * lin.v.shape[1]:] += marker_gradient
+        normal = _with_marker_blocks(lin.prior_normal, jac_w, lin.num_history)
         return np.concatenate([r_m.ravel(), lin.prior_res]), normal, gradient
 
+    def _marker_equations(self, lin: "_Linearisation", terms: dict
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The markers' weighted residuals (F, 3 M), weighted Jacobian (F, 3 M, n) and
+        gradient (F n,) in the window frames' variables."""
+        r_m = self._marker_residuals(lin.points, terms)
+        jac_w = self._weighted_jacobian(lin, terms["marker_weights"])
+        return r_m, jac_w, np.einsum("kra,kr->ka", jac_w, r_m).ravel()
+
     @staticmethod
-    def _with_marker_blocks(lin: "_Linearisation", weights: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray]:
-        """The priors' Gauss-Newton matrix plus the markers' per-frame blocks at weights
-        (F', M) for the window's first F' frames, and the weighted marker Jacobian
-        (F', 3 M, n)."""
+    def _weighted_jacobian(lin: "_Linearisation", weights: np.ndarray) -> np.ndarray:
+        """The markers' Jacobian (F', 3 M, n) of the window's first F' frames, each marker's
+        rows times the square root of its weight (F', M)."""
         n = lin.v.shape[1]
-        jac_w = (lin.jac_v[:len(weights)] * np.sqrt(weights)[..., None, None]).reshape(
-            len(weights), -1, n) if len(weights) else np.zeros((0, 0, n))
-        normal = lin.prior_normal.copy()
-        for k in range(lin.num_history, lin.num_history + len(weights)):
-            block = jac_w[k - lin.num_history]
-            normal[k * n:(k + 1) * n, k * n:(k + 1) * n] += block.T @ block
-        return normal, jac_w
+        if not len(weights):
+            return np.zeros((0, 0, n))
+        return (lin.jac_v[:len(weights)] * np.sqrt(weights)[..., None, None]).reshape(
+            len(weights), -1, n)
 
     def _prior_normal_equations(self, u: np.ndarray, terms: dict, blocks: dict
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -838,6 +881,16 @@ class AlignedOutput:
         out = list(zip(self._owed, trailing[len(trailing) - len(self._owed):]))
         self._owed.clear()
         return out
+
+
+def _with_marker_blocks(normal: np.ndarray, jac_w: np.ndarray, first: int) -> np.ndarray:
+    """A copy of the Gauss-Newton matrix ``normal`` with each frame's weighted marker
+    Jacobian (F', 3 M, n) added as its block, frames from ``first`` on."""
+    out = normal.copy()
+    n = jac_w.shape[-1]
+    for k, block in enumerate(jac_w, start=first):
+        out[k * n:(k + 1) * n, k * n:(k + 1) * n] += block.T @ block
+    return out
 
 
 def _median(values: np.ndarray) -> float:

@@ -35,21 +35,54 @@ class GaussianPrior:
                    np.ravel(mean).astype(float), np.asarray(information, dtype=float))
 
 
+@dataclass(frozen=True, eq=False)
+class Elimination:
+    """The quadratic ``2 g^T d + d^T H d`` (d = u - u0) with its first variables eliminated,
+    i.e. minimised over for every value of the rest (`eliminated`): the rest's Schur
+    complement ``normal`` and absorbed ``gradient``, the same quadratic in the rest alone, and
+    what gives the eliminated variables' step back from the rest's (`dropped_step`)."""
+
+    normal: np.ndarray
+    gradient: np.ndarray
+    upper_dropped: np.ndarray               # U_aa, H_aa = U_aa^T U_aa
+    upper_cross: np.ndarray                 # U_ab = U_aa^-T H_ab
+    white_gradient: np.ndarray              # U_aa^-T g_a
+
+    def dropped_step(self, kept_step: np.ndarray) -> np.ndarray:
+        """The eliminated variables' step that minimises the quadratic given the rest's:
+        ``-H_aa^-1 (g_a + H_ab d_b) = -U_aa^-1 (U_aa^-T g_a + U_ab d_b)``."""
+        if not len(self.upper_dropped):
+            return np.zeros(0)
+        return -solve_triangular(self.upper_dropped,
+                                 self.white_gradient + self.upper_cross @ kept_step,
+                                 check_finite=False)
+
+
+def eliminated(normal: np.ndarray, gradient: np.ndarray, drop: int) -> Elimination:
+    """The first ``drop`` variables of ``2 g^T d + d^T H d`` (H = ``normal`` (d, d), its
+    first block H_aa positive definite; g = ``gradient``) eliminated: the Schur complement
+    ``H_bb - H_ba H_aa^-1 H_ab = H_bb - U_ab^T U_ab`` and the gradient less the part the
+    dropped variables absorb, ``U_ab^T U_aa^-T g_a``, from one Cholesky factorisation of
+    H_aa. H_bb need not be definite (the markers, added later, may make it so)."""
+    a, b = slice(0, drop), slice(drop, len(normal))
+    if drop == 0:
+        empty = np.zeros((0, len(normal)))
+        return Elimination(normal, gradient, np.zeros((0, 0)), empty, np.zeros(0))
+    upper = cholesky(normal[a, a], lower=False, check_finite=False)
+    cross = solve_triangular(upper, normal[a, b], trans="T", check_finite=False)
+    white = solve_triangular(upper, gradient[a], trans="T", check_finite=False)
+    return Elimination(normal[b, b] - cross.T @ cross, gradient[b] - cross.T @ white, upper,
+                       cross, white)
+
+
 def marginalised(normal: np.ndarray, gradient: np.ndarray, u0: np.ndarray, drop: int
                  ) -> GaussianPrior:
     """The Gaussian over all but the first ``drop`` variables of the quadratic ``2 g^T d +
-    d^T H d`` about u0 (d,) (H = ``normal`` (d, d) positive definite, g = ``gradient``): the
-    dropped variables integrated out. Its information is the Schur complement
-    ``H_bb - H_ba H_aa^-1 H_ab``; its mean is where the quadratic, minimised over the dropped
-    variables, is least. One Cholesky factorisation ``H = U^T U`` (U upper, the dropped
-    variables first) gives both: the Schur complement is ``U_bb^T U_bb``, and
-    ``U_ab^T U_aa^-T g_a`` is the part of g the dropped variables absorb."""
-    factor = cholesky(normal, lower=False, check_finite=False)
-    a, b = slice(0, drop), slice(drop, len(normal))
-    upper = factor[b, b]
-    absorbed = factor[a, b].T @ solve_triangular(factor[a, a], gradient[a], trans="T",
-                                                 check_finite=False)
-    g = gradient[b] - absorbed
-    step = solve_triangular(upper, solve_triangular(upper, g, trans="T", check_finite=False),
-                            check_finite=False)
-    return GaussianPrior(upper, np.ravel(u0)[b] - step, upper.T @ upper)
+    d^T H d`` about u0 (d,), H positive definite (`eliminated`): the dropped variables
+    integrated out. Its information is the Schur complement; its mean is where the
+    quadratic, minimised over the dropped variables, is least."""
+    e = eliminated(normal, gradient, drop)
+    upper = cholesky(e.normal, lower=False, check_finite=False)
+    step = solve_triangular(upper, solve_triangular(upper, e.gradient, trans="T",
+                                                    check_finite=False), check_finite=False)
+    return GaussianPrior(upper, np.ravel(u0)[drop:] - step, e.normal)

@@ -3,7 +3,7 @@ dense inverse, and the residual form against the quadratic it stands for."""
 
 import numpy as np
 
-from solver.marginal import GaussianPrior, marginalised
+from solver.marginal import GaussianPrior, eliminated, marginalised
 
 
 def _problem(seed: int, size: int):
@@ -30,3 +30,26 @@ def test_the_residual_form_is_the_quadratic():
     u = np.random.default_rng(2).standard_normal(6)
     r = prior.residuals(u)
     np.testing.assert_allclose(r @ r, (u - mean) @ normal @ (u - mean))
+
+
+def test_the_eliminated_system_gives_the_whole_systems_step():
+    normal, gradient, _ = _problem(3, 10)
+    for drop in (0, 4, 10):
+        e = eliminated(normal, gradient, drop)
+        kept = -np.linalg.solve(e.normal, e.gradient) if drop < 10 else np.zeros(0)
+        whole = -np.linalg.solve(normal, gradient)
+        np.testing.assert_allclose(np.concatenate([e.dropped_step(kept), kept]), whole,
+                                   rtol=1e-9, atol=1e-12)
+
+
+def test_the_kept_block_need_not_be_definite_until_more_terms_arrive():
+    normal, gradient, _ = _problem(4, 8)
+    normal[6:, :] = normal[:, 6:] = 0.0            # two variables no term reaches yet
+    normal[:6, :6] += np.eye(6)
+    e = eliminated(normal, gradient, 6)
+    more = np.diag([2.0, 3.0])                     # e.g. markers on them, added later
+    kept = -np.linalg.solve(e.normal + more, e.gradient)
+    full = normal.copy()
+    full[6:, 6:] += more
+    np.testing.assert_allclose(np.concatenate([e.dropped_step(kept), kept]),
+                               -np.linalg.solve(full, gradient), rtol=1e-9, atol=1e-12)
