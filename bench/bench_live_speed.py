@@ -93,12 +93,17 @@ def _percentiles(ms: np.ndarray) -> dict:
 def step_times(model, truth, marker_set, markers, window: int, frames: int) -> dict:
     """Per frame: `RecedingHorizon.prepare` (what the live loop does while it waits for the
     frame) and then `step` (markers in -> pose out), timed apart; their sum is a step alone.
-    The process's heap is set as `pantomap live` sets it (`runtime.heap`)."""
+    The take loops as ``pantomap live --loop`` loops it: the jump back to its first frame
+    loses the body and the solver starts afresh. Percentiles over the frames after the first
+    second, and (``steady``) over those a second or more after any start, where a fresh start's
+    iterations are done. The process's heap is set as `pantomap live` sets it
+    (`runtime.heap`)."""
     keep_freed_memory()
     horizon = RecedingHorizon(model, truth.skeleton, marker_set.joints, marker_set.offsets_m,
                               truth.fps, HorizonSettings(window=window,
                                                          lag=0))
-    prepare_ns, step_ns = [], []
+    prepare_ns, step_ns, steady = [], [], []
+    started, resets = 0, horizon.resets
     for t in range(frames):
         m = markers[t % len(markers)]
         start = time.perf_counter_ns()
@@ -107,11 +112,16 @@ def step_times(model, truth, marker_set, markers, window: int, frames: int) -> d
         horizon.step(m)
         prepare_ns.append(prepared - start)
         step_ns.append(time.perf_counter_ns() - prepared)
+        if horizon.resets != resets:
+            started, resets = t, horizon.resets
+        steady.append(t - started >= truth.fps)
     skip = int(truth.fps)
     prepare_ms = np.asarray(prepare_ns[skip:], float) / 1e6
     step_ms = np.asarray(step_ns[skip:], float) / 1e6
+    steady = np.asarray(steady[skip:])
     return {"window": window, "frames": len(step_ms), **_percentiles(prepare_ms + step_ms),
-            "after_prepare": _percentiles(step_ms), "prepare": _percentiles(prepare_ms)}
+            "after_prepare": _percentiles(step_ms), "prepare": _percentiles(prepare_ms),
+            "steady_after_prepare": _percentiles(step_ms[steady])}
 
 
 def main() -> None:
@@ -130,7 +140,9 @@ def main() -> None:
             print(f"window {window}: step median {row['median_ms']:.2f} ms, p99 "
                   f"{row['p99_ms']:.2f} ms; prepared ahead, step median "
                   f"{row['after_prepare']['median_ms']:.2f} ms, p99 "
-                  f"{row['after_prepare']['p99_ms']:.2f} ms", flush=True)
+                  f"{row['after_prepare']['p99_ms']:.2f} ms (a second after any start: "
+                  f"{row['steady_after_prepare']['median_ms']:.2f} / "
+                  f"{row['steady_after_prepare']['p99_ms']:.2f} ms)", flush=True)
         args.work.mkdir(parents=True, exist_ok=True)
         track = args.work / "take.npz"
         stamps = (np.arange(len(markers)) * NS_PER_S // int(truth.fps)).astype(np.int64)

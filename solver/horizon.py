@@ -67,6 +67,7 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from solver.constraints import ConstraintSet, PointPosition
+from solver.kernels import warm_up
 from solver.kinematics import forward_kinematics, points_world
 from solver.marginal import Elimination, GaussianPrior, eliminated, marginalised
 from solver.marker_noise import DEFAULT_SIGMA_M, inlier_probability, robust_sigma_m
@@ -223,6 +224,7 @@ class RecedingHorizon:
                  marker_offsets_m: np.ndarray, fps: float, settings: HorizonSettings):
         self.model, self.settings, self.fps = model, settings, float(fps)
         self.layout = output_layout(model, skeleton)
+        warm_up()                     # the compiled kernels load now, not on the first frame
         self.marker_joints = np.asarray(marker_joints, dtype=np.int64)
         self.marker_offsets_m = np.asarray(marker_offsets_m, dtype=float)
         self.frame_size = NUM_GLOBAL + model.num_states

@@ -138,3 +138,13 @@ def gaussian_log_density_3d(error: np.ndarray, covariance: np.ndarray) -> np.nda
         out[i] = -0.5 * (w0 * w0 + w1 * w1 + w2 * w2 + 3.0 * log_two_pi) - np.log(
             l00 * l11 * l22)
     return out
+
+
+def warm_up() -> None:
+    """Run every kernel once on tiny inputs: the first call in a process loads the compiled
+    code (and numba's runtime, ~1 s), which a live take's first frame should not wait for."""
+    rodrigues(np.zeros((1, 3)))
+    joint_chain(np.array([-1, 0], dtype=np.int64), np.zeros((1, 2, 3, 3)), np.zeros((1, 2, 3)))
+    posed_rotations(np.zeros((2, 3, 3)), 0, 1, np.zeros(1), np.array([1], dtype=np.int64),
+                    np.zeros((1, 5)))
+    gaussian_log_density_3d(np.zeros((1, 3)), np.eye(3)[None].copy())
