@@ -611,10 +611,13 @@ class RecedingHorizon:
                 whiten, target = self._whitening(self._innovation_prior, resp,
                                                  s.prior.dynamics)
             terms["dyn"] = (whiten, target)
-        if s.pose_prior > 0:
+        # a take's first frame has no history: it is an initial state, whose density is the
+        # state density (paper Eq. 13), whatever weight the later frames give it
+        weight = s.pose_prior if self.history is not None else 1.0
+        if weight > 0:
             x = u[self._num_history:, self._states]
             prior = model.calibration.state_prior
-            terms["pose"] = mixture_whitening(prior, prior.responsibilities(x), s.pose_prior)
+            terms["pose"] = mixture_whitening(prior, prior.responsibilities(x), weight)
         return terms
 
     @staticmethod

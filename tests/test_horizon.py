@@ -263,3 +263,17 @@ def test_a_hidden_hands_uncertainty_grows_while_hidden_and_falls_when_seen(setti
     assert np.all(np.diff(sigma[15:30]) > 0)
     assert sigma[29] > 4 * sigma[15]
     assert sigma[35] < sigma[29] / 4
+
+
+def test_without_a_pose_prior_the_first_frame_still_has_the_initial_state_density(setting):
+    # pose_prior=0 leaves the later frames to the dynamics; the first, with no history, is an
+    # initial state (paper Eq. 13) and takes the state density, or its pose is undetermined
+    model, truth, pos_w, joints, markers = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings(pose_prior=0.0))
+    for m in markers[:20]:
+        horizon.step(m)
+        sigma = horizon.joint_sigma_m()
+        assert np.all(np.isfinite(sigma)) and np.all(sigma > 0)
+    _, pos = run(setting, markers[:20], pose_prior=0.0)
+    assert np.linalg.norm(pos - pos_w[:20], axis=-1).mean() < 0.1
