@@ -4,8 +4,8 @@ long replay.
     .venv/bin/python -m bench.bench_live_speed [--frames 600] [--soak-minutes 60] [--out OUT.json]
 
 * **Per-frame update**: `RecedingHorizon.prepare` then `step`, timed apart (the live loop
-  prepares while it waits for the frame, so the frame's latency is the step's), one BLAS thread, the bundled default
-  model on the bundled held-out take (CMU 05, 31 joints) with the six joint-centre markers, for
+  prepares while it waits for the frame, so the frame's latency is the step's), one BLAS
+  thread, the bundled default model on the bundled held-out take (CMU 05, 31 joints) with the six joint-centre markers, for
   each window size in ``WINDOWS`` (the default first). Median, p90, p99 over the frames after
   the first second.
 * **Sustained**: `pantomap live --pace none` through the whole loop (`runtime.live.run_live`,

@@ -55,7 +55,10 @@ history prior
 
 The window is `DEFAULT_WINDOW` frames (``lag + 1`` at least); a wider one relinearises the
 markers of more of the recent past. The normal equations over the m history and F window
-frames are a dense ((m + F) n x (m + F) n) system, n = 4 + dx, solved by Cholesky.
+frames are a dense ((m + F) n x (m + F) n) system, n = 4 + dx. `prepare` eliminates the history
+frames from it (their Schur complement, `solver.marginal.eliminated`), so a frame's step
+factorises only the window's F n x F n system and recovers the history's step by one
+triangular solve.
 """
 
 from __future__ import annotations
@@ -266,8 +269,8 @@ class RecedingHorizon:
         self._padding = 0
         self.resets = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
-        #: the last solve's J^T J (over its history and window frames) and its history count
-        #: the last solve's linearisation and terms: its Gauss-Newton matrix, the posterior's
+        #: the last solve's linearisation and terms, whose Gauss-Newton matrix is the
+        #: posterior's information (`joint_sigma_m`)
         self._posterior: tuple | None = None
         self._solved: tuple | None = None               # the last solve's (`_solve`)
         self._last_points: np.ndarray | None = None     # of the last `_marker_points`
@@ -296,8 +299,8 @@ class RecedingHorizon:
             self.inlier_probability = np.ones((1, len(self.marker_joints)))
             self.variables = first[None]
             self.targets = markers_world_m[None]
-            self.variables = self._solve(self._linearise(self.variables, eliminate_at=INITIAL_DAMPING),
-                                         FIRST_FRAME_ITERATIONS)
+            first_lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
+            self.variables = self._solve(first_lin, FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
             self.history_prior = self._padding_prior(self.variables[0])
             self._padding = self.model.dynamics.order
@@ -416,8 +419,8 @@ class RecedingHorizon:
         the history's prior becomes the marginal, over the new history, of the old prior and
         the leaving window frame's terms (its markers, pose prior, dynamics and root), taken
         at the last solve's estimate with its majorisers, marker weights and markers'
-        Jacobian (`solver.marginal`). The terms of the frames still in the window stay out of it: they
-        are taken afresh at every solve."""
+        Jacobian (`solver.marginal`). The terms of the frames still in the window stay out of
+        it: they are taken afresh at every solve."""
         committed = self.variables[:1]
         u = np.concatenate([self.history, committed])
         solved_priors, points, jac_v = self._solved
@@ -517,8 +520,10 @@ class RecedingHorizon:
     def _solve(self, lin: "_Linearisation", iterations: int, check_lost: bool = False
                ) -> np.ndarray | None:
         """Levenberg-Marquardt on the history and window frames from the linearisation
-        ``lin`` (at the warm start); a step is kept only if the objective (with the
-        iteration's marker weights and the frame's mixture responsibilities) falls. Returns
+        ``lin`` (at the warm start), the history eliminated (`_eliminated`); a step is kept
+        only if the objective (with the iteration's marker weights and the frame's mixture
+        responsibilities) falls, and the solve ends when a step lowers it by less than
+        `CONVERGED_DECREASE`. Returns
         the frames (H + F, n). With ``check_lost``, None when the newest frame's markers lie
         `RESET_DISTANCE_M` (median) from its warm start: the body is lost."""
         v, points = lin.v, lin.points
