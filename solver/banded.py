@@ -32,6 +32,11 @@ class ResidualGroups:
     #: True when every group has the same Jacobian (a linear term with constant weights, as
     #: the dynamics with one mixture component): J^T J blocks are then formed once.
     shared_jacobian: bool = False
+    #: ``(coefficients (G, K), matrices (K, k, d, k, d), columns)``: each group's J^T J is
+    #: ``sum_c coefficients[g, c] matrices[c]`` on the variables ``columns`` (a slice of d)
+    #: of its k frames and zero elsewhere, given when a term knows it more cheaply than its
+    #: Jacobians' products (the mixture dynamics: `solver.objective.dynamics_residuals`).
+    normal_mixture: tuple | None = None
 
     @property
     def cost(self) -> float:
@@ -70,6 +75,14 @@ class NormalEquations:
                     first = np.flatnonzero(ok)[0]
                     block = np.broadcast_to(jac_t[first, a].T @ jac_t[first, b],
                                             (int(ok.sum()), jac.shape[3], jac.shape[3]))
+                elif groups.normal_mixture is not None:
+                    coefficients, matrices, columns = groups.normal_mixture
+                    num, d = len(matrices), matrices.shape[2]
+                    small = coefficients[ok] @ np.ascontiguousarray(
+                        matrices[:, a, :, b, :]).reshape(num, d * d)          # (G', d^2)
+                    _scatter_add(self.blocks, (frames[ok, b], lag[ok]),
+                                 small.reshape(-1, d, d), columns)
+                    continue
                 else:
                     block = np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b]  # (G', n, n)
                 _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block)
@@ -97,12 +110,21 @@ class NormalEquations:
         return band
 
 
-def _scatter_add(target: np.ndarray, index, values: np.ndarray) -> None:
+def _scatter_add(target: np.ndarray, index, values: np.ndarray,
+                 columns: slice | None = None) -> None:
     """``target[index] += values`` that also sums repeated indices (fast when there are
-    none, the usual case: one group per frame)."""
+    none, the usual case: one group per frame); with ``columns``, into the sub-block
+    ``target[index][..., columns, columns]`` only."""
+    tail = () if columns is None else (columns, columns)
+    if isinstance(index, tuple) and len(index) == 2 and len(index[0]) > 1 and \
+            np.all(np.diff(index[0]) == 1) and np.all(index[1] == index[1][0]):
+        # frames in a run at one lag (a term on every frame): a view, not a gather-scatter
+        target[(slice(index[0][0], index[0][-1] + 1), int(index[1][0]), *tail)] += values
+        return
     flat = np.ravel_multi_index(index, target.shape[:len(index)]) if isinstance(index, tuple) \
         else np.asarray(index)
+    at = index if columns is None else (*index, *tail)
     if len(np.unique(flat)) == len(flat):
-        target[index] += values
+        target[at] += values
     else:
-        np.add.at(target, index, values)
+        np.add.at(target, at, values)

@@ -181,8 +181,24 @@ def dynamics_residuals(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
     jac[:, :, m, cols] = whiten
     for i in range(1, m + 1):
         jac[:, :, m - i, cols] = -whiten @ dyn.transition[i - 1]
-    return ResidualGroups(frames, residuals, jac,
-                          shared_jacobian=prior.num_components == 1)
+    shared = prior.num_components == 1
+    normal = None
+    if not shared and setup.prior.dynamics > 0:
+        normal = (setup.prior.dynamics * major.innovation, _lag_normals(prior, dyn.transition),
+                  cols)
+    return ResidualGroups(frames, residuals, jac, shared_jacobian=shared, normal_mixture=normal)
+
+
+def _lag_normals(gmm: GaussianMixture, transition: np.ndarray) -> np.ndarray:
+    """(K, m + 1, dx, m + 1, dx): ``L^T Sigma_k^-1 L`` for each component k, L = [-A_m ..
+    -A_1, I] the innovation's map from the states of frames t-m..t. The majorised mixture's
+    precision at responsibilities r is ``sum_k r_k Sigma_k^-1`` (`_majorised_mixture`), so
+    the dynamics' Gauss-Newton matrix of a frame is ``sum_k r_k`` of these."""
+    m, dx = len(transition), transition.shape[-1]
+    lag = np.concatenate([-transition[::-1], np.eye(dx)[None]])          # (m + 1, dx, dx)
+    lag = np.swapaxes(lag, 0, 1).reshape(dx, (m + 1) * dx)               # L
+    out = lag.T @ gmm.precisions @ lag                                   # (K, (m+1) dx, .)
+    return out.reshape(len(gmm.precisions), m + 1, dx, m + 1, dx)
 
 
 def _majorised_mixture(gmm: GaussianMixture, resp: np.ndarray

@@ -182,3 +182,27 @@ def test_spline_unknowns_solve_the_same_problem():
     moving = np.flatnonzero(layout.modelled)
     error = geodesic_angle(result.motion.rot_local[kf][:, moving], truth.rot_local[kf][:, moving])
     assert np.degrees(error).max() < 2.0
+
+
+def test_the_mixture_dynamics_normal_blocks_are_their_jacobians_products(model_and_truth):
+    # `dynamics_residuals` gives a mixture innovation density's J^T J as a responsibility-
+    # weighted sum of the components' L^T Sigma_k^-1 L; it must be what the Jacobians give
+    from dataclasses import replace
+
+    from solver.banded import NormalEquations
+    from solver.objective import dynamics_residuals
+    model, truth = model_and_truth
+    assert model.calibration.innovation_prior.num_components > 1
+    setup, v0 = build_setup(model, truth.skeleton, every_constraint(truth), PriorWeights())
+    v = v0 + 0.05 * RNG.standard_normal(v0.shape)
+    groups = dynamics_residuals(setup, v, majoriser_at(setup, v))
+    assert groups.normal_mixture is not None
+    bandwidth = groups.frames.shape[1] - 1
+    fast = NormalEquations(setup.num_frames, setup.frame_size, bandwidth)
+    fast.add(groups)
+    plain = NormalEquations(setup.num_frames, setup.frame_size, bandwidth)
+    plain.add(replace(groups, normal_mixture=None))
+    scale = np.abs(plain.blocks).max()
+    assert scale > 0
+    np.testing.assert_allclose(fast.blocks, plain.blocks, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(fast.gradient, plain.gradient)
