@@ -71,21 +71,8 @@ class NormalEquations:
                     continue
                 if np.any(lag[ok] > self.bandwidth):
                     raise ValueError("a residual group spans more frames than the bandwidth")
-                if groups.shared_jacobian:
-                    first = np.flatnonzero(ok)[0]
-                    block = np.broadcast_to(jac_t[first, a].T @ jac_t[first, b],
-                                            (int(ok.sum()), jac.shape[3], jac.shape[3]))
-                elif groups.normal_mixture is not None:
-                    coefficients, matrices, columns = groups.normal_mixture
-                    num, d = len(matrices), matrices.shape[2]
-                    small = coefficients[ok] @ np.ascontiguousarray(
-                        matrices[:, a, :, b, :]).reshape(num, d * d)          # (G', d^2)
-                    _scatter_add(self.blocks, (frames[ok, b], lag[ok]),
-                                 small.reshape(-1, d, d), columns)
-                    continue
-                else:
-                    block = np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b]  # (G', n, n)
-                _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block)
+                block, columns = _normal_block(groups, jac_t, ok, a, b)
+                _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block, columns)
 
     def solve(self, damping: float) -> np.ndarray:
         """Solve ``(J^T J + damping * diag(J^T J) + eps I) delta = -J^T r`` (Marquardt's
@@ -108,6 +95,24 @@ class NormalEquations:
         diag = band[0].copy()
         band[0] += damping * diag + 1e-9 * (1.0 + np.max(diag, initial=0.0))
         return band
+
+
+def _normal_block(groups: ResidualGroups, jac_t: np.ndarray, ok: np.ndarray, a: int, b: int
+                  ) -> tuple[np.ndarray, slice | None]:
+    """The block (row frame a, column frame b) of J^T J of the groups selected by ``ok``
+    (G', n, n), or (G', d, d) on the frame variables it returns (None: all of them)."""
+    if groups.shared_jacobian:
+        first = np.flatnonzero(ok)[0]
+        size = jac_t.shape[3]
+        return np.broadcast_to(jac_t[first, a].T @ jac_t[first, b],
+                               (int(ok.sum()), size, size)), None
+    if groups.normal_mixture is not None:
+        coefficients, matrices, columns = groups.normal_mixture
+        num, d = len(matrices), matrices.shape[2]
+        small = coefficients[ok] @ np.ascontiguousarray(matrices[:, a, :, b, :]).reshape(
+            num, d * d)
+        return small.reshape(-1, d, d), columns
+    return np.swapaxes(jac_t[ok, a], 1, 2) @ jac_t[ok, b], None
 
 
 def _scatter_add(target: np.ndarray, index, values: np.ndarray,

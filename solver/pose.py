@@ -34,8 +34,7 @@ from solver.kernels import posed_rotations
 from solver.kinematics import (ancestor_mask, forward_kinematics, orientation_jacobian,
                                point_jacobian, points_world)
 from solver.rotations import (ROTATION_JUMP_RAD, chordal_mean, continuous_rotvecs, geodesic_angle,
-                              heading_tilt_from_matrix, matrix_from_rotvec, right_jacobian,
-                              yaw_matrix)
+                              heading_tilt_from_matrix, right_jacobian)
 from solver.skeleton import Motion, Skeleton
 
 #: A joint whose rotation stays within this angle (radians) of its mean over all training
