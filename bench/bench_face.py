@@ -2,6 +2,7 @@
 takes, MAP against the baselines, and the Figure 2 curve for faces.
 
     .venv/bin/python -m bench.bench_face [--shared ../shared/mocap] [--out bench/results/face.json]
+        [--scenarios a_keys3_track1,...]
 
 For each of the three takes in turn, a point model is trained on the other two
 (`runtime.point_training`: rigid head motion removed, order 2, one control dimension, as the
@@ -11,7 +12,10 @@ neutral frame the same way, are reconstructed from
 (a) three key frames (first, middle, last) plus the trajectory of one point (Mouth_Lend);
 (b) six points' 2D positions under a frontal pinhole camera at three key instants;
 (c) the trajectories of six points (mouth corners, lip middles, brow middles);
-(d) mouth width and height and both eyes' openness over time (four distances).
+(d) mouth width and height and both eyes' openness over time (four distances);
+(e) key frames every 15th frame (issue 17's case against interp).
+
+``--scenarios`` runs some of them only (the radius is then chosen on those).
 
 Error: mean distance per point per frame (mm) from the capture, over every frame of every
 window. Baselines: interp (linear interpolation of the key frames, (a) only) and per-frame
@@ -20,8 +24,11 @@ training mean at every frame, no constraints: the scale of the errors). The Figu
 curve is `solver.crossval.crossvalidate_points` (one-step reconstruction error, mm) over the
 same folds, plotted to ``face_fig2.png`` beside the JSON.
 
-Model selection: the learned dynamics are scaled to a spectral radius
-(`runtime.point_training.with_max_spectral_radius`). Within each fold the radius is chosen
+Model selection: the learned dynamics are scaled to a spectral radius, and each radius's model
+is trained at it (`runtime.point_training.train_point_model(..., max_spectral_radius=r)`), so
+its calibrated densities describe the dynamics it runs (before session 10 the benchmark scaled
+one model after training, and the densities described other dynamics than the solved ones).
+Within each fold the radius is chosen
 from `RADII` by an inner leave-one-take-out over the fold's two training takes only: a model
 trained on one of them reconstructs `INNER_WINDOWS_PER_TAKE` windows (evenly spread) of the
 other in every scenario, and the radius of the lowest mean MAP error over all of those wins.
@@ -42,8 +49,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, print_summary, summarise, write_report
 from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
-                                    read_point_file, train_point_model,
-                                    with_max_spectral_radius)
+                                    read_point_file, train_point_model)
 from runtime.training import plot_crossval
 from solver.constraints import (DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera,
                                 PointKeyFrames, PointPosition, Projection)
@@ -58,7 +64,9 @@ TRACK_POINTS = ("Mouth_Lend", "Mouth_Rend", "Mouth_Up", "Mouth_Down", "Leyebrow_
                 "Reyebrow_M")
 DISTANCES = (("Mouth_Lend", "Mouth_Rend"), ("Mouth_Up", "Mouth_Down"),
              ("Leye_Up", "Leye_Down"), ("Reye_Up", "Reye_Down"))
-SCENARIOS = ("a_keys3_track1", "b_proj6_at3", "c_tracks6", "d_distances")
+SCENARIOS = ("a_keys3_track1", "b_proj6_at3", "c_tracks6", "d_distances", "e_keys15")
+#: Frames between the key frames of scenario (e).
+KEY_SPACING = 15
 #: Camera of scenario (b): 1000 px focal length, 0.5 m in front of the face.
 FOCAL_PX, CAMERA_DISTANCE_M = 1000.0, 0.5
 #: The spectral radii the inner selection chooses from (None: the dynamics as learned).
@@ -108,6 +116,10 @@ def scenario(name: str, truth: np.ndarray, layout, weights: dict) -> ConstraintS
         return ConstraintSet(t, FPS, positions=tuple(
             PointPosition(idx(n), zero, every, truth[:, idx(n)], weights["position"])
             for n in TRACK_POINTS))
+    if name == "e_keys15":
+        every_15 = np.unique(np.append(np.arange(0, t, KEY_SPACING), t - 1))
+        return ConstraintSet(t, FPS, keyframes=PointKeyFrames(every_15, truth[every_15],
+                                                              weights["keyframe"]))
     if name == "d_distances":
         return ConstraintSet(t, FPS, distances=tuple(
             Distance(idx(a), zero, idx(b), zero, every,
@@ -144,11 +156,12 @@ def spread(items: list, count: int) -> list:
     return [items[i] for i in np.linspace(0, len(items) - 1, count).round().astype(int)]
 
 
-def map_rows(model, windows, weights: dict, base: dict, method: str) -> list[dict]:
+def map_rows(model, windows, weights: dict, base: dict, method: str,
+             scenarios=SCENARIOS) -> list[dict]:
     """MAP reconstruction of every window (T, P, 3) in every scenario: one row each."""
     rows = []
     for w, truth in enumerate(windows):
-        for name in SCENARIOS:
+        for name in scenarios:
             res = synthesise_points(model, scenario(name, truth, model.layout, weights))
             rows.append({**base, "window": w, "scenario": name, "method": method,
                          "error_mm": error_mm(res.points_head_m, truth),
@@ -156,12 +169,13 @@ def map_rows(model, windows, weights: dict, base: dict, method: str) -> list[dic
     return rows
 
 
-def baseline_rows(model, windows, weights: dict, base: dict) -> list[dict]:
+def baseline_rows(model, windows, weights: dict, base: dict, scenarios=SCENARIOS
+                  ) -> list[dict]:
     """per-frame, mean-face and (with key frames) interp rows of every window and scenario."""
     rows = []
     mean_face = model.pca.mean.reshape(1, -1, 3)
     for w, truth in enumerate(windows):
-        for name in SCENARIOS:
+        for name in scenarios:
             cs = scenario(name, truth, model.layout, weights)
             at = {**base, "window": w, "scenario": name}
             res = solve_per_frame(model, cs)
@@ -175,25 +189,29 @@ def baseline_rows(model, windows, weights: dict, base: dict) -> list[dict]:
     return rows
 
 
-def choose_radius(train_files: list, settings: TrainingSettings, weights: dict) -> dict:
+def choose_radius(train_files: list, settings: TrainingSettings, weights: dict,
+                  scenarios=SCENARIOS) -> dict:
     """The inner leave-one-take-out over ``train_files`` (module docstring): ``{"chosen",
     "validation_error_mm": {radius: mean}, "validation_by_scenario": {radius: {scenario:
     mean}}, "windows": {take: count}}``."""
     rows, windows_used = [], {}
     for inner_held in train_files:
-        unscaled = train_point_model([f for f in train_files if f != inner_held], settings,
-                                     max_spectral_radius=None)
-        windows = spread(held_out_windows(inner_held, unscaled.layout), INNER_WINDOWS_PER_TAKE)
-        windows_used[inner_held.stem] = len(windows)
+        inner_train = [f for f in train_files if f != inner_held]
+        windows = None
         for radius in RADII:
-            rows += map_rows(with_max_spectral_radius(unscaled, radius), windows, weights,
-                             {"take": inner_held.stem}, radius_name(radius))
+            model = train_point_model(inner_train, settings, max_spectral_radius=radius)
+            if windows is None:
+                windows = spread(held_out_windows(inner_held, model.layout),
+                                 INNER_WINDOWS_PER_TAKE)
+                windows_used[inner_held.stem] = len(windows)
+            rows += map_rows(model, windows, weights, {"take": inner_held.stem},
+                             radius_name(radius), scenarios)
     by_radius = {radius_name(r): [row for row in rows if row["method"] == radius_name(r)]
                  for r in RADII}
     mean = {name: float(np.mean([row["error_mm"] for row in sel]))
             for name, sel in by_radius.items()}
     by_scenario = {name: {s: float(np.mean([row["error_mm"] for row in sel
-                                            if row["scenario"] == s])) for s in SCENARIOS}
+                                            if row["scenario"] == s])) for s in scenarios}
                    for name, sel in by_radius.items()}
     chosen = min(RADII, key=lambda r: mean[radius_name(r)])
     return {"chosen": chosen, "validation_error_mm": mean,
@@ -212,7 +230,14 @@ def figure2(files: list, settings: TrainingSettings) -> dict:
 
 
 def main() -> None:
-    args = bench_arguments(__doc__, "face")
+    def extra(parser):
+        parser.add_argument("--scenarios", default=",".join(SCENARIOS),
+                            help="comma-separated subset of " + ", ".join(SCENARIOS))
+    args = bench_arguments(__doc__, "face", extra)
+    scenarios = tuple(args.scenarios.split(","))
+    unknown = set(scenarios) - set(SCENARIOS)
+    if unknown:
+        raise SystemExit(f"bench_face: unknown scenarios {sorted(unknown)}")
     files = sorted((args.shared / "face").glob("animface_*.csv"))
     settings = TrainingSettings(fps=FPS, order=2, num_controls=1, num_components=1)
     weights = dict(DEFAULT_POINT_WEIGHTS)
@@ -222,27 +247,26 @@ def main() -> None:
         for held in files:
             train = [f for f in files if f != held]
             start = time.perf_counter()
-            chosen = choose_radius(train, settings, weights)
+            chosen = choose_radius(train, settings, weights, scenarios)
             select_s = time.perf_counter() - start
             selection.append({"held_out": held.stem, **chosen, "seconds": select_s})
-            unscaled = train_point_model(train, settings, max_spectral_radius=None)
-            windows = held_out_windows(held, unscaled.layout)
+            picked = train_point_model(train, settings, max_spectral_radius=chosen["chosen"])
+            windows = held_out_windows(held, picked.layout)
             base = {"take": held.stem}
-            picked = with_max_spectral_radius(unscaled, chosen["chosen"])
-            rows += map_rows(picked, windows, weights, base, "map")
+            rows += map_rows(picked, windows, weights, base, "map", scenarios)
             if chosen["chosen"] == TUNED_RADIUS:                        # the same model
                 rows += [{**r, "method": TUNED_METHOD} for r in rows
                          if r["method"] == "map" and r["take"] == held.stem]
             else:
-                tuned = with_max_spectral_radius(unscaled, TUNED_RADIUS)
-                rows += map_rows(tuned, windows, weights, base, TUNED_METHOD)
-            rows += baseline_rows(picked, windows, weights, base)
+                tuned = train_point_model(train, settings, max_spectral_radius=TUNED_RADIUS)
+                rows += map_rows(tuned, windows, weights, base, TUNED_METHOD, scenarios)
+            rows += baseline_rows(picked, windows, weights, base, scenarios)
             print(f"held out {held.stem}: radius {radius_name(chosen['chosen'])} chosen in "
                   f"{select_s:.0f} s (inner mean MAP mm: " + ", ".join(
                       f"{k} {v:.2f}" for k, v in chosen["validation_error_mm"].items())
-                  + f"), learned radius {unscaled.training['learned_spectral_radius']:.3f}, "
-                  f"dx={unscaled.num_states}, {len(windows)} windows", flush=True)
-        summary = summarise(rows, {"scenario": list(SCENARIOS),
+                  + f"), learned radius {picked.training['learned_spectral_radius']:.3f}, "
+                  f"dx={picked.num_states}, {len(windows)} windows", flush=True)
+        summary = summarise(rows, {"scenario": list(scenarios),
                                    "method": ["map", TUNED_METHOD, "per-frame", "interp",
                                               "mean-face"]},
                             ("error_mm", "seconds", "iterations"))
