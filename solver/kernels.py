@@ -1,11 +1,14 @@
 """Compiled loops (numba) for the small per-joint arithmetic the solvers repeat every
-iteration: Rodrigues' formula and the joint chain of forward kinematics.
+iteration: Rodrigues' formula, the posed local rotations, the joint chain of forward
+kinematics and the markers' 3-D Gaussian density.
 
 Numpy spends microseconds per call on arrays of a few 3x3 matrices, so a 31-joint frame's
 kinematics cost ~0.6 ms of array overhead as vectorised numpy; these loops do the same
-arithmetic in a few microseconds (`BENCHMARKS.md`, "Speed"). They take flat, contiguous
-float64 arrays; `solver.rotations` and `solver.kinematics` keep the batched ``...`` interfaces
-and are the only callers. Compiled on first use and cached beside this file.
+arithmetic in a few microseconds (BENCHMARKS.md, "The per-frame update"). They take flat,
+contiguous float64 arrays; their callers keep the batched ``...`` interfaces
+(`solver.rotations.matrix_from_rotvec`, `solver.pose.local_rotations`,
+`solver.kinematics.forward_kinematics`, `solver.marker_noise.inlier_probability`). Compiled
+on first use and cached beside this file (`warm_up` loads them ahead of a live take).
 """
 
 from __future__ import annotations
