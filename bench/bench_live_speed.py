@@ -5,9 +5,10 @@ long replay.
 
 * **Per-frame update**: `RecedingHorizon.prepare` then `step`, timed apart (the live loop
   prepares while it waits for the frame, so the frame's latency is the step's), one BLAS
-  thread, the bundled default model on the bundled held-out take (CMU 05, 31 joints) with the six joint-centre markers, for
-  each window size in ``WINDOWS`` (the default first). Median, p90, p99 over the frames after
-  the first second.
+  thread, the bundled default model on the bundled held-out take (CMU 05, 31 joints) with the
+  six joint-centre markers, for each window size in ``WINDOWS`` (the default first). Median,
+  p90, p99 over the frames after the first second, and over those a second or more after any
+  (re)start (`step_times`).
 * **Sustained**: `pantomap live --pace none` through the whole loop (`runtime.live.run_live`,
   source, solver and a BVH recorder each on its thread): frames out per wall second.
 * **Memory**: the same loop over the take replayed for ``--soak-minutes`` of recording time;

@@ -523,9 +523,9 @@ class RecedingHorizon:
         ``lin`` (at the warm start), the history eliminated (`_eliminated`); a step is kept
         only if the objective (with the iteration's marker weights and the frame's mixture
         responsibilities) falls, and the solve ends when a step lowers it by less than
-        `CONVERGED_DECREASE`. Returns
-        the frames (H + F, n). With ``check_lost``, None when the newest frame's markers lie
-        `RESET_DISTANCE_M` (median) from its warm start: the body is lost."""
+        `CONVERGED_DECREASE`. Returns the frames (H + F, n). With ``check_lost``, None when
+        the newest frame's markers lie `RESET_DISTANCE_M` (median) from its warm start: the
+        body is lost."""
         v, points = lin.v, lin.points
         damping = INITIAL_DAMPING
         for iteration in range(iterations):
