@@ -19,6 +19,13 @@ Markers on one bone that all sit off in the same way are taken as a turned bone;
 left for each marker is its own offset. Damped Gauss-Newton on the dense normal equations (a
 few hundred unknowns), analytic Jacobians (`solver.kinematics.point_jacobian`), started from
 the rest pose placed on the markers by Kabsch. Markers never seen keep their offsets.
+
+`calibrate_offsets_over_motion` needs no rest pose: it fits the offsets jointly with the poses
+of up to `MAX_MOTION_FRAMES` frames of any motion, started from a pose per frame (the live
+solver's), the poses' blocks eliminated per frame as in a bundle adjustment. Markers tell an
+offset only up to a turn that the joint's own turn undoes (a bone's twist, a head's whole
+turn); the offset prior holds those, and each offset's posterior scale says how much the
+markers told (`MotionCalibration.under_determined`).
 """
 
 from __future__ import annotations
@@ -32,7 +39,8 @@ from solver.rigid import MIN_ALIGNMENT_POINTS, kabsch
 from solver.rotations import matrix_from_rotvec, rotvec_from_matrix
 from solver.skeleton import Skeleton
 
-__all__ = ["CalibrationSettings", "MarkerCalibration", "calibrate_marker_offsets"]
+__all__ = ["CalibrationSettings", "MarkerCalibration", "calibrate_marker_offsets",
+           "MotionCalibration", "calibrate_offsets_over_motion", "motion_frames"]
 
 
 @dataclass(frozen=True)
@@ -179,3 +187,212 @@ def calibrate_marker_offsets(skeleton: Skeleton, joints: np.ndarray, offsets_m: 
         value.setflags(write=False)
     return MarkerCalibration(offsets, seen, rot_local, root_pos,
                              residual, np.linalg.norm(offsets - nominal, axis=1), iterations)
+
+
+# --- over motion ---------------------------------------------------------------------------
+
+#: Most frames a calibration over motion fits (spread evenly over what it is given): enough
+#: poses for every segment to turn, few enough for a few seconds' fit.
+MAX_MOTION_FRAMES = 120
+#: Each joint's rotation about its start pose, per axis (rad): vague, it only fixes the turns
+#: no marker sees (the twist of a bone with one marker on it and nothing below), which no
+#: marker residual depends on.
+VAGUE_ROTATION_SIGMA_RAD = 10.0
+#: A marker's per-frame noise (m) before the fit has measured it (RMS of its residuals over
+#: the residuals' degrees of freedom).
+START_MARKER_SIGMA_M = 0.01
+#: A fit over motion stops when a step lowers its cost by less than this fraction (its cost
+#: sums thousands of residuals: 1e-6 of it is far below one marker's).
+MOTION_TOLERANCE = 1e-6
+#: Rounds of fitting, each at the marker noise the last one measured.
+NOISE_ROUNDS = 2
+#: An offset whose posterior scale is above this share of its prior's was measured mostly by
+#: the prior: the markers leave it under-determined (one marker on a bone, for example).
+UNDER_DETERMINED_SHARE = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class MotionCalibration:
+    """offsets_m : (M, 3) each marker in its joint's frame, metres (the marker set's where
+        ``seen`` is False); offset_sigma_m : (M,) their posterior scale (root mean of the three
+        axes' variances; NaN unseen)
+    seen : (M,) markers observed in at least one fitted frame
+    residual_m : (M,) each marker's median distance to its fitted position over the frames
+    shift_m : (M,) how far each offset moved from the marker set's
+    under_determined : (M,) offsets the markers leave mostly to the prior
+        (`UNDER_DETERMINED_SHARE`)
+    marker_sigma_m : the markers' measured noise per axis (residuals' sum of squares over
+        their count less the unknowns)
+    frames : the frames fitted; iterations : Gauss-Newton steps taken over all rounds
+    rot_local : (F, J, 3, 3), root_pos_m : (F, 3) the fitted poses
+    """
+
+    offsets_m: np.ndarray
+    offset_sigma_m: np.ndarray
+    seen: np.ndarray
+    residual_m: np.ndarray
+    shift_m: np.ndarray
+    under_determined: np.ndarray
+    marker_sigma_m: float
+    frames: np.ndarray
+    iterations: int
+    rot_local: np.ndarray
+    root_pos_m: np.ndarray
+
+
+def motion_frames(num_frames: int, cap: int = MAX_MOTION_FRAMES) -> np.ndarray:
+    """At most ``cap`` frame indices spread evenly over ``num_frames``."""
+    return np.unique(np.round(np.linspace(0, num_frames - 1, min(num_frames, cap))).astype(int))
+
+
+def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offsets_m: np.ndarray,
+                                  frames_world_m: np.ndarray, start_rot_local: np.ndarray,
+                                  start_root_pos_m: np.ndarray,
+                                  settings: CalibrationSettings = CalibrationSettings(),
+                                  rotation_sigma_rad: float = VAGUE_ROTATION_SIGMA_RAD
+                                  ) -> MotionCalibration:
+    """Each marker's offset fitted jointly with the poses of many frames of any motion.
+
+    A bundle adjustment: the unknowns are every fitted frame's root position and the local
+    rotations of the joints that carry a marker or have one below them, and every seen
+    marker's offset change ``d_m`` (Gaussian prior ``settings.sigma_offset_m`` per axis); the
+    markers are Gaussian with the noise scale the fit measures (RMS residual, `NOISE_ROUNDS`
+    rounds from `START_MARKER_SIGMA_M`); each rotation has a vague prior about its start
+    (`VAGUE_ROTATION_SIGMA_RAD`). Damped Gauss-Newton; each frame's pose block is eliminated
+    (the Schur complement onto the offsets), so a step costs one small solve per frame and one
+    of 3 M unknowns. Offsets' uncertainty from the inverse of that reduced matrix.
+
+    frames_world_m : (T, M, 3) observed markers, NaN unseen; at most `MAX_MOTION_FRAMES` of
+        them, spread evenly, are fitted
+    start_rot_local : (T, J, 3, 3), start_root_pos_m : (T, 3) a pose per frame to start from
+        (the live solver's, for example)
+    ValueError when fewer than `solver.rigid.MIN_ALIGNMENT_POINTS` markers are seen, or
+    when the markers' coordinates are not more than the unknowns (six markers on a body).
+    """
+    joints = np.asarray(joints, dtype=np.int64)
+    nominal = np.asarray(offsets_m, dtype=float)
+    pick = motion_frames(len(frames_world_m))
+    obs = np.asarray(frames_world_m, dtype=float)[pick]
+    seen = ~np.all(np.isnan(obs[..., 0]), axis=0)
+    if seen.sum() < MIN_ALIGNMENT_POINTS:
+        raise ValueError(f"{int(seen.sum())} markers seen; a calibration needs at least "
+                         f"{MIN_ALIGNMENT_POINTS}")
+    obs = obs[:, seen]
+    observed = ~np.isnan(obs[..., 0])                                      # (F, S)
+    obs = np.nan_to_num(obs)
+    s_joints = joints[seen]
+    s_count, f_count = len(s_joints), len(pick)
+    ancestors = ancestor_mask(skeleton.parents)
+    active = np.flatnonzero(ancestors[s_joints].any(axis=0))               # (A,)
+    p_count = 3 + 3 * len(active)
+    start_rot = np.asarray(start_rot_local, dtype=float)[pick]
+    rot = start_rot.copy()
+    root = np.asarray(start_root_pos_m, dtype=float)[pick].copy()
+    shift = np.zeros((s_count, 3))
+    off_info = 1.0 / settings.sigma_offset_m ** 2
+    rot_info = 1.0 / rotation_sigma_rad ** 2
+
+    def evaluate(rot, root, shift):
+        pos_local = np.broadcast_to(skeleton.offsets_m, (f_count,) + skeleton.offsets_m.shape
+                                    ).copy()
+        pos_local[:, 0] = root
+        rot_w, pos_w = forward_kinematics(skeleton.parents, rot, pos_local)
+        points = points_world(rot_w, pos_w, s_joints, nominal[seen] + shift)
+        turn = rotvec_from_matrix(np.swapaxes(start_rot[:, active], -1, -2) @ rot[:, active])
+        return points - obs, rot_w, pos_w, points, turn
+
+    def cost(err, turn, shift, w):
+        return (np.sum(w[..., None] * err ** 2) + rot_info * np.sum(turn ** 2)
+                + off_info * np.sum(shift ** 2))
+
+    residual_count = 3 * int(observed.sum())
+    unknown_count = f_count * p_count + 3 * s_count
+    if residual_count <= unknown_count:
+        raise ValueError(
+            f"{s_count} markers on {len(active)} moving joints leave the poses under-determined "
+            f"({residual_count} marker coordinates for {unknown_count} unknowns over "
+            f"{f_count} frames): a calibration over motion needs several markers per segment")
+
+    def normal_blocks(rot_w, pos_w, points, err, turn, shift, w):
+        """Per frame the pose block A (F, P, P) and gradient (F, P), the pose-offset block B
+        (F, P, 3S); the offsets' block (its diagonal, 3S) and gradient (3S,)."""
+        root_w = np.sqrt(w)[..., None, None]                              # (F, S, 1, 1)
+        jp = np.empty((f_count, s_count, 3, p_count))
+        jp[..., :3] = np.eye(3)
+        jp[..., 3:] = point_jacobian(rot_w, pos_w, ancestors, s_joints, points
+                                     )[..., active, :].reshape(f_count, s_count, 3, -1)
+        jw = (root_w * jp).reshape(f_count, 3 * s_count, p_count)
+        jw_t = np.swapaxes(jw, 1, 2)
+        a = jw_t @ jw
+        a[:, 3:, 3:] += rot_info * np.eye(p_count - 3)
+        g_p = (jw_t @ (root_w[..., 0] * err).reshape(f_count, -1, 1))[..., 0]
+        g_p[:, 3:] += rot_info * turn.reshape(f_count, -1)
+        r_marker = root_w * rot_w[:, s_joints]                            # (F, S, 3, 3)
+        b = np.einsum("fsap,fsab->fpsb", jw.reshape(f_count, s_count, 3, p_count),
+                      r_marker, optimize=True).reshape(f_count, p_count, -1)
+        c_diag = np.repeat(w.sum(axis=0), 3) + off_info
+        g_d = (np.einsum("fsab,fsa->sb", r_marker, root_w[..., 0] * err) + off_info * shift
+               ).ravel()
+        return a, g_p, b, c_diag, g_d
+
+    sigma_m, iterations = START_MARKER_SIGMA_M, 0
+    for _ in range(NOISE_ROUNDS):
+        w = observed / sigma_m ** 2                                         # (F, S)
+        err, rot_w, pos_w, points, turn = evaluate(rot, root, shift)
+        current, damping = cost(err, turn, shift, w), 1e-4
+        for _ in range(settings.max_iterations):
+            iterations += 1
+            a, g_p, b, c_diag, g_d = normal_blocks(rot_w, pos_w, points, err, turn, shift, w)
+            while True:
+                a_damped = a + damping * (np.diagonal(a, axis1=1, axis2=2)[..., None] + 1.0
+                                          ) * np.eye(p_count)
+                solved = np.linalg.solve(a_damped, np.concatenate([b, g_p[..., None]], axis=2))
+                ainv_b, ainv_g = solved[..., :-1], solved[..., -1]
+                reduced = np.diag(c_diag * (1.0 + damping) + damping) - np.einsum(
+                    "fpi,fpj->ij", b, ainv_b)
+                step_d = np.linalg.solve(reduced, -(g_d - np.einsum("fpi,fp->i", b, ainv_g)))
+                step_p = -ainv_g - ainv_b @ step_d
+                new_root = root + step_p[:, :3]
+                new_rot = rot.copy()
+                new_rot[:, active] = rot[:, active] @ matrix_from_rotvec(
+                    step_p[:, 3:].reshape(f_count, -1, 3))
+                new_shift = shift + step_d.reshape(s_count, 3)
+                new = evaluate(new_rot, new_root, new_shift)
+                new_cost = cost(new[0], new[4], new_shift, w)
+                if new_cost <= current or damping > 1e6:
+                    break
+                damping *= 10.0
+            if new_cost > current:
+                break
+            gain = (current - new_cost) / max(current, 1e-300)
+            rot, root, shift = new_rot, new_root, new_shift
+            err, rot_w, pos_w, points, turn = new
+            current, damping = new_cost, max(damping / 10.0, 1e-9)
+            if gain < MOTION_TOLERANCE:
+                break
+        sq = np.sum(err ** 2, axis=-1)[observed]
+        sigma_m = float(np.sqrt(sq.sum() / (residual_count - unknown_count)))
+
+    # Offsets' posterior covariance: the reduced matrix at the measured noise, undamped.
+    w = observed / sigma_m ** 2
+    a, _, b, c_diag, _ = normal_blocks(rot_w, pos_w, points, err, turn, shift, w)
+    reduced = np.diag(c_diag) - np.einsum("fpi,fpj->ij", b, np.linalg.solve(a, b))
+    cov = np.linalg.inv(reduced)
+    sigma = np.sqrt(np.diagonal(cov).reshape(s_count, 3).mean(axis=1))
+
+    m_count = len(joints)
+    offsets = nominal.copy()
+    offsets[seen] = nominal[seen] + shift
+    out_sigma = np.full(m_count, np.nan)
+    out_sigma[seen] = sigma
+    residual = np.full(m_count, np.nan)
+    dist = np.where(observed, np.linalg.norm(err, axis=-1), np.nan)
+    with np.errstate(invalid="ignore"):
+        residual[seen] = np.nanmedian(np.where(observed.any(axis=0), dist, 0.0), axis=0)
+    under = np.zeros(m_count, dtype=bool)
+    under[seen] = sigma > UNDER_DETERMINED_SHARE * settings.sigma_offset_m
+    for value in (offsets, out_sigma, residual, under):
+        value.setflags(write=False)
+    return MotionCalibration(offsets, out_sigma, seen, residual,
+                             np.linalg.norm(offsets - nominal, axis=1), under, sigma_m, pick,
+                             iterations, rot, root)

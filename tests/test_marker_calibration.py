@@ -250,3 +250,76 @@ def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
                            "replay:recordings/takes/cmu_05_01_six.npz", "--calibrate-markers",
                            "0"])
     assert proc.returncode == 2 and "--calibrate-markers: must be positive" in proc.stderr
+
+
+# --- over motion (`calibrate_offsets_over_motion`) ------------------------------------------
+
+from runtime.formats.bvh import load_bvh_motion  # noqa: E402
+from solver.marker_calibration import (calibrate_offsets_over_motion,  # noqa: E402
+                                       motion_frames)
+
+WALK = load_bvh_motion(REPO / "recordings" / "takes" / "cmu_05_01.bvh")[0]
+WALK_FRAMES = np.arange(0, WALK.num_frames, 4)            # 38 frames of the walk
+
+
+def walking_markers(marker_set, offsets_m, seed=0, noise_m=0.002, dropout=0.1):
+    """The markers at ``offsets_m`` on the bundled walk (no rest pose anywhere), with noise
+    and dropout, and start poses off the truth by 5 degrees per joint and axis and 2 cm."""
+    rng = np.random.default_rng(seed)
+    rot = WALK.rot_local[WALK_FRAMES]
+    rot_w, pos_w = forward_kinematics(WALK.skeleton.parents, rot, WALK.pos_local_m[WALK_FRAMES])
+    markers = points_world(rot_w, pos_w, marker_set.joints, offsets_m)
+    markers = markers + rng.normal(0, noise_m, markers.shape)
+    markers[rng.random(markers.shape[:2]) < dropout] = np.nan
+    start_rot = rot @ matrix_from_rotvec(rng.normal(0, np.radians(5), rot.shape[:-1]))
+    start_root = WALK.pos_local_m[WALK_FRAMES, 0] + rng.normal(0, 0.02, (len(rot), 3))
+    return markers, start_rot, start_root
+
+
+@pytest.fixture(scope="module")
+def walk_fit():
+    """(true offsets, the fit over the walk) of the cmu41 markers worn 2 cm off."""
+    truth = worn(0.02)
+    markers, start_rot, start_root = walking_markers(MARKERS, truth)
+    return truth, calibrate_offsets_over_motion(SKELETON, MARKERS.joints, MARKERS.offsets_m,
+                                                markers, start_rot, start_root)
+
+
+def test_offsets_fitted_over_a_walk_measure_each_markers_distance_from_its_joint(walk_fit):
+    """Markers only tell an offset up to a turn about its joint that the joint's own turn
+    undoes (a bone's twist, a head's whole turn: no marker residual sees it), so what the fit
+    must recover is what such a turn keeps: each marker's distance from its joint."""
+    truth, fit = walk_fit
+    length = np.linalg.norm(truth, axis=1)
+    before = np.abs(np.linalg.norm(MARKERS.offsets_m, axis=1) - length).mean()
+    after = np.abs(np.linalg.norm(fit.offsets_m, axis=1) - length).mean()
+    assert after < 0.7 * before, f"distance error {before:.4f} -> {after:.4f} m"
+    assert abs(fit.marker_sigma_m - 0.002) < 0.0005          # the noise is measured
+    assert np.nanmedian(fit.residual_m) < 0.005
+    # the posterior covers the error, the turns no marker sees included
+    within = np.linalg.norm(fit.offsets_m - truth, axis=1) <= 2.795 * fit.offset_sigma_m
+    assert within.mean() >= 0.85, within.mean()
+
+
+def test_six_markers_on_a_body_are_refused_as_under_determined():
+    six = load_marker_set(REPO / "recordings" / "markersets" / "six_joint_centres.toml",
+                          SKELETON)
+    markers, start_rot, start_root = walking_markers(six, six.offsets_m)
+    with pytest.raises(ValueError, match="under-determined"):
+        calibrate_offsets_over_motion(SKELETON, six.joints, six.offsets_m, markers, start_rot,
+                                      start_root)
+
+
+def test_a_head_marker_turns_with_the_head_and_is_reported_under_determined(walk_fit):
+    """Nothing below the head carries a marker, so a turn of the head and of its markers'
+    offsets together leaves every marker where it is: the offsets are the prior's."""
+    _, fit = walk_fit
+    head = [i for i, n in enumerate(MARKERS.names) if n.endswith("HD")]
+    assert head and fit.under_determined[head].all()
+    assert (fit.offset_sigma_m[head] > 0.5 * CalibrationSettings().sigma_offset_m).all()
+
+
+def test_motion_frames_are_capped_and_spread_over_the_take():
+    assert list(motion_frames(5)) == [0, 1, 2, 3, 4]
+    picked = motion_frames(10_000, cap=120)
+    assert len(picked) == 120 and picked[0] == 0 and picked[-1] == 9_999
