@@ -14,14 +14,18 @@ rest
     `pantomap calibrate markers` as it was before issue 18: fitted on the take's first second
     as a rest pose (`solver.marker_calibration.calibrate_marker_offsets`);
 motion
-    fitted jointly with the poses over the whole take (`calibrate_offsets_over_motion`),
-    started from the live solve with the marker set's offsets.
+    fitted jointly with the poses over the whole take, started from the live solve's poses,
+    ``--rounds`` times (`runtime.calibrate_markers.fit_offsets_over_motion`, as ``pantomap
+    calibrate markers``).
 
-Calibrations use every marker of the take. Then, for every marker (every ``--every``-th), the
-take is solved once more with that marker hidden for its whole length, and the hidden
-marker's solved position (its joint's pose and its calibrated offset) is compared with its
-recording on every frame it was recorded: the **held-out error**, what the other markers and
-the prior say of a place on the body no marker told the solver about. Beside it the
+Calibrations use every marker of the take, on all its frames, or with ``--split`` on its
+first half, the held-out figures then taken on the second half (frames whose markers no
+calibration saw; the rest case fits the take's first second either way). Then, for every
+marker (every ``--every``-th), the take is solved once more with that marker hidden for its
+whole length, and the hidden marker's solved position (its joint's pose and its calibrated
+offset) is compared with its recording on every frame it was recorded: the **held-out
+error**, what the other markers and the prior say of a place on the body no marker told the
+solver about. Beside it the
 **fitted residual**: the distance between the solved and recorded markers of the full solve,
 which only says how closely the solver followed what it was given. **Jitter**: the solved
 markers' mean acceleration over the recorded ones' (full solve, frames where recorded).
@@ -44,8 +48,8 @@ from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import solve_live
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
-from solver.marker_calibration import (VAGUE_ROTATION_SIGMA_RAD, calibrate_marker_offsets,
-                                       calibrate_offsets_over_motion)
+from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
+from solver.marker_calibration import calibrate_marker_offsets
 from solver.model_file import load_model
 
 CASES = ("nominal", "rest", "motion")
@@ -53,7 +57,7 @@ REST_SECONDS = 1.0
 
 
 def calibrated(case: str, model, marker_set, skeleton, markers: np.ndarray, fps: float,
-               rotation_sigma_rad: float = VAGUE_ROTATION_SIGMA_RAD):
+               rounds: int = MOTION_ROUNDS):
     """The marker set with the offsets of ``case`` (module docstring; ``motion`` starts
     from the live solve with the marker set's offsets)."""
     if case == "nominal":
@@ -62,11 +66,7 @@ def calibrated(case: str, model, marker_set, skeleton, markers: np.ndarray, fps:
         head = markers[:max(1, int(round(REST_SECONDS * fps)))]
         fit = calibrate_marker_offsets(skeleton, marker_set.joints, marker_set.offsets_m, head)
         return replace(marker_set, offsets_m=fit.offsets_m)
-    start, _, _ = solve_live(model, skeleton, marker_set, markers, fps)
-    fit = calibrate_offsets_over_motion(skeleton, marker_set.joints, marker_set.offsets_m,
-                                        markers, start.rot_local, start.pos_local_m[:, 0],
-                                        rotation_sigma_rad=rotation_sigma_rad)
-    return replace(marker_set, offsets_m=fit.offsets_m)
+    return fit_offsets_over_motion(marker_set, skeleton, model, markers, rounds)[0]
 
 
 def acceleration(track: np.ndarray) -> np.ndarray:
@@ -103,8 +103,11 @@ def main() -> None:
     def extra(parser):
         parser.add_argument("--max-frames", type=int, default=300)
         parser.add_argument("--every", type=int, default=1, help="hold out every k-th marker")
-        parser.add_argument("--rotation-sigma", type=float, default=VAGUE_ROTATION_SIGMA_RAD,
-                            help="motion: each joint's rotation about the live solve's, rad")
+        parser.add_argument("--rounds", type=int, default=MOTION_ROUNDS,
+                            help="motion: rounds of live solve and fit")
+        parser.add_argument("--split", action="store_true",
+                            help="calibrate on each take's first half, hold markers out on its "
+                                 "second half")
         parser.add_argument("--files", default="", help="comma-separated C3D names (default all)")
         parser.add_argument("--offsets", default=",".join(CASES),
                             help=f"comma-separated subset of {','.join(CASES)}")
@@ -125,15 +128,18 @@ def main() -> None:
             markers, fps, info = c3d_markers(path, nominal, model.fps, args.max_frames)
             for case in cases:
                 t0 = time.perf_counter()
-                marker_set = calibrated(case, model, nominal, skeleton, markers, fps,
-                                        args.rotation_sigma)
+                half = len(markers) // 2 if args.split else 0
+                marker_set = calibrated(case, model, nominal, skeleton,
+                                        markers[:half] if half else markers, fps,
+                                        args.rounds)
                 calib_s = time.perf_counter() - t0
                 shift = np.linalg.norm(marker_set.offsets_m - nominal.offsets_m, axis=1)
-                per_marker, full = evaluate(model, skeleton, marker_set, markers, fps,
+                per_marker, full = evaluate(model, skeleton, marker_set, markers[half:], fps,
                                             args.every)
                 rows += [{"file": path.name, "offsets": case, **r} for r in per_marker]
                 summary.append({
-                    "file": path.name, "offsets": case, "frames": len(markers),
+                    "file": path.name, "offsets": case, "frames": len(markers) - half,
+                    "calibration_frames": half or len(markers),
                     "held_out_cm_p50": float(np.median([r["held_out_cm"] for r in per_marker])),
                     "fitted_cm_p50": float(np.median([r["fitted_cm"] for r in per_marker])),
                     **full, "offset_shift_cm_mean": float(100 * shift.mean()),
@@ -144,7 +150,7 @@ def main() -> None:
                       f"jitter {s['jitter']:.2f}, offsets moved {s['offset_shift_cm_mean']:.1f} "
                       f"cm, calibration {calib_s:.1f} s", flush=True)
     write_report(args.out, {"seconds": time.perf_counter() - started, "every": args.every,
-                            "rotation_sigma_rad": args.rotation_sigma,
+                            "rounds": args.rounds, "split": args.split,
                             "max_frames": args.max_frames, "summary": summary, "rows": rows})
 
 

@@ -18,5 +18,9 @@ BOARD_SCAN_FRAMES = 150
 #: Frame pairs read from the start of the L-frame videos (it lies still: a second is plenty).
 L_FRAME_FRAMES = 30
 
-#: ``calibrate markers``: how long the performer stands in the rest pose at the source's start.
+#: ``calibrate markers --rest-pose``: how long the performer stands in the rest pose at the
+#: source's start.
 MARKER_CALIBRATION_SECONDS = 1.0
+#: ``calibrate markers`` over motion: the longest stretch of a source it reads by default (s);
+#: its fit spreads `solver.marker_calibration.MAX_MOTION_FRAMES` frames over what it read.
+MARKER_CALIBRATION_MAX_SECONDS = 120.0

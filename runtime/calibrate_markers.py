@@ -1,10 +1,17 @@
 """``pantomap calibrate markers``: the marker set's offsets measured on the performer.
 
-The performer stands in the skeleton's rest pose for the first ``--seconds`` of a source (a
-replayed track, or the cameras, whose labeller bootstraps from the same rest pose). The
-labelled markers of those frames go to `solver.marker_calibration.calibrate_marker_offsets`,
-and the marker set is written again with the measured offsets: ``pantomap live --markers`` then
-takes the performer's own marker set.
+By default from any motion: the source's frames (its whole length, up to
+`MARKER_CALIBRATION_MAX_SECONDS`, or its first ``--seconds``) are solved by the live solver
+with the marker set's offsets, and
+`solver.marker_calibration.calibrate_offsets_over_motion` fits the offsets jointly with those
+frames' poses (`fit_marker_set_over_motion`). ``--rest-pose``
+instead takes the source's first ``--seconds`` (default `MARKER_CALIBRATION_SECONDS`) as the
+performer standing in the skeleton's rest pose (`measure_marker_set`; a camera source's
+labeller bootstraps from that pose too). The marker set is written again with the measured
+offsets: ``pantomap live --markers`` then takes the performer's own marker set. ``live
+--calibrate-markers SECONDS`` measures the offsets in line from a rest pose at its source's
+start (`measure_marker_set`): over a still stretch the fit over motion has too little to go on
+(BENCHMARKS.md, issue 18).
 """
 
 from __future__ import annotations
@@ -16,19 +23,26 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.defaults import MARKER_CALIBRATION_SECONDS
+from capture.defaults import MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS
 from runtime.frames import MarkerFrame
 from runtime.marker_set import MarkerSet, load_marker_set, marker_set_text
 from runtime.skeleton_file import load_skeleton
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
-from solver.marker_calibration import MarkerCalibration, calibrate_marker_offsets
+from solver.marker_calibration import (MarkerCalibration, MotionCalibration,
+                                       calibrate_marker_offsets, calibrate_offsets_over_motion)
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton
 
-__all__ = ["split_rest", "measure_marker_set", "run_calibrate_markers", "check_seconds",
-           "calibration_report", "calibration_summary"]
+__all__ = ["split_rest", "measure_marker_set", "fit_marker_set_over_motion", "live_poses",
+           "run_calibrate_markers", "check_seconds", "calibration_report",
+           "calibration_summary", "fit_offsets_over_motion", "MOTION_ROUNDS"]
+
+#: Rounds of a fit over motion (`fit_offsets_over_motion`): each starts from the live
+#: solver's poses with the last round's offsets, which are closer to the performer's than
+#: the marker set's, so the poses the fit is held near are too.
+MOTION_ROUNDS = 2
 
 #: A joint this far from the rest pose in the fitted standing pose is reported.
 OFF_REST_DEG = 15.0
@@ -61,26 +75,96 @@ def measure_marker_set(marker_set: MarkerSet, skeleton: Skeleton, head: list[Mar
     return replace(marker_set, offsets_m=calibration.offsets_m), calibration
 
 
+def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The live solver's pose of every frame of ``positions_m`` (T, M, 3; the model's rate),
+    with the marker set's offsets: local rotations (T, J, 3, 3) and root positions (T, 3) on
+    ``skeleton``, where a fit over motion starts."""
+    from solver.horizon import HorizonSettings, RecedingHorizon
+
+    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
+                              model.fps, HorizonSettings())
+    rotations, roots = [], []
+    for frame in positions_m:
+        rot_local, pos_local = horizon.transforms(horizon.step(frame))[:2]
+        rotations.append(rot_local)
+        roots.append(pos_local[0])
+    return np.stack(rotations), np.stack(roots)
+
+
+def fit_offsets_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
+                            positions_m: np.ndarray, rounds: int = MOTION_ROUNDS
+                            ) -> tuple[MarkerSet, MotionCalibration]:
+    """The marker set with its offsets fitted over the motion of ``positions_m`` (T, M, 3; the
+    model's rate): ``rounds`` times, the live solver's poses with the last round's offsets
+    (the marker set's at first) start `calibrate_offsets_over_motion`, whose prior stays
+    about the marker set's offsets. ValueError from the fit (too few markers)."""
+    measured, calibration = marker_set, None
+    for _ in range(rounds):
+        rotations, roots = live_poses(model, skeleton, measured, positions_m)
+        calibration = calibrate_offsets_over_motion(skeleton, marker_set.joints,
+                                                    marker_set.offsets_m, positions_m,
+                                                    rotations, roots)
+        measured = replace(marker_set, offsets_m=calibration.offsets_m)
+    return measured, calibration
+
+
+def fit_marker_set_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
+                               frames: list[MarkerFrame], source: str
+                               ) -> tuple[MarkerSet, MotionCalibration]:
+    """`fit_offsets_over_motion` on ``frames`` (at the model's rate); InputError naming
+    ``source`` when it cannot be made (no frames, too few markers to tell the poses)."""
+    if not frames:
+        raise InputError(source, "has no frames")
+    positions = np.stack([f.positions_world_m for f in frames])
+    try:
+        return fit_offsets_over_motion(marker_set, skeleton, model, positions)
+    except ValueError as exc:
+        raise InputError(source, f"over its {len(frames)} frames: {exc}") from None
+
+
 def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
-                          seconds: float = MARKER_CALIBRATION_SECONDS, up: str | None = None
-                          ) -> tuple[MarkerCalibration, MarkerSet, Skeleton]:
-    """Measure the offsets and write the marker set ``out`` (module docstring); returns the
+                          seconds: float | None = None, up: str | None = None,
+                          model_path: Path | None = None, rest_pose: bool = False
+                          ) -> tuple[MarkerCalibration | MotionCalibration, MarkerSet, Skeleton]:
+    """Measure the offsets and write the marker set ``out`` (module docstring): over the
+    motion of the source's first ``seconds`` (default its whole length up to
+    `MARKER_CALIBRATION_MAX_SECONDS`) with the model ``model_path`` (default the bundled one),
+    or with ``rest_pose`` on its first ``seconds`` (default `MARKER_CALIBRATION_SECONDS`) as
+    the rest pose. Returns the
     calibration, the measured marker set and the skeleton. InputError for bad input, before
     anything is written."""
     from capture.replay import open_source
+    from runtime.live import rate_step
+    from runtime.demo import DEFAULT_MODEL as DEFAULT_MODEL_PATH
+    from solver.model_file import load_model
 
+    if seconds is None:
+        seconds = MARKER_CALIBRATION_SECONDS if rest_pose else MARKER_CALIBRATION_MAX_SECONDS
     check_seconds(seconds)
     out = check_output_path(out)
     skeleton = load_skeleton(skeleton_path)[0]
     marker_set = load_marker_set(markers, skeleton)
+    model = None if rest_pose else load_model(DEFAULT_MODEL_PATH if model_path is None
+                                              else model_path)
     with open_source(source_spec, marker_set, pace="none", up=up, skeleton=skeleton) as source:
-        head, _ = split_rest(source, seconds)
-    measured, calibration = measure_marker_set(marker_set, skeleton, head, source_spec,
-                                               seconds)
+        if rest_pose:
+            head, _ = split_rest(source, seconds)
+        else:
+            step = rate_step(source.fps, model.fps, source_spec)
+            head, _ = split_rest((f for f in source if f.index % step == 0), seconds)
+    if rest_pose:
+        measured, calibration = measure_marker_set(marker_set, skeleton, head, source_spec,
+                                                   seconds)
+        how = f"the first {seconds:g} s ({len(head)} frames) of {source_spec} as the rest pose"
+    else:
+        measured, calibration = fit_marker_set_over_motion(marker_set, skeleton, model, head,
+                                                           source_spec)
+        how = (f"the motion of {len(head)} frames ({len(calibration.frames)} fitted) of "
+               f"{source_spec}")
     atomic_write_text(out, marker_set_text(measured, skeleton, (
         f"{Path(markers).name} with its offsets measured on the performer by pantomap\n"
-        f"calibrate markers, from the first {seconds:g} s ({len(head)} frames) of "
-        f"{source_spec}")))
+        f"calibrate markers, from {how}")))
     return calibration, measured, skeleton
 
 
@@ -89,18 +173,29 @@ def check_seconds(seconds: float, option: str = "--seconds") -> None:
         raise InputError(option, f"must be positive, got {seconds}")
 
 
-def calibration_report(calibration: MarkerCalibration, seconds: float, frames: int) -> dict:
+def calibration_report(calibration: MarkerCalibration | MotionCalibration, seconds: float,
+                       frames: int) -> dict:
     """The calibration's figures for ``live --stats``."""
     seen = calibration.seen
-    return {"seconds": seconds, "frames": frames, "markers_seen": int(seen.sum()),
-            "mean_shift_cm": float(100 * calibration.shift_m[seen].mean()),
-            "residual_cm": float(100 * np.nanmean(calibration.residual_m))}
+    report = {"seconds": seconds, "frames": frames, "markers_seen": int(seen.sum()),
+              "mean_shift_cm": float(100 * calibration.shift_m[seen].mean()),
+              "residual_cm": float(100 * np.nanmean(calibration.residual_m))}
+    if isinstance(calibration, MotionCalibration):
+        report.update(fitted_frames=len(calibration.frames),
+                      marker_sigma_cm=100 * calibration.marker_sigma_m,
+                      offset_sigma_cm_mean=float(100 * np.nanmean(calibration.offset_sigma_m)),
+                      under_determined=int(calibration.under_determined.sum()))
+    return report
 
 
-def calibration_summary(calibration: MarkerCalibration, names, joint_names) -> str:
-    """How far the offsets moved and how well the standing pose fits, with the markers that
-    moved most and those not seen; a warning when a joint stood more than `OFF_REST_DEG` off
-    the rest pose."""
+def calibration_summary(calibration: MarkerCalibration | MotionCalibration, names,
+                        joint_names) -> str:
+    """How far the offsets moved and how well the fit follows the markers, with the markers
+    that moved most and those not seen; over motion, the measured noise and the offsets the
+    markers left to their prior; from the rest pose, a warning when a joint stood more than
+    `OFF_REST_DEG` off it."""
+    if isinstance(calibration, MotionCalibration):
+        return _motion_summary(calibration, names)
     seen = calibration.seen
     shift, residual = 100 * calibration.shift_m, 100 * calibration.residual_m
     order = np.argsort(-np.where(seen, shift, -1.0))[:3]
@@ -118,4 +213,25 @@ def calibration_summary(calibration: MarkerCalibration, names, joint_names) -> s
                      "the skeleton's rest pose; the offsets near it may have taken some of "
                      "that. Stand in the rest pose (as the skeleton's zero pose) and "
                      "calibrate again.")
+    return "\n".join(lines)
+
+
+def _motion_summary(calibration: MotionCalibration, names) -> str:
+    seen = calibration.seen
+    shift, sigma = 100 * calibration.shift_m, 100 * calibration.offset_sigma_m
+    order = np.argsort(-np.where(seen, shift, -1.0))[:3]
+    lines = [f"{int(seen.sum())} of {len(names)} markers seen over {len(calibration.frames)} "
+             f"frames; offsets moved {np.mean(shift[seen]):.1f} cm on average (most: " +
+             ", ".join(f"{names[i]} {shift[i]:.1f} +- {sigma[i]:.1f} cm" for i in order
+                       if seen[i]) + f"); markers' noise {100 * calibration.marker_sigma_m:.2f}"
+             f" cm, median residual {100 * np.nanmedian(calibration.residual_m):.2f} cm, "
+             f"{calibration.iterations} iterations"]
+    if not seen.all():
+        lines.append("not seen, offsets kept: " + ", ".join(
+            n for n, s in zip(names, seen) if not s))
+    under = np.flatnonzero(calibration.under_determined)
+    if len(under):
+        lines.append("warning: the markers left these offsets mostly to their prior (one "
+                     "marker on a bone, or a turn no marker sees): " + ", ".join(
+                         f"{names[i]} +- {sigma[i]:.1f} cm" for i in under))
     return "\n".join(lines)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
                               BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES,
-                              MARKER_CALIBRATION_SECONDS)
+                              MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS)
 from solver.errors import InputError
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
@@ -187,7 +187,8 @@ def cmd_calibrate(args) -> int:
 def cmd_calibrate_markers(args) -> int:
     from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
     calibration, measured, skeleton = run_calibrate_markers(
-        args.source, args.markers, args.skeleton, args.out, args.seconds, args.up)
+        args.source, args.markers, args.skeleton, args.out, args.seconds, args.up,
+        args.model, args.rest_pose)
     print(calibration_summary(calibration, measured.names, skeleton.names))
     print(f"wrote {args.out}")
     return 0
@@ -417,17 +418,24 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(run=cmd_calibrate_l_frame)
 
     q = calibrate.add_parser("markers", help="measure the marker set's offsets on the "
-                             "performer, from a source's first seconds of the rest pose; write "
-                             "the performer's marker set (.toml)")
+                             "performer from any motion (or from a rest pose at the start); "
+                             "write the performer's marker set (.toml)")
     q.add_argument("--source", required=True, help="as pantomap live's: replay:FILE.c3d|.npz, "
                    "stereo:..., depthai:... or raw:DIR")
     q.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     q.add_argument("--skeleton", type=Path, required=True,
                    help="the performer's skeleton (.bvh or .asf)")
     q.add_argument("--out", type=Path, required=True, help="marker set to write (.toml)")
-    q.add_argument("--seconds", type=float, default=MARKER_CALIBRATION_SECONDS,
-                   help="how long the performer stands in the rest pose at the start "
-                   f"(default {MARKER_CALIBRATION_SECONDS:g})")
+    q.add_argument("--seconds", type=float, default=None,
+                   help="how much of the source to fit, from its start (default: all of it "
+                   f"up to {MARKER_CALIBRATION_MAX_SECONDS:g} s; with --rest-pose "
+                   f"{MARKER_CALIBRATION_SECONDS:g})")
+    q.add_argument("--model", type=Path, default=None,
+                   help="model whose live solve gives the poses the fit starts from "
+                   "(default: the bundled model)")
+    q.add_argument("--rest-pose", action="store_true",
+                   help="the performer stands in the skeleton's rest pose for the first "
+                   "--seconds: fit that pose, not the motion")
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
     q.set_defaults(run=cmd_calibrate_markers)
 

@@ -194,10 +194,11 @@ def calibrate_marker_offsets(skeleton: Skeleton, joints: np.ndarray, offsets_m: 
 #: Most frames a calibration over motion fits (spread evenly over what it is given): enough
 #: poses for every segment to turn, few enough for a few seconds' fit.
 MAX_MOTION_FRAMES = 120
-#: Each joint's rotation about its start pose, per axis (rad): vague, it only fixes the turns
-#: no marker sees (the twist of a bone with one marker on it and nothing below), which no
-#: marker residual depends on.
-VAGUE_ROTATION_SIGMA_RAD = 10.0
+#: Each joint's rotation about its start pose (the live solver's), per axis and frame (rad):
+#: what holds the turns few markers see near the poses the model's prior chose. Measured
+#: (`bench.bench_c3d_holdout`, CMU 02_05, leave one marker out): 0.05 and 0.2 rad gave 0.83
+#: and 0.86 cm, 10 rad (no hold) 2.70 cm, the marker set's offsets 4.60 cm.
+ROTATION_SIGMA_RAD = 0.1
 #: A marker's per-frame noise (m) before the fit has measured it (RMS of its residuals over
 #: the residuals' degrees of freedom).
 START_MARKER_SIGMA_M = 0.01
@@ -249,7 +250,7 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
                                   frames_world_m: np.ndarray, start_rot_local: np.ndarray,
                                   start_root_pos_m: np.ndarray,
                                   settings: CalibrationSettings = CalibrationSettings(),
-                                  rotation_sigma_rad: float = VAGUE_ROTATION_SIGMA_RAD
+                                  rotation_sigma_rad: float = ROTATION_SIGMA_RAD
                                   ) -> MotionCalibration:
     """Each marker's offset fitted jointly with the poses of many frames of any motion.
 
@@ -257,10 +258,11 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
     rotations of the joints that carry a marker or have one below them, and every seen
     marker's offset change ``d_m`` (Gaussian prior ``settings.sigma_offset_m`` per axis); the
     markers are Gaussian with the noise scale the fit measures (RMS residual, `NOISE_ROUNDS`
-    rounds from `START_MARKER_SIGMA_M`); each rotation has a vague prior about its start
-    (`VAGUE_ROTATION_SIGMA_RAD`). Damped Gauss-Newton; each frame's pose block is eliminated
-    (the Schur complement onto the offsets), so a step costs one small solve per frame and one
-    of 3 M unknowns. Offsets' uncertainty from the inverse of that reduced matrix.
+    rounds from `START_MARKER_SIGMA_M`); each rotation has a Gaussian prior about its start
+    (``rotation_sigma_rad``, `ROTATION_SIGMA_RAD`). Damped Gauss-Newton; each frame's pose
+    block is eliminated (the Schur complement onto the offsets), so a step costs one small
+    solve per frame and one of 3 M unknowns. The offsets' uncertainty is the inverse of that
+    reduced matrix.
 
     frames_world_m : (T, M, 3) observed markers, NaN unseen; at most `MAX_MOTION_FRAMES` of
         them, spread evenly, are fitted

@@ -25,12 +25,15 @@ class Skeleton:
         root's offset is its rest position in the world)
     end_sites_m : (J, 3) float, the offset of a joint's end site (BVH ``End Site``, the tip of
         a leaf bone) in the joint's frame, metres; NaN where the joint has none
+    aliases : other names of joints, alias -> a name in ``names`` (an ASF skeleton's bone
+        names, so a marker set may name ``lradius`` for ``LeftForeArm``); `index` takes them
     """
 
     names: tuple[str, ...]
     parents: np.ndarray
     offsets_m: np.ndarray
     end_sites_m: np.ndarray = field(default=None)  # type: ignore[assignment]
+    aliases: dict = field(default_factory=dict)
 
     def __post_init__(self):
         n = len(self.names)
@@ -44,6 +47,11 @@ class Skeleton:
             raise ValueError("joints must be in topological order with the root first")
         if len(set(self.names)) != n:
             raise ValueError("joint names must be unique")
+        unknown = sorted(a for a, name in self.aliases.items() if name not in self.names)
+        if unknown:
+            raise ValueError(f"aliases of joints the skeleton does not have: {', '.join(unknown)}")
+        object.__setattr__(self, "aliases", {a: n for a, n in self.aliases.items()
+                                             if a not in self.names})
         for name, value in (("parents", parents), ("offsets_m", offsets), ("end_sites_m", ends)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
@@ -54,12 +62,14 @@ class Skeleton:
         return len(self.names)
 
     def index(self, name: str) -> int:
-        """Index of a joint by name; KeyError names the joint and lists the known ones."""
+        """Index of a joint by name or alias; KeyError names the joint and lists the known
+        ones."""
         try:
-            return self.names.index(name)
+            return self.names.index(self.aliases.get(name, name))
         except ValueError:
+            also = f" (or their aliases: {', '.join(self.aliases)})" if self.aliases else ""
             raise KeyError(f"unknown joint {name!r}; this skeleton has: "
-                           f"{', '.join(self.names)}") from None
+                           f"{', '.join(self.names)}{also}") from None
 
     def children(self, joint: int) -> list[int]:
         return [int(c) for c in np.flatnonzero(self.parents == joint)]
@@ -74,7 +84,7 @@ class Skeleton:
 
     def scaled(self, factor: float) -> "Skeleton":
         return Skeleton(self.names, self.parents, self.offsets_m * factor,
-                        self.end_sites_m * factor)
+                        self.end_sites_m * factor, self.aliases)
 
 
 @dataclass(frozen=True, eq=False)

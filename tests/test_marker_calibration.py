@@ -128,14 +128,14 @@ def write_rest_track(path, frames_world_m, fps=30.0, moving_frames=0):
     write_track(path, MARKERS.names, stamps, positions, fps)
 
 
-def test_cli_writes_the_performers_marker_set(tmp_path):
+def test_cli_writes_the_performers_marker_set_from_the_rest_pose(tmp_path):
     truth = worn(0.02)
     track = tmp_path / "rest.npz"
     write_rest_track(track, standing_frames(truth, 0.0, frames=30), moving_frames=30)
     out = tmp_path / "mine.toml"
     proc = run_cli("--source", f"replay:{track}", "--markers",
                    "recordings/markersets/cmu41.toml", "--skeleton",
-                   "recordings/takes/cmu_05_01.bvh", "--out", str(out))
+                   "recordings/takes/cmu_05_01.bvh", "--out", str(out), "--rest-pose")
     assert proc.returncode == 0, proc.stderr
     assert "41 of 41 markers seen" in proc.stdout and "wrote" in proc.stdout
     mine = load_marker_set(out, SKELETON)
@@ -144,6 +144,34 @@ def test_cli_writes_the_performers_marker_set(tmp_path):
     # The frames after the first second (markers 2 m away) are not used.
     assert offset_error_m(mine.offsets_m, truth) < 0.6 * offset_error_m(MARKERS.offsets_m, truth)
     assert out.read_text().startswith("# cmu41.toml with its offsets measured")
+
+
+def test_cli_fits_the_offsets_over_a_walk_with_no_rest_pose(tmp_path):
+    """The default: the whole take (the bundled walk, markers worn 2 cm off), solved live
+    and fitted with its poses; each marker's distance from its joint (what the markers
+    tell, `test_offsets_fitted_over_a_walk_measure_each_markers_distance_from_its_joint`)
+    comes closer to the worn one."""
+    from runtime.formats.track import write_track
+
+    truth = worn(0.02)
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, WALK.rot_local, WALK.pos_local_m)
+    markers = points_world(rot_w, pos_w, MARKERS.joints, truth)
+    track = tmp_path / "walk.npz"
+    write_track(track, MARKERS.names, (np.arange(len(markers)) * 1e9 / 30).astype(np.int64),
+                markers, 30.0)
+    out = tmp_path / "mine.toml"
+    proc = run_cli("--source", f"replay:{track}", "--markers",
+                   "recordings/markersets/cmu41.toml", "--skeleton",
+                   "recordings/takes/cmu_05_01.bvh", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert f"41 of 41 markers seen over {min(WALK.num_frames, 120)} frames" in proc.stdout
+    assert "markers' noise" in proc.stdout
+    mine = load_marker_set(out, SKELETON)
+    length = np.linalg.norm(truth, axis=1)
+    before = np.abs(np.linalg.norm(MARKERS.offsets_m, axis=1) - length).mean()
+    after = np.abs(np.linalg.norm(mine.offsets_m, axis=1) - length).mean()
+    assert after < 0.7 * before, f"distance error {before:.4f} -> {after:.4f} m"
+    assert "from the motion of" in out.read_text().splitlines()[1]
 
 
 @pytest.mark.parametrize("args, words", [
@@ -258,6 +286,10 @@ from runtime.formats.bvh import load_bvh_motion  # noqa: E402
 from solver.marker_calibration import (calibrate_offsets_over_motion,  # noqa: E402
                                        motion_frames)
 
+#: No hold on the poses' turns about their start (the default holds them near the live
+#: solver's poses), so what the markers alone tell is what the fit tells.
+FREE_TURNS_RAD = 10.0
+
 WALK = load_bvh_motion(REPO / "recordings" / "takes" / "cmu_05_01.bvh")[0]
 WALK_FRAMES = np.arange(0, WALK.num_frames, 4)            # 38 frames of the walk
 
@@ -278,11 +310,13 @@ def walking_markers(marker_set, offsets_m, seed=0, noise_m=0.002, dropout=0.1):
 
 @pytest.fixture(scope="module")
 def walk_fit():
-    """(true offsets, the fit over the walk) of the cmu41 markers worn 2 cm off."""
+    """(true offsets, the fit over the walk) of the cmu41 markers worn 2 cm off, the poses'
+    turns free."""
     truth = worn(0.02)
     markers, start_rot, start_root = walking_markers(MARKERS, truth)
     return truth, calibrate_offsets_over_motion(SKELETON, MARKERS.joints, MARKERS.offsets_m,
-                                                markers, start_rot, start_root)
+                                                markers, start_rot, start_root,
+                                                rotation_sigma_rad=FREE_TURNS_RAD)
 
 
 def test_offsets_fitted_over_a_walk_measure_each_markers_distance_from_its_joint(walk_fit):

@@ -113,13 +113,15 @@ def worn_rig(tmp_path_factory):
     return out, markers, worn
 
 
-def test_calibrate_markers_from_the_cameras_measures_the_worn_offsets(worn_rig, tmp_path):
+def test_calibrate_markers_from_the_cameras_rest_pose_measures_the_worn_offsets(worn_rig,
+                                                                              tmp_path):
     folder, nominal, worn = worn_rig
     out = tmp_path / "mine.toml"
     source = (f"stereo:{folder / 'cam0.mkv'},{folder / 'cam1.mkv'}"
               f"?calibration={folder / 'calibration.toml'}")
     assert main(["calibrate", "markers", "--source", source, "--markers", str(CMU41),
-                 "--skeleton", str(TAKE), "--out", str(out), "--seconds", "0.5"]) == 0
+                 "--skeleton", str(TAKE), "--out", str(out), "--seconds", "0.5",
+                 "--rest-pose"]) == 0
     mine = load_marker_set(out, load_bvh_motion(TAKE)[0].skeleton)
     moved = np.linalg.norm(mine.offsets_m - nominal.offsets_m, axis=1) > 1e-9
     assert moved.mean() > 0.6                          # the markers both cameras saw

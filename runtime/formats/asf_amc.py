@@ -679,9 +679,11 @@ def _geometry(asf: AsfSkeleton):
 
 def skeleton_from_asf(asf: AsfSkeleton) -> Skeleton:
     """The joint tree of the ASF in metres: joint 0 is the root (``Hips``), then one joint per
-    bone at the bone's start, named by `BVH_JOINT_NAMES`."""
+    bone at the bone's start, named by `BVH_JOINT_NAMES`; the ASF's bone names (and
+    ``root``) are the joints' aliases."""
     names, parents, offsets, ends = _geometry(asf)
-    return Skeleton(tuple(names), parents, offsets * asf.unit_m, ends * asf.unit_m)
+    aliases = dict(zip(["root"] + [b.name for b in asf.bones], names))
+    return Skeleton(tuple(names), parents, offsets * asf.unit_m, ends * asf.unit_m, aliases)
 
 
 def _radians(values: np.ndarray, unit: str) -> np.ndarray:
