@@ -20,6 +20,7 @@ from runtime.calibrate_markers import (calibration_report, calibration_summary, 
                                        measure_marker_set, split_rest)
 from runtime.heap import keep_freed_memory
 from runtime.loop import LiveLoop, handle_signals
+from runtime.marker_residuals import MarkerResiduals
 from runtime.marker_set import load_marker_set
 from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import opened_sinks
@@ -170,11 +171,16 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         keep_freed_memory()                  # each frame's arrays reuse the last frame's pages
         with opened_sinks(outputs, session):
             poses = FramePoses(horizon, uncertainty=uncertainty is not None)
+            residuals = MarkerResiduals(marker_set.names)
+
+            def after_frame(frame, result) -> None:
+                solved = horizon.newest_markers_world_m()
+                residuals.add(frame.positions_world_m, solved)
+                if predictor is not None:
+                    predictor.update(solved)
+
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
-                            outputs, drop_late=(pace == "realtime"),
-                            on_frame=None if predictor is None else (
-                                lambda f, result: predictor.update(
-                                    horizon.newest_markers_world_m())),
+                            outputs, drop_late=(pace == "realtime"), on_frame=after_frame,
                             prepare=horizon.prepare, finish=poses.finish,
                             lockstep=predictor is not None)
             # one BLAS thread: the solver's matrices are small, and a second thread only
@@ -183,14 +189,17 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
             with handle_signals(live), threadpool_limits(limits=1):
                 loop_stats = live.run()
     report = loop_stats.report(outputs)
+    report["marker_residual"] = residuals.report()
     if calibration is not None:
         report["marker_calibration"] = calibration
     if stats is not None:
         atomic_write_text(stats, json.dumps(report, indent=1, allow_nan=True) + "\n")
     if not quiet:
         s = report["solve_ms"]
+        r = report["marker_residual"]["overall_cm"]
         print(f"live: {report['frames_out']} of {report['frames_in']} frames "
               f"({report['dropped']} dropped, {report['dropped_late']} late), solve "
-              f"p50 {s['p50']:.1f} ms, p99 {s['p99']:.1f} ms")
+              f"p50 {s['p50']:.1f} ms, p99 {s['p99']:.1f} ms; the solved body's markers "
+              f"from the observed: p50 {r['p50']:.2f} cm, p90 {r['p90']:.2f} cm")
     return report
 

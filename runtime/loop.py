@@ -54,41 +54,61 @@ SINK_QUEUE = 8
 IDLE_WORK_DELAY_S = 0.002
 
 
-class LatencyHistogram:
-    """Durations in log-spaced bins from 1 µs to 100 s (``BINS_PER_DECADE`` per decade):
-    bounded memory, percentiles to within half a bin (about 1 %)."""
+class LogHistogram:
+    """Non-negative values in log-spaced bins from ``low`` up over ``decades`` decades
+    (``bins_per_decade`` per decade; values below ``low`` share one bin): bounded memory,
+    percentiles to within half a bin (about 1 % at 100 a decade), in the values' unit."""
 
-    BINS_PER_DECADE = 100
-    LOW_NS = 1_000
-    DECADES = 8
-
-    def __init__(self):
-        self.counts = np.zeros(self.DECADES * self.BINS_PER_DECADE + 2, dtype=np.int64)
+    def __init__(self, low: float, decades: int, bins_per_decade: int = 100):
+        self.low, self.bins_per_decade = float(low), int(bins_per_decade)
+        self.counts = np.zeros(int(decades) * self.bins_per_decade + 2, dtype=np.int64)
         self.count = 0
-        self.max_ns = 0
+        self.max = 0.0
 
-    def add(self, duration_ns: int) -> None:
-        d = max(int(duration_ns), 0)
+    def add(self, value: float) -> None:
+        v = max(float(value), 0.0)
         self.count += 1
-        self.max_ns = max(self.max_ns, d)
-        if d < self.LOW_NS:
+        self.max = max(self.max, v)
+        if v < self.low:
             self.counts[0] += 1
             return
-        b = 1 + int(math.log10(d / self.LOW_NS) * self.BINS_PER_DECADE)
+        b = 1 + int(math.log10(v / self.low) * self.bins_per_decade)
         self.counts[min(b, len(self.counts) - 1)] += 1
 
-    def percentile_ms(self, q: float) -> float:
-        """The q-th percentile (0..100) in milliseconds, NaN when empty; q = 100 is the max."""
+    def add_many(self, values: np.ndarray) -> None:
+        """`add` for every value of ``values``."""
+        v = np.maximum(np.asarray(values, dtype=float).ravel(), 0.0)
+        if not len(v):
+            return
+        self.count += len(v)
+        self.max = max(self.max, float(v.max()))
+        with np.errstate(divide="ignore"):
+            b = 1 + np.floor(np.log10(v / self.low) * self.bins_per_decade)
+        b = np.where(v < self.low, 0, np.minimum(b, len(self.counts) - 1)).astype(np.int64)
+        np.add.at(self.counts, b, 1)
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile (0..100), NaN when empty; q = 100 is the max."""
         if self.count == 0:
             return float("nan")
         if q >= 100:
-            return self.max_ns / 1e6
+            return self.max
         rank = q / 100 * self.count
         b = int(np.searchsorted(np.cumsum(self.counts), max(rank, 1)))
         if b == 0:
-            return self.LOW_NS / 2e6
-        centre = self.LOW_NS * 10 ** ((b - 0.5) / self.BINS_PER_DECADE)
-        return min(centre, self.max_ns) / 1e6
+            return self.low / 2
+        return min(self.low * 10 ** ((b - 0.5) / self.bins_per_decade), self.max)
+
+
+class LatencyHistogram(LogHistogram):
+    """Durations (ns) from 1 µs to 100 s, reported in milliseconds."""
+
+    def __init__(self):
+        super().__init__(low=1_000, decades=8)
+
+    def percentile_ms(self, q: float) -> float:
+        """The q-th percentile (0..100) in milliseconds, NaN when empty; q = 100 is the max."""
+        return self.percentile(q) / 1e6
 
     def summary(self, which: dict[str, float]) -> dict[str, float]:
         return {name: self.percentile_ms(q) for name, q in which.items()}

@@ -52,6 +52,12 @@ def test_live_follows_six_markers(tmp_path, take):
     marker_error = np.linalg.norm(solved[:, joints] - markers, axis=-1)
     assert marker_error.mean() < 0.01                      # markers met to 1 cm (0.3 cm seen)
     assert np.linalg.norm(solved - pos, axis=-1).mean() < 0.04     # 2.8 cm seen
+    # --stats' marker residuals: the recorded body's markers from the observed, per marker
+    residual = stats["marker_residual"]
+    assert set(residual["per_marker_cm"]) == set(SIX_JOINTS)
+    assert residual["overall_cm"]["count"] == np.isfinite(markers[..., 0]).sum()
+    np.testing.assert_allclose(residual["overall_cm"]["p50"],
+                               100 * np.median(marker_error), rtol=0.05, atol=0.01)
 
 
 def test_a_lagged_recording_lines_up_with_its_input(tmp_path, take):

@@ -16,7 +16,7 @@ import pytest
 from runtime.formats.bvh import read_bvh
 from runtime.formats.track import write_track
 from runtime.frames import MarkerFrame
-from runtime.loop import LatencyHistogram, LiveLoop
+from runtime.loop import LatencyHistogram, LiveLoop, LogHistogram
 from runtime.pose_frame import PoseFrame
 from solver.conventions import NS_PER_S
 from solver.kinematics import forward_kinematics
@@ -145,6 +145,18 @@ def test_latency_histogram_percentiles():
                                    rtol=0.03)
     assert h.percentile_ms(100) == values.max() / 1e6
     assert np.isnan(LatencyHistogram().percentile_ms(50))
+
+
+def test_a_log_histogram_fills_the_same_bins_one_value_or_many_at_a_time():
+    rng = np.random.default_rng(2)
+    values = np.concatenate([rng.lognormal(np.log(0.01), 1.0, 3000), [0.0, 1e-7, 1e3]])
+    one, many = LogHistogram(1e-5, 6), LogHistogram(1e-5, 6)
+    for v in values:
+        one.add(v)
+    many.add_many(values)
+    np.testing.assert_array_equal(one.counts, many.counts)
+    assert one.count == many.count == len(values) and one.max == many.max == 1e3
+    np.testing.assert_allclose(many.percentile(50), np.percentile(values, 50), rtol=0.03)
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
