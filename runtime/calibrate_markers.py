@@ -4,9 +4,9 @@ By default from any motion: the source's frames (its whole length, up to
 `MARKER_CALIBRATION_MAX_SECONDS`, or its first ``--seconds``) are solved by the live solver
 with the marker set's offsets, and
 `solver.marker_calibration.calibrate_offsets_over_motion` fits the offsets jointly with those
-frames' poses (`fit_marker_set_over_motion`). ``--rest-pose``
-instead takes the source's first ``--seconds`` (default `MARKER_CALIBRATION_SECONDS`) as the
-performer standing in the skeleton's rest pose (`measure_marker_set`; a camera source's
+frames' poses (`fit_marker_set_over_motion`). ``--rest-pose`` instead takes the source's
+first ``--seconds`` (default `MARKER_CALIBRATION_SECONDS`) as the performer standing in the
+skeleton's rest pose (`measure_marker_set`; a camera source's
 labeller bootstraps from that pose too). The marker set is written again with the measured
 offsets: ``pantomap live --markers`` then takes the performer's own marker set. ``live
 --calibrate-markers SECONDS`` measures the offsets in line from a rest pose at its source's
@@ -75,17 +75,21 @@ def measure_marker_set(marker_set: MarkerSet, skeleton: Skeleton, head: list[Mar
     return replace(marker_set, offsets_m=calibration.offsets_m), calibration
 
 
-def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np.ndarray,
+               progress: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The live solver's pose of every frame of ``positions_m`` (T, M, 3; the model's rate),
     with the marker set's offsets: local rotations (T, J, 3, 3) and root positions (T, 3) on
-    ``skeleton``, where a fit over motion starts."""
+    ``skeleton``, where a fit over motion starts. ``progress``: a progress bar's label (on
+    stderr), or None for none."""
+    from tqdm import tqdm
+
     from solver.horizon import HorizonSettings, RecedingHorizon
 
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
                               model.fps, HorizonSettings())
     rotations, roots = [], []
-    for frame in positions_m:
+    for frame in tqdm(positions_m, desc=progress, unit="frame", disable=progress is None,
+                      leave=False):
         rot_local, pos_local = horizon.transforms(horizon.step(frame))[:2]
         rotations.append(rot_local)
         roots.append(pos_local[0])
@@ -93,15 +97,17 @@ def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np
 
 
 def fit_offsets_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
-                            positions_m: np.ndarray, rounds: int = MOTION_ROUNDS
-                            ) -> tuple[MarkerSet, MotionCalibration]:
+                            positions_m: np.ndarray, rounds: int = MOTION_ROUNDS,
+                            progress: bool = False) -> tuple[MarkerSet, MotionCalibration]:
     """The marker set with its offsets fitted over the motion of ``positions_m`` (T, M, 3; the
     model's rate): ``rounds`` times, the live solver's poses with the last round's offsets
     (the marker set's at first) start `calibrate_offsets_over_motion`, whose prior stays
-    about the marker set's offsets. ValueError from the fit (too few markers)."""
+    about the marker set's offsets; ``progress`` shows each round's live solve on stderr.
+    ValueError from the fit (too few markers)."""
     measured, calibration = marker_set, None
-    for _ in range(rounds):
-        rotations, roots = live_poses(model, skeleton, measured, positions_m)
+    for r in range(rounds):
+        label = f"calibration round {r + 1} of {rounds}, live solve" if progress else None
+        rotations, roots = live_poses(model, skeleton, measured, positions_m, label)
         calibration = calibrate_offsets_over_motion(skeleton, marker_set.joints,
                                                     marker_set.offsets_m, positions_m,
                                                     rotations, roots)
@@ -110,7 +116,7 @@ def fit_offsets_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
 
 
 def fit_marker_set_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
-                               frames: list[MarkerFrame], source: str
+                               frames: list[MarkerFrame], source: str, progress: bool = False
                                ) -> tuple[MarkerSet, MotionCalibration]:
     """`fit_offsets_over_motion` on ``frames`` (at the model's rate); InputError naming
     ``source`` when it cannot be made (no frames, too few markers to tell the poses)."""
@@ -118,7 +124,8 @@ def fit_marker_set_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
         raise InputError(source, "has no frames")
     positions = np.stack([f.positions_world_m for f in frames])
     try:
-        return fit_offsets_over_motion(marker_set, skeleton, model, positions)
+        return fit_offsets_over_motion(marker_set, skeleton, model, positions,
+                                       progress=progress)
     except ValueError as exc:
         raise InputError(source, f"over its {len(frames)} frames: {exc}") from None
 
@@ -131,12 +138,11 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     motion of the source's first ``seconds`` (default its whole length up to
     `MARKER_CALIBRATION_MAX_SECONDS`) with the model ``model_path`` (default the bundled one),
     or with ``rest_pose`` on its first ``seconds`` (default `MARKER_CALIBRATION_SECONDS`) as
-    the rest pose. Returns the
-    calibration, the measured marker set and the skeleton. InputError for bad input, before
-    anything is written."""
+    the rest pose. Returns the calibration, the measured marker set and the skeleton.
+    InputError for bad input, before anything is written."""
     from capture.replay import open_source
-    from runtime.live import rate_step
     from runtime.demo import DEFAULT_MODEL as DEFAULT_MODEL_PATH
+    from runtime.live import rate_step
     from solver.model_file import load_model
 
     if seconds is None:
@@ -159,7 +165,7 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
         how = f"the first {seconds:g} s ({len(head)} frames) of {source_spec} as the rest pose"
     else:
         measured, calibration = fit_marker_set_over_motion(marker_set, skeleton, model, head,
-                                                           source_spec)
+                                                           source_spec, progress=True)
         how = (f"the motion of {len(head)} frames ({len(calibration.frames)} fitted) of "
                f"{source_spec}")
     atomic_write_text(out, marker_set_text(measured, skeleton, (

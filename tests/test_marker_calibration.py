@@ -357,3 +357,16 @@ def test_motion_frames_are_capped_and_spread_over_the_take():
     assert list(motion_frames(5)) == [0, 1, 2, 3, 4]
     picked = motion_frames(10_000, cap=120)
     assert len(picked) == 120 and picked[0] == 0 and picked[-1] == 9_999
+
+
+def test_a_c3d_readers_warning_is_one_clean_line(mocap_dir, tmp_path):
+    """The real dribble take says Z is up; ``--up y`` is overridden with a warning, which the
+    command line prints as one ``pantomap: warning:`` line, without a source line."""
+    proc = run_cli("--source", f"replay:{mocap_dir / 'c3d' / 'cmu_dribble_shoot_basketball.c3d'}",
+                   "--markers", "recordings/markersets/cmu41.toml", "--skeleton",
+                   "recordings/takes/cmu_05_01.bvh", "--out", str(tmp_path / "mine.toml"),
+                   "--rest-pose", "--seconds", "0.2", "--up", "y")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines and all(line.startswith("pantomap: warning: ") for line in lines), lines
+    assert any("Y_SCREEN" in line for line in lines), lines
