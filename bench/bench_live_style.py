@@ -34,14 +34,14 @@ from bench.bench_live import MARKER_SETS, MIN_CLIP, SEED, held_out_clips
 from bench.common import bench_arguments, write_report
 from bench.live_markers import BLACKOUT_JOINT, damage, marker_tracks, markers_below
 from bench.live_scores import observable_joints, score
-from bench.live_solves import FPS
+from bench.live_solves import FPS, run_horizon
 from runtime.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.gmm import GaussianMixture
-from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
+from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.model import TrainingSettings
 from solver.objective import mixture_whitening
-from solver.pose import PoseFeatures, features_from_motion, motion_from_features
+from solver.pose import features_from_motion
 from solver.synthesis import output_layout
 
 METRICS = ("cm", "deg", "jitter", "coverage", "sigma_unmarked_cm")
@@ -111,19 +111,6 @@ def take_covariances(model, clips) -> tuple[np.ndarray, np.ndarray]:
     return between, within
 
 
-def solve(horizon: RecedingHorizon, model, skeleton, markers: np.ndarray):
-    """The motion the live solver emits for ``markers``, and its joints' sigma (T, J)."""
-    aligned = AlignedOutput(horizon)
-    poses, sigma = [], []
-    for i, frame in enumerate(markers):
-        covered = aligned.covered(i, horizon.step(frame))
-        poses += [p for _, p in covered]
-        sigma += [horizon.joint_sigma_m(horizon.emitted_lag)] * len(covered)
-    feats = PoseFeatures(*(np.concatenate([getattr(p, f) for p in poses]) for f in
-                           ("root_pos_world_m", "heading_rad", "y")))
-    return motion_from_features(output_layout(model, skeleton), feats, FPS), np.array(sigma)
-
-
 def main() -> None:
     def extra(parser):
         parser.add_argument("--taus", default="30,100,300",
@@ -168,7 +155,7 @@ def main() -> None:
                             used = moved(model, truth_states.mean(axis=0) - prior_mean) \
                                 if mode == "oracle" else model
                             horizon = RecedingHorizon(used, *args_h)
-                        motion, sigma = solve(horizon, used, truth.skeleton, markers)
+                        motion, _, sigma = run_horizon(horizon, used, truth.skeleton, markers)
                         r = score(motion, truth, marker_set, markers, clean, hand,
                                   np.flatnonzero(layout.modelled), observable, sigma)
                         rows.append({"subject": subject, "clip": name, "input": inp,

@@ -47,6 +47,11 @@ def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
     in the step times)."""
     horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
                               settings)
+    return run_horizon(horizon, model, skeleton, markers, fps)
+
+
+def run_horizon(horizon: RecedingHorizon, model, skeleton, markers, fps: float = FPS) -> tuple:
+    """`solve_live` with a live solver already made (a variant of `RecedingHorizon`)."""
     aligned = AlignedOutput(horizon)
     poses, sigma, step_ns = [], [], []
     for i, frame in enumerate(markers):

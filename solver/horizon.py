@@ -104,6 +104,14 @@ MIN_NOISE_FRAMES = 10
 #: from 8 on, not at 4; each costs about a frame's time at 30 fps).
 FIRST_FRAME_ITERATIONS = 15
 START_ITERATIONS = 8
+#: A take's first frame is solved from several starts (`RecedingHorizon._best_start`): the
+#: state density's mean pose and each of its components' means, at the heading the markers
+#: suggest; each start gets this many iterations, and the one of least objective goes on to
+#: `FIRST_FRAME_ITERATIONS`. Measured (`bench.bench_live_start`, 109 starts mid-motion on
+#: held-out performers): wrong starts 9.2 -> 7.3 % with six markers, 1.8 -> 0.9 % dense;
+#: adding the heading turned by 90, 180 and 270 degrees found no more and cost 4x the time,
+#: and the turns alone made six markers worse (11.9 %).
+START_CANDIDATE_ITERATIONS = 4
 #: An iteration that lowers the objective (-2 log posterior, so a chi-square) by less than
 #: this ends the solve: a posterior density ratio of exp(5e-4), far below what any data or
 #: test could tell apart. Start frames converge in 3-5 iterations by it, not their 8 or 15.
@@ -295,10 +303,9 @@ class RecedingHorizon:
         markers_world_m = np.asarray(markers_world_m, dtype=float)
         if self.history is None:
             self._take_noise(markers_world_m)
-            first = self._first_frame(markers_world_m)
             self.inlier_probability = np.ones((1, len(self.marker_joints)))
-            self.variables = first[None]
             self.targets = markers_world_m[None]
+            self.variables = self._best_start(markers_world_m)[None]
             first_lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
             self.variables = self._solve(first_lin, FIRST_FRAME_ITERATIONS)
             self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
@@ -480,6 +487,40 @@ class RecedingHorizon:
         for _ in range(steps):
             x.append(sum(transition[i - 1] @ x[-i] for i in range(1, m + 1)))
         return mu + x[-1]
+
+    def _best_start(self, markers_world_m: np.ndarray) -> np.ndarray:
+        """A take's first frame (or the first after the body was lost), globally: every start
+        of `_start_candidates` gets `START_CANDIDATE_ITERATIONS` of the first frame's solve,
+        and the one of least objective (`_first_frame_objective`) is kept."""
+        best, best_cost = None, np.inf
+        for start in self._start_candidates(markers_world_m):
+            self.variables = start[None]
+            lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
+            v = self._solve(lin, START_CANDIDATE_ITERATIONS)[0]
+            cost = self._first_frame_objective(v)
+            if cost < best_cost:
+                best, best_cost = v, cost
+        return best
+
+    def _start_candidates(self, markers_world_m: np.ndarray) -> list[np.ndarray]:
+        """The first frame's starts: `_first_frame` (the mean pose), and the same in each
+        state density component's mean pose."""
+        first = self._first_frame(markers_world_m)
+        prior = self.model.calibration.state_prior
+        out = [first]
+        for pose in (prior.means if prior.num_components > 1 else ()):
+            v = first.copy()
+            v[self._states] = pose
+            out.append(v)
+        return out
+
+    def _first_frame_objective(self, v: np.ndarray) -> float:
+        """-2 log posterior (up to a constant) of a first frame v (n,): its markers at their
+        current weights and the state density, exactly (not majorised)."""
+        terms = self._marker_weights()
+        r = self._marker_residuals(self._marker_points(v[None], keep=False), terms)
+        return float(r.ravel() @ r.ravel()
+                     - 2.0 * self.model.calibration.state_prior.log_density(v[self._states]))
 
     def _first_frame(self, markers_world_m: np.ndarray) -> np.ndarray:
         """The mean pose, at the markers' centre (or the body root's marker), facing them."""
