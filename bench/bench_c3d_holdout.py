@@ -49,7 +49,7 @@ from bench.live_solves import solve_live
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
-from solver.marker_calibration import calibrate_marker_offsets
+from solver.marker_calibration import ROTATION_SIGMA_RAD, calibrate_marker_offsets
 from solver.model_file import load_model
 
 CASES = ("nominal", "rest", "motion")
@@ -57,7 +57,7 @@ REST_SECONDS = 1.0
 
 
 def calibrated(case: str, model, marker_set, skeleton, markers: np.ndarray, fps: float,
-               rounds: int = MOTION_ROUNDS):
+               rounds: int = MOTION_ROUNDS, rotation_sigma_rad: float = ROTATION_SIGMA_RAD):
     """The marker set with the offsets of ``case`` (module docstring; ``motion`` starts
     from the live solve with the marker set's offsets)."""
     if case == "nominal":
@@ -66,7 +66,8 @@ def calibrated(case: str, model, marker_set, skeleton, markers: np.ndarray, fps:
         head = markers[:max(1, int(round(REST_SECONDS * fps)))]
         fit = calibrate_marker_offsets(skeleton, marker_set.joints, marker_set.offsets_m, head)
         return replace(marker_set, offsets_m=fit.offsets_m)
-    return fit_offsets_over_motion(marker_set, skeleton, model, markers, rounds)[0]
+    return fit_offsets_over_motion(marker_set, skeleton, model, markers, rounds,
+                                   rotation_sigma_rad=rotation_sigma_rad)[0]
 
 
 def acceleration(track: np.ndarray) -> np.ndarray:
@@ -105,6 +106,8 @@ def main() -> None:
         parser.add_argument("--every", type=int, default=1, help="hold out every k-th marker")
         parser.add_argument("--rounds", type=int, default=MOTION_ROUNDS,
                             help="motion: rounds of live solve and fit")
+        parser.add_argument("--rotation-sigma", type=float, default=ROTATION_SIGMA_RAD,
+                            help="motion: each joint's turn about the live solve's, rad")
         parser.add_argument("--split", action="store_true",
                             help="calibrate on each take's first half, hold markers out on its "
                                  "second half")
@@ -131,7 +134,7 @@ def main() -> None:
                 half = len(markers) // 2 if args.split else 0
                 marker_set = calibrated(case, model, nominal, skeleton,
                                         markers[:half] if half else markers, fps,
-                                        args.rounds)
+                                        args.rounds, args.rotation_sigma)
                 calib_s = time.perf_counter() - t0
                 shift = np.linalg.norm(marker_set.offsets_m - nominal.offsets_m, axis=1)
                 per_marker, full = evaluate(model, skeleton, marker_set, markers[half:], fps,
@@ -150,7 +153,8 @@ def main() -> None:
                       f"jitter {s['jitter']:.2f}, offsets moved {s['offset_shift_cm_mean']:.1f} "
                       f"cm, calibration {calib_s:.1f} s", flush=True)
     write_report(args.out, {"seconds": time.perf_counter() - started, "every": args.every,
-                            "rounds": args.rounds, "split": args.split,
+                            "rounds": args.rounds, "rotation_sigma_rad": args.rotation_sigma,
+                            "split": args.split,
                             "max_frames": args.max_frames, "summary": summary, "rows": rows})
 
 

@@ -30,8 +30,9 @@ from runtime.skeleton_file import load_skeleton
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
-from solver.marker_calibration import (MarkerCalibration, MotionCalibration,
-                                       calibrate_marker_offsets, calibrate_offsets_over_motion)
+from solver.marker_calibration import (ROTATION_SIGMA_RAD, MarkerCalibration,
+                                       MotionCalibration, calibrate_marker_offsets,
+                                       calibrate_offsets_over_motion)
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton
 
@@ -41,8 +42,10 @@ __all__ = ["split_rest", "measure_marker_set", "fit_marker_set_over_motion", "li
 
 #: Rounds of a fit over motion (`fit_offsets_over_motion`): each starts from the live
 #: solver's poses with the last round's offsets, which are closer to the performer's than
-#: the marker set's, so the poses the fit is held near are too.
-MOTION_ROUNDS = 2
+#: the marker set's, so the poses the fit is held near are too. Measured (BENCHMARKS.md,
+#: issue 18): on virtual markers worn 2-4 cm off, joint error 1.27 cm after 2 rounds and
+#: 0.92 cm after 4 (three walks, 0.3 rad).
+MOTION_ROUNDS = 4
 
 #: A joint this far from the rest pose in the fitted standing pose is reported.
 OFF_REST_DEG = 15.0
@@ -98,19 +101,22 @@ def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np
 
 def fit_offsets_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
                             positions_m: np.ndarray, rounds: int = MOTION_ROUNDS,
-                            progress: bool = False) -> tuple[MarkerSet, MotionCalibration]:
+                            progress: bool = False,
+                            rotation_sigma_rad: float = ROTATION_SIGMA_RAD
+                            ) -> tuple[MarkerSet, MotionCalibration]:
     """The marker set with its offsets fitted over the motion of ``positions_m`` (T, M, 3; the
     model's rate): ``rounds`` times, the live solver's poses with the last round's offsets
     (the marker set's at first) start `calibrate_offsets_over_motion`, whose prior stays
-    about the marker set's offsets; ``progress`` shows each round's live solve on stderr.
+    about the marker set's offsets, holding each joint's turn within ``rotation_sigma_rad``
+    of the live solve's; ``progress`` shows each round's live solve on stderr.
     ValueError from the fit (too few markers)."""
     measured, calibration = marker_set, None
     for r in range(rounds):
         label = f"calibration round {r + 1} of {rounds}, live solve" if progress else None
         rotations, roots = live_poses(model, skeleton, measured, positions_m, label)
-        calibration = calibrate_offsets_over_motion(skeleton, marker_set.joints,
-                                                    marker_set.offsets_m, positions_m,
-                                                    rotations, roots)
+        calibration = calibrate_offsets_over_motion(
+            skeleton, marker_set.joints, marker_set.offsets_m, positions_m, rotations, roots,
+            rotation_sigma_rad=rotation_sigma_rad)
         measured = replace(marker_set, offsets_m=calibration.offsets_m)
     return measured, calibration
 
