@@ -98,7 +98,7 @@ DEFAULT_WINDOW = 1
 VAGUE_ROOT_SIGMA = 1.0
 #: Fewest frames the markers' scales are estimated over.
 MIN_NOISE_FRAMES = 10
-#: Gauss-Newton iterations for a take's first frame, which starts from the mean pose, and for
+#: Gauss-Newton iterations for a take's first frame, from the best of its starts, and for
 #: the frames after it while the history is still the padding before it: the body is still
 #: being found (`test_a_swapped_pair_on_the_first_frame_is_outgrown_within_a_second` is met
 #: from 8 on, not at 4; each costs about a frame's time at 30 fps).

@@ -277,3 +277,33 @@ def test_without_a_pose_prior_the_first_frame_still_has_the_initial_state_densit
         assert np.all(np.isfinite(sigma)) and np.all(sigma > 0)
     _, pos = run(setting, markers[:20], pose_prior=0.0)
     assert np.linalg.norm(pos - pos_w[:20], axis=-1).mean() < 0.1
+
+
+def test_the_first_frame_keeps_the_start_that_explains_its_markers_best(setting):
+    """`_best_start` solves a few iterations from every start and keeps the one of least
+    objective, wherever it is listed: from a start turned half round in a pose far from the
+    mean, and from the truth's own pose, it keeps the latter's."""
+    from solver.objective import FRAME_HEADING, FRAME_POS
+    from solver.pose import features_from_motion
+
+    model, truth, pos_w, joints, markers = setting
+    feats = features_from_motion(model.layout, truth.frames(0, 1))
+    right = np.zeros(4 + model.num_states)
+    right[FRAME_POS], right[FRAME_HEADING] = feats.root_pos_world_m[0], feats.heading_rad[0]
+    right[4:] = model.pca.states_from_features(feats.y)[0]
+    wrong = right.copy()
+    wrong[FRAME_HEADING] += np.pi
+    wrong[4:] += 3.0 * np.sqrt(model.pca.variances[:model.num_states])
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings())
+    horizon.targets = markers[:1]
+    horizon.inlier_probability = np.ones((1, len(joints)))
+    kept = {}
+    for order in ((wrong, right), (right, wrong)):
+        horizon._start_candidates = lambda m, order=order: list(order)
+        kept[len(kept)] = horizon._best_start(markers[0])
+    np.testing.assert_allclose(kept[0], kept[1])
+    horizon._start_candidates = lambda m: [wrong]
+    alone = horizon._best_start(markers[0])
+    assert horizon._first_frame_objective(kept[0]) < horizon._first_frame_objective(alone)
+    assert np.linalg.norm(kept[0] - right) < np.linalg.norm(alone - right)
