@@ -181,6 +181,22 @@ def held_out_sources(clips, subject: str, behaviour: str, max_frames: int) -> li
     return out
 
 
+def walking_subjects(clips) -> list[str]:
+    """The held-out subjects: every subject with a walk of at least `MIN_CLIP` frames."""
+    return sorted({c.subject for c in clips if c.path.parent.name == "walk"
+                   and c.motion.num_frames >= MIN_CLIP})
+
+
+def leave_subject_out(clips, subjects, settings=None):
+    """Per subject of ``subjects``: (subject, the model trained on every other subject's
+    clips, `train_fold` with ``settings`` or the defaults), trained as the loop gets there."""
+    from solver.model import TrainingSettings
+
+    for subject in subjects:
+        yield subject, train_fold([c for c in clips if c.subject != subject],
+                                  settings or TrainingSettings())
+
+
 def held_out_clips(clips, subject: str, behaviour: str, max_frames: int) -> list:
     """(name, truth motion) of a subject's spans of one behaviour, cut to the frame budget."""
     return [(f"{c.path.stem}[{c.span[0]}:{c.span[0] + take}]", c.motion.frames(0, take))
@@ -342,8 +358,7 @@ def main() -> None:
     started = time.perf_counter()
     digest = solver_digest()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
-                       and c.motion.num_frames >= MIN_CLIP})
+    held_out = walking_subjects(clips)
     if args.quick:
         held_out = held_out[:1]
     rows, step_ms = [], {f"{m} {i}": [] for m in MARKER_SETS for i in INPUTS}

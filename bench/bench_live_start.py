@@ -37,8 +37,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.bandai_walks import train_fold
-from bench.bench_live import MIN_CLIP
+from bench.bench_live import leave_subject_out, walking_subjects
 from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, run_horizon
@@ -46,7 +45,6 @@ from runtime.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics
-from solver.model import TrainingSettings
 from solver.objective import FRAME_HEADING, FRAME_POS
 from solver.pose import features_from_motion
 
@@ -120,12 +118,9 @@ def main() -> None:
                "headings": HeadingsStart}
     started = time.perf_counter()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
-                       and c.motion.num_frames >= MIN_CLIP})
     rows = []
     with threadpool_limits(limits=1):
-        for subject in held_out:
-            model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
+        for subject, model in leave_subject_out(clips, walking_subjects(clips)):
             for clip in (c for c in clips if c.subject == subject):
                 for start in range(0, clip.motion.num_frames - span + 1, every):
                     truth = clip.motion.frames(start, start + span)

@@ -29,8 +29,8 @@ import zlib
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.bandai_walks import train_fold
-from bench.bench_live import MARKER_SETS, MIN_CLIP, SEED, held_out_clips
+from bench.bench_live import (MARKER_SETS, SEED, held_out_clips, leave_subject_out,
+                              walking_subjects)
 from bench.common import bench_arguments, write_report
 from bench.live_markers import BLACKOUT_JOINT, damage, marker_tracks, markers_below
 from bench.live_scores import observable_joints, score
@@ -39,7 +39,6 @@ from runtime.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.gmm import GaussianMixture
 from solver.horizon import HorizonSettings, RecedingHorizon
-from solver.model import TrainingSettings
 from solver.objective import mixture_whitening
 from solver.pose import features_from_motion
 from solver.synthesis import output_layout
@@ -123,14 +122,12 @@ def main() -> None:
     modes = ["base", "oracle"] + [f"tau{t:g}" for t in taus]
     started = time.perf_counter()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
-                       and c.motion.num_frames >= MIN_CLIP})
+    held_out = walking_subjects(clips)
     rows = []
     with threadpool_limits(limits=1):
-        for subject in held_out:
-            train = [c for c in clips if c.subject != subject]
-            model = train_fold(train, TrainingSettings())
-            between, within = take_covariances(model, train)
+        for subject, model in leave_subject_out(clips, held_out):
+            between, within = take_covariances(model, [c for c in clips
+                                                       if c.subject != subject])
             if args.diagonal:
                 between = np.diag(np.diag(between))
             prior_mean, _ = model.calibration.state_prior.moments()

@@ -28,8 +28,7 @@ from dataclasses import replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.bandai_walks import train_fold
-from bench.bench_live import MIN_CLIP, held_out_clips
+from bench.bench_live import held_out_clips, leave_subject_out, walking_subjects
 from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_scores import observable_joints, score
@@ -38,7 +37,6 @@ from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
 from runtime.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.marker_calibration import ROTATION_SIGMA_RAD
-from solver.model import TrainingSettings
 from solver.synthesis import output_layout
 
 SHIFT_M = (0.02, 0.04)
@@ -61,12 +59,9 @@ def main() -> None:
     args = bench_arguments(__doc__, "worn_offsets", extra)
     started = time.perf_counter()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    held_out = sorted({c.subject for c in clips if c.path.parent.name == "walk"
-                       and c.motion.num_frames >= MIN_CLIP})
     rows = []
     with threadpool_limits(limits=1):
-        for subject in held_out:
-            model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
+        for subject, model in leave_subject_out(clips, walking_subjects(clips)):
             for name, truth in held_out_clips(clips, subject, "walk", 300):
                 nominal = load_marker_set(MARKER_SETS["dense"], truth.skeleton)
                 rng = np.random.default_rng([args.seed, zlib.crc32(name.encode())])
