@@ -93,6 +93,32 @@ def _pose(skeleton: Skeleton, root_pos: np.ndarray, rotvecs: np.ndarray):
     return rot_local, pos_local
 
 
+def _damped_gauss_newton(state, cost, linearised, trial, max_iterations: int,
+                         tolerance: float, damping: float):
+    """Levenberg-Marquardt over an opaque ``state``: ``linearised(state)`` gives a function of
+    the damping that returns a step, ``trial(state, step)`` the state after it, and
+    ``cost(state)`` its objective. A step is kept only if the cost does not rise; a refused
+    one is tried again with ten times the damping (up to 1e6), a kept one lowers it tenfold.
+    Stops when a step lowers the cost by less than ``tolerance`` of it, or when none lowers
+    it. Returns the state, the number of iterations and the last damping."""
+    current, iterations = cost(state), 0
+    for iterations in range(1, max_iterations + 1):
+        solve = linearised(state)
+        while True:
+            new = trial(state, solve(damping))
+            new_cost = cost(new)
+            if new_cost <= current or damping > 1e6:
+                break
+            damping *= 10.0
+        if new_cost > current:
+            break
+        gain = (current - new_cost) / max(current, 1e-300)
+        state, current, damping = new, new_cost, max(damping / 10.0, 1e-9)
+        if gain < tolerance:
+            break
+    return state, iterations, damping
+
+
 def calibrate_marker_offsets(skeleton: Skeleton, joints: np.ndarray, offsets_m: np.ndarray,
                              frames_world_m: np.ndarray,
                              settings: CalibrationSettings = CalibrationSettings()
@@ -132,20 +158,21 @@ def calibrate_marker_offsets(skeleton: Skeleton, joints: np.ndarray, offsets_m: 
     prior[3 + n_rot:] = 1.0 / settings.sigma_offset_m ** 2
     w_marker = 1.0 / settings.sigma_marker_m ** 2
 
-    def residuals(root, rv, d):
+    def evaluated(root, rv, d):
+        """(root, rotation vectors, offset changes, marker errors, world rotations and
+        positions, fitted markers) of a state."""
         rot_l, pos_l = _pose(skeleton, root, rv)
         rot_w, pos_w = forward_kinematics(skeleton.parents, rot_l, pos_l)
         markers = points_world(rot_w, pos_w, s_joints, nominal[seen] + d)
-        return markers - target, rot_w, pos_w, markers
+        return root, rv, d, markers - target, rot_w, pos_w, markers
 
-    def cost(err, rv, d):
+    def cost(state):
+        _, rv, d, err = state[:4]
         return (w_marker * np.sum(err ** 2) + np.sum(prior[6:3 + n_rot] * rv[1:].ravel() ** 2)
                 + np.sum(prior[3 + n_rot:] * d.ravel() ** 2))
 
-    err, rot_w, pos_w, markers = residuals(root_pos, rotvecs, shift)
-    current = cost(err, rotvecs, shift)
-    damping, iterations = 1e-6, 0
-    for iterations in range(1, settings.max_iterations + 1):
+    def linearised(state):
+        _, rv, d, err, rot_w, pos_w, markers = state
         jac = np.zeros((s_count, 3, n_all))
         jac[:, :, :3] = np.eye(3)
         # Local perturbations rot_local[j] @ exp(dw); near the rest pose dw ~ the change of w.
@@ -155,28 +182,22 @@ def calibrate_marker_offsets(skeleton: Skeleton, joints: np.ndarray, offsets_m: 
             jac[np.arange(s_count), :, 3 + n_rot + 3 * np.arange(s_count) + b] = \
                 rot_w[s_joints][:, :, b]
         jac = jac.reshape(3 * s_count, n_all)
-        state = np.concatenate([np.zeros(3), rotvecs.ravel(), shift.ravel()])
+        x = np.concatenate([np.zeros(3), rv.ravel(), d.ravel()])
         normal = w_marker * jac.T @ jac + np.diag(prior)
-        gradient = w_marker * jac.T @ err.ravel() + prior * state
-        while True:
-            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal) + 1.0), -gradient)
-            new_root = root_pos + step[:3]
-            new_rv = rotvec_from_matrix(matrix_from_rotvec(rotvecs) @ matrix_from_rotvec(
-                step[3:3 + n_rot].reshape(j_count, 3)))
-            new_shift = shift + step[3 + n_rot:].reshape(s_count, 3)
-            new = residuals(new_root, new_rv, new_shift)
-            new_cost = cost(new[0], new_rv, new_shift)
-            if new_cost <= current or damping > 1e6:
-                break
-            damping *= 10.0
-        if new_cost > current:
-            break
-        gain = (current - new_cost) / max(current, 1e-300)
-        root_pos, rotvecs, shift = new_root, new_rv, new_shift
-        err, rot_w, pos_w, markers = new
-        current, damping = new_cost, max(damping / 10.0, 1e-9)
-        if gain < settings.tolerance:
-            break
+        gradient = w_marker * jac.T @ err.ravel() + prior * x
+        return lambda damping: np.linalg.solve(
+            normal + damping * np.diag(np.diag(normal) + 1.0), -gradient)
+
+    def trial(state, step):
+        root, rv, d = state[:3]
+        return evaluated(root + step[:3], rotvec_from_matrix(
+            matrix_from_rotvec(rv) @ matrix_from_rotvec(step[3:3 + n_rot].reshape(j_count, 3))),
+            d + step[3 + n_rot:].reshape(s_count, 3))
+
+    state, iterations, _ = _damped_gauss_newton(
+        evaluated(root_pos, rotvecs, shift), cost, linearised, trial, settings.max_iterations,
+        settings.tolerance, 1e-6)
+    root_pos, rotvecs, shift, err = state[:4]
 
     offsets = nominal.copy()
     offsets[seen] = nominal[seen] + shift
@@ -296,19 +317,6 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
     off_info = 1.0 / settings.sigma_offset_m ** 2
     rot_info = 1.0 / rotation_sigma_rad ** 2
 
-    def evaluate(rot, root, shift):
-        pos_local = np.broadcast_to(skeleton.offsets_m, (f_count,) + skeleton.offsets_m.shape
-                                    ).copy()
-        pos_local[:, 0] = root
-        rot_w, pos_w = forward_kinematics(skeleton.parents, rot, pos_local)
-        points = points_world(rot_w, pos_w, s_joints, nominal[seen] + shift)
-        turn = rotvec_from_matrix(np.swapaxes(start_rot[:, active], -1, -2) @ rot[:, active])
-        return points - obs, rot_w, pos_w, points, turn
-
-    def cost(err, turn, shift, w):
-        return (np.sum(w[..., None] * err ** 2) + rot_info * np.sum(turn ** 2)
-                + off_info * np.sum(shift ** 2))
-
     residual_count = 3 * int(observed.sum())
     unknown_count = f_count * p_count + 3 * s_count
     if residual_count <= unknown_count:
@@ -316,6 +324,17 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
             f"{s_count} markers on {len(active)} moving joints leave the poses under-determined "
             f"({residual_count} marker coordinates for {unknown_count} unknowns over "
             f"{f_count} frames): a calibration over motion needs several markers per segment")
+
+    def evaluated(rot, root, shift):
+        """(rotations, roots, offset changes, marker errors, world rotations and positions,
+        fitted markers, turns from the start) of a state."""
+        pos_local = np.broadcast_to(skeleton.offsets_m, (f_count,) + skeleton.offsets_m.shape
+                                    ).copy()
+        pos_local[:, 0] = root
+        rot_w, pos_w = forward_kinematics(skeleton.parents, rot, pos_local)
+        points = points_world(rot_w, pos_w, s_joints, nominal[seen] + shift)
+        turn = rotvec_from_matrix(np.swapaxes(start_rot[:, active], -1, -2) @ rot[:, active])
+        return rot, root, shift, points - obs, rot_w, pos_w, points, turn
 
     def normal_blocks(rot_w, pos_w, points, err, turn, shift, w):
         """Per frame the pose block A (F, P, P) and gradient (F, P), the pose-offset block B
@@ -339,15 +358,29 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
                ).ravel()
         return a, g_p, b, c_diag, g_d
 
+    def trial(state, step_d_and_p):
+        rot, root, shift = state[:3]
+        step_p, step_d = step_d_and_p
+        new_rot = rot.copy()
+        new_rot[:, active] = rot[:, active] @ matrix_from_rotvec(
+            step_p[:, 3:].reshape(f_count, -1, 3))
+        return evaluated(new_rot, root + step_p[:, :3], shift + step_d.reshape(s_count, 3))
+
     sigma_m, iterations = START_MARKER_SIGMA_M, 0
+    state = evaluated(rot, root, shift)
     for _ in range(NOISE_ROUNDS):
         w = observed / sigma_m ** 2                                         # (F, S)
-        err, rot_w, pos_w, points, turn = evaluate(rot, root, shift)
-        current, damping = cost(err, turn, shift, w), 1e-4
-        for _ in range(settings.max_iterations):
-            iterations += 1
+
+        def cost(state, w=w):
+            _, _, shift, err, _, _, _, turn = state
+            return (np.sum(w[..., None] * err ** 2) + rot_info * np.sum(turn ** 2)
+                    + off_info * np.sum(shift ** 2))
+
+        def linearised(state, w=w):
+            _, _, shift, err, rot_w, pos_w, points, turn = state
             a, g_p, b, c_diag, g_d = normal_blocks(rot_w, pos_w, points, err, turn, shift, w)
-            while True:
+
+            def solve(damping):
                 a_damped = a + damping * (np.diagonal(a, axis1=1, axis2=2)[..., None] + 1.0
                                           ) * np.eye(p_count)
                 solved = np.linalg.solve(a_damped, np.concatenate([b, g_p[..., None]], axis=2))
@@ -355,27 +388,16 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
                 reduced = np.diag(c_diag * (1.0 + damping) + damping) - np.einsum(
                     "fpi,fpj->ij", b, ainv_b)
                 step_d = np.linalg.solve(reduced, -(g_d - np.einsum("fpi,fp->i", b, ainv_g)))
-                step_p = -ainv_g - ainv_b @ step_d
-                new_root = root + step_p[:, :3]
-                new_rot = rot.copy()
-                new_rot[:, active] = rot[:, active] @ matrix_from_rotvec(
-                    step_p[:, 3:].reshape(f_count, -1, 3))
-                new_shift = shift + step_d.reshape(s_count, 3)
-                new = evaluate(new_rot, new_root, new_shift)
-                new_cost = cost(new[0], new[4], new_shift, w)
-                if new_cost <= current or damping > 1e6:
-                    break
-                damping *= 10.0
-            if new_cost > current:
-                break
-            gain = (current - new_cost) / max(current, 1e-300)
-            rot, root, shift = new_rot, new_root, new_shift
-            err, rot_w, pos_w, points, turn = new
-            current, damping = new_cost, max(damping / 10.0, 1e-9)
-            if gain < MOTION_TOLERANCE:
-                break
+                return -ainv_g - ainv_b @ step_d, step_d
+            return solve
+
+        state, taken, _ = _damped_gauss_newton(state, cost, linearised, trial,
+                                               settings.max_iterations, MOTION_TOLERANCE, 1e-4)
+        iterations += taken
+        err = state[3]
         sq = np.sum(err ** 2, axis=-1)[observed]
         sigma_m = float(np.sqrt(sq.sum() / (residual_count - unknown_count)))
+    rot, root, shift, err, rot_w, pos_w, points, turn = state
 
     # Offsets' posterior covariance: the reduced matrix at the measured noise, undamped.
     w = observed / sigma_m ** 2
