@@ -45,7 +45,7 @@ from runtime.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics
-from solver.objective import FRAME_HEADING, FRAME_POS
+from solver.objective import FRAME_HEADING, frame_variables
 from solver.pose import features_from_motion
 
 MODES = ("single", "multi", "oracle", "headings")
@@ -94,11 +94,7 @@ class OracleStart(RecedingHorizon):
 
 def truth_variables(model, truth) -> np.ndarray:
     """The truth's first frame as the live solver's variables (root, heading, states)."""
-    feats = features_from_motion(model.layout, truth.frames(0, 1))
-    v = np.zeros(4 + model.num_states)
-    v[FRAME_POS], v[FRAME_HEADING] = feats.root_pos_world_m[0], feats.heading_rad[0]
-    v[4:] = model.pca.states_from_features(feats.y)[0]
-    return v
+    return frame_variables(model.pca, features_from_motion(model.layout, truth.frames(0, 1)))[0]
 
 
 def main() -> None:

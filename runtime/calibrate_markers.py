@@ -148,7 +148,7 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     InputError for bad input, before anything is written."""
     from capture.replay import open_source
     from runtime.demo import DEFAULT_MODEL as DEFAULT_MODEL_PATH
-    from runtime.live import rate_step
+    from runtime.live import at_model_rate, rate_step
     from solver.model_file import load_model
 
     if seconds is None:
@@ -160,11 +160,9 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     model = None if rest_pose else load_model(DEFAULT_MODEL_PATH if model_path is None
                                               else model_path)
     with open_source(source_spec, marker_set, pace="none", up=up, skeleton=skeleton) as source:
-        if rest_pose:
-            head, _ = split_rest(source, seconds)
-        else:
-            step = rate_step(source.fps, model.fps, source_spec)
-            head, _ = split_rest((f for f in source if f.index % step == 0), seconds)
+        taken = source if rest_pose else at_model_rate(
+            source, rate_step(source.fps, model.fps, source_spec))
+        head, _ = split_rest(taken, seconds)
     if rest_pose:
         measured, calibration = measure_marker_set(marker_set, skeleton, head, source_spec,
                                                    seconds)

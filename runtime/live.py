@@ -104,6 +104,12 @@ def rate_step(source_fps: float, model_fps: float, source: str) -> int:
     return step
 
 
+def at_model_rate(frames, step: int):
+    """The frames the solver takes: every ``step``-th by the source's frame counter
+    (`rate_step`)."""
+    return frames if step == 1 else (f for f in frames if f.index % step == 0)
+
+
 def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: str,
              pace: str = "none", record: Path | None = None, stats: Path | None = None,
              settings: HorizonSettings = HorizonSettings(), up: str | None = None,
@@ -148,7 +154,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         if step > 1 and not quiet:
             print(f"live: the source runs at {frames.fps:g} fps, the model at {model.fps:g}: "
                   f"solving every {step}th frame")
-        taken = frames if step == 1 else (f for f in frames if f.index % step == 0)
+        taken = at_model_rate(frames, step)
         predictor = None
         if hasattr(frames, "predictor"):            # a camera source labels by prediction
             predictor = frames.predictor = MarkerPredictor()

@@ -51,6 +51,16 @@ def frame_states(dx: int) -> slice:
     return slice(NUM_GLOBAL, NUM_GLOBAL + dx)
 
 
+def frame_variables(pca, features) -> np.ndarray:
+    """(T, n) frame variables of poses given as `solver.pose.PoseFeatures` (T frames): root
+    position, heading and the PCA states of the features."""
+    states = pca.states_from_features(features.y)
+    v = np.zeros((len(states), NUM_GLOBAL + states.shape[1]))
+    v[:, FRAME_POS], v[:, FRAME_HEADING] = features.root_pos_world_m, features.heading_rad
+    v[:, frame_states(states.shape[1])] = states
+    return v
+
+
 @dataclass(frozen=True)
 class PriorWeights:
     """Powers of the prior densities (1: the calibrated density as learned, 0: the term

@@ -283,14 +283,11 @@ def test_the_first_frame_keeps_the_start_that_explains_its_markers_best(setting)
     """`_best_start` solves a few iterations from every start and keeps the one of least
     objective, wherever it is listed: from a start turned half round in a pose far from the
     mean, and from the truth's own pose, it keeps the latter's."""
-    from solver.objective import FRAME_HEADING, FRAME_POS
+    from solver.objective import FRAME_HEADING, frame_variables
     from solver.pose import features_from_motion
 
     model, truth, pos_w, joints, markers = setting
-    feats = features_from_motion(model.layout, truth.frames(0, 1))
-    right = np.zeros(4 + model.num_states)
-    right[FRAME_POS], right[FRAME_HEADING] = feats.root_pos_world_m[0], feats.heading_rad[0]
-    right[4:] = model.pca.states_from_features(feats.y)[0]
+    right = frame_variables(model.pca, features_from_motion(model.layout, truth.frames(0, 1)))[0]
     wrong = right.copy()
     wrong[FRAME_HEADING] += np.pi
     wrong[4:] += 3.0 * np.sqrt(model.pca.variances[:model.num_states])

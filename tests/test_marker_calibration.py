@@ -117,6 +117,18 @@ def run_cli(*argv):
     return subprocess_cli(["calibrate", "markers", *argv])
 
 
+def write_worn_track(path, motion, offsets_m, fps=30.0):
+    """A track of the cmu41 markers worn at ``offsets_m`` on ``motion``; returns the markers
+    (T, M, 3) and the joints' world positions (T, J, 3)."""
+    from runtime.formats.track import write_track
+
+    rot_w, pos_w = forward_kinematics(SKELETON.parents, motion.rot_local, motion.pos_local_m)
+    markers = points_world(rot_w, pos_w, MARKERS.joints, offsets_m)
+    write_track(path, MARKERS.names, (np.arange(len(markers)) * 1e9 / fps).astype(np.int64),
+                markers, fps)
+    return markers, pos_w
+
+
 def write_rest_track(path, frames_world_m, fps=30.0, moving_frames=0):
     """A track of the standing frames, then ``moving_frames`` of markers far away (the
     performer walked off: not the rest pose)."""
@@ -151,14 +163,9 @@ def test_cli_fits_the_offsets_over_a_walk_with_no_rest_pose(tmp_path):
     and fitted with its poses; each marker's distance from its joint (what the markers
     tell, `test_offsets_fitted_over_a_walk_measure_each_markers_distance_from_its_joint`)
     comes closer to the worn one."""
-    from runtime.formats.track import write_track
-
     truth = worn(0.02)
-    rot_w, pos_w = forward_kinematics(SKELETON.parents, WALK.rot_local, WALK.pos_local_m)
-    markers = points_world(rot_w, pos_w, MARKERS.joints, truth)
     track = tmp_path / "walk.npz"
-    write_track(track, MARKERS.names, (np.arange(len(markers)) * 1e9 / 30).astype(np.int64),
-                markers, 30.0)
+    write_worn_track(track, WALK, truth)
     out = tmp_path / "mine.toml"
     proc = run_cli("--source", f"replay:{track}", "--markers",
                    "recordings/markersets/cmu41.toml", "--skeleton",
@@ -243,16 +250,10 @@ def test_live_measures_the_offsets_first_and_solves_every_frame(tmp_path):
     from capture.synthetic_rig import with_rest_pose
     from runtime.cli import main
     from runtime.formats.bvh import load_bvh_motion
-    from runtime.formats.track import write_track
-
     take = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
     truth, lead = with_rest_pose(load_bvh_motion(take)[0].frames(0, 60), 1.0, 0.5)
-    truth_worn = worn(0.02)
-    rot_w, pos_w = forward_kinematics(SKELETON.parents, truth.rot_local, truth.pos_local_m)
-    markers = points_world(rot_w, pos_w, MARKERS.joints, truth_worn)
     track = tmp_path / "take.npz"
-    write_track(track, MARKERS.names, (np.arange(len(markers)) * 1e9 / 30).astype(np.int64),
-                markers, 30.0)
+    markers, pos_w = write_worn_track(track, truth, worn(0.02))
     errors = {}
     for name, extra in (("marker set", []), ("measured", ["--calibrate-markers", "1"])):
         out, stats = tmp_path / f"{len(extra)}.bvh", tmp_path / f"{len(extra)}.json"
