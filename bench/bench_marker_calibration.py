@@ -13,11 +13,14 @@ standing pose is off the rest pose by a random rotation of every joint (``STANDI
 axis), blended out over the second of transition. Markers carry 1 mm of noise. Each clip
 draws its own errors (seeded by `SEED` and the clip's name).
 
-The offsets are measured on the standing second (`solver.marker_calibration`), then the whole
-take goes through the live solver (`bench.live_solves.solve_live`) three times: with the
-marker set's offsets, with the measured ones, and with the true worn ones (the bound). Scored
+The offsets are measured as ``pantomap live --calibrate-markers`` does: on the standing second
+as the rest pose (``--rest-pose``, `solver.marker_calibration.calibrate_marker_offsets`), and
+over the motion of the first second (standing only) and of the first two (standing, then
+blending into the walk; `runtime.calibrate_markers.fit_offsets_over_motion`). Then the whole
+take goes through the live solver (`bench.live_solves.solve_live`) with each: the marker set's
+offsets, the measured ones, and the true worn ones (the bound). Scored
 on the walk's frames: joint position error (cm) and geodesic angle error over the moving
-joints (°/joint/frame); also the offsets' error before and after the calibration.
+joints (°/joint/frame); also the offsets' error (mean distance from the worn ones).
 
 Then the real CMU C3D files (`../shared/mocap/c3d`, no ground truth, as in `bench.bench_live`:
 the bundled skeleton and default model, up to 300 frames near 30 fps): the offsets measured
@@ -42,7 +45,7 @@ from bench.common import bench_arguments, print_summary, summarise, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, solve_live
 from capture.synthetic_rig import with_rest_pose
-from runtime.calibrate_markers import calibration_summary
+from runtime.calibrate_markers import calibration_summary, fit_offsets_over_motion
 from runtime.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
@@ -58,7 +61,7 @@ REST_S = TRANSITION_S = 1.0
 NOISE_M = 0.001
 MAX_FRAMES = 300
 SEED = 11
-OFFSETS = ("marker set", "measured", "worn")
+OFFSETS = ("marker set", "rest pose", "motion 1 s", "motion 2 s", "worn")
 
 
 def standing_off_rest(motion: Motion, n_rest: int, lead: int, rotvecs: np.ndarray) -> Motion:
@@ -90,22 +93,22 @@ def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> lis
             cal = calibrate_marker_offsets(skeleton, nominal.joints, nominal.offsets_m,
                                            markers[:n_rest])
             sets = {"marker set": nominal, "worn": worn,
-                    "measured": MarkerSet(nominal.names, nominal.joints, cal.offsets_m)}
-            base = {**about, "error_cm": 100 * error_m, "standing_deg": standing_deg,
-                    "offset_cm_before": float(100 * np.linalg.norm(
-                        nominal.offsets_m - worn.offsets_m, axis=1).mean()),
-                    "offset_cm_after": float(100 * np.linalg.norm(
-                        cal.offsets_m - worn.offsets_m, axis=1).mean())}
+                    "rest pose": MarkerSet(nominal.names, nominal.joints, cal.offsets_m)}
+            for seconds in (1, 2):
+                sets[f"motion {seconds} s"] = fit_offsets_over_motion(
+                    nominal, skeleton, model, markers[:int(round(seconds * FPS))])[0]
+            base = {**about, "error_cm": 100 * error_m, "standing_deg": standing_deg}
             for name in OFFSETS:
                 motion, _, _ = solve_live(model, skeleton, sets[name], markers, FPS)
                 rows.append({**base, "offsets": name, "frames": truth.num_frames,
+                             "offset_cm": float(100 * np.linalg.norm(
+                                 sets[name].offsets_m - worn.offsets_m, axis=1).mean()),
                              **errors(motion.frames(lead, take.num_frames),
                                       take.frames(lead, take.num_frames), moving)})
             print(f"{about['clip']} error {100 * error_m:.0f} cm, standing {standing_deg:g} deg: "
-                  + ", ".join(f"{r['offsets']} {r['cm']:.2f} cm {r['deg']:.1f} deg"
-                              for r in rows[-3:])
-                  + f"; offsets {base['offset_cm_before']:.2f} -> "
-                  f"{base['offset_cm_after']:.2f} cm", flush=True)
+                  + ", ".join(f"{r['offsets']} {r['cm']:.2f} cm {r['deg']:.1f} deg "
+                              f"(offsets {r['offset_cm']:.2f} cm off)"
+                              for r in rows[-len(OFFSETS):]), flush=True)
     return rows
 
 
@@ -156,7 +159,7 @@ def main() -> None:
         c3d = real_c3d_rows(args.shared / "c3d")
     summary = summarise(rows, {"error_cm": [100 * e for e in PLACEMENT_ERRORS_M],
                                "standing_deg": list(STANDING_DEG), "offsets": list(OFFSETS)},
-                        ("cm", "deg", "offset_cm_before", "offset_cm_after"))
+                        ("cm", "deg", "offset_cm"))
     print_summary(summary)
     write_report(args.out, {"seconds": time.perf_counter() - started,
                             "held_out": held_out, "summary": summary, "rows": rows,

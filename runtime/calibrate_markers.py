@@ -9,9 +9,12 @@ first ``--seconds`` (default `MARKER_CALIBRATION_SECONDS`) as the performer stan
 skeleton's rest pose (`measure_marker_set`; a camera source's
 labeller bootstraps from that pose too). The marker set is written again with the measured
 offsets: ``pantomap live --markers`` then takes the performer's own marker set. ``live
---calibrate-markers SECONDS`` measures the offsets in line from a rest pose at its source's
-start (`measure_marker_set`): over a still stretch the fit over motion has too little to go on
-(BENCHMARKS.md, issue 18).
+--calibrate-markers SECONDS [--rest-pose]`` makes the same fit in line, on its source's first
+seconds. A still stretch gives the fit over motion little to go on, and a rest pose fixes the
+twists that markers leave open: on held-out walks opening with a second of the rest pose,
+markers worn 2 cm off, the marker set's offsets give 2.83 cm, the rest-pose fit 1.26 cm, and
+the fit over the first two seconds 1.30 cm (12.8 against 5.9 degrees; BENCHMARKS.md, issue
+18, session 12). ``--bones`` fits the bones' lengths too, from a generic skeleton.
 """
 
 from __future__ import annotations
@@ -26,13 +29,14 @@ import numpy as np
 from capture.defaults import MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS
 from runtime.frames import MarkerFrame
 from runtime.marker_set import MarkerSet, load_marker_set, marker_set_text
-from runtime.skeleton_file import load_skeleton
+from runtime.formats.bvh import write_bvh
+from runtime.skeleton_file import load_skeleton, skeleton_bvh
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
 from solver.marker_calibration import (ROTATION_SIGMA_RAD, MarkerCalibration,
                                        MotionCalibration, calibrate_marker_offsets,
-                                       calibrate_offsets_over_motion)
+                                       calibrate_offsets_over_motion, pose_prior_from_model)
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton
 
@@ -102,28 +106,34 @@ def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np
 def fit_offsets_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
                             positions_m: np.ndarray, rounds: int = MOTION_ROUNDS,
                             progress: bool = False,
-                            rotation_sigma_rad: float = ROTATION_SIGMA_RAD
+                            rotation_sigma_rad: float = ROTATION_SIGMA_RAD,
+                            pose_prior: bool = False, bones: bool = False
                             ) -> tuple[MarkerSet, MotionCalibration]:
     """The marker set with its offsets fitted over the motion of ``positions_m`` (T, M, 3; the
     model's rate): ``rounds`` times, the live solver's poses with the last round's offsets
     (the marker set's at first) start `calibrate_offsets_over_motion`, whose prior stays
     about the marker set's offsets, holding each joint's turn within ``rotation_sigma_rad``
-    of the live solve's; ``progress`` shows each round's live solve on stderr.
+    of the live solve's (and with ``pose_prior``, under the model's pose density,
+    `pose_prior_from_model`); with ``bones`` the bones' lengths are fitted too, about
+    ``skeleton``'s, and each round's live solve is on the last round's
+    (`MotionCalibration.skeleton`). ``progress`` shows each round's live solve on stderr.
     ValueError from the fit (too few markers)."""
-    measured, calibration = marker_set, None
+    measured, calibration, solved_on = marker_set, None, skeleton
+    prior = pose_prior_from_model(model) if pose_prior else None
     for r in range(rounds):
         label = f"calibration round {r + 1} of {rounds}, live solve" if progress else None
-        rotations, roots = live_poses(model, skeleton, measured, positions_m, label)
+        rotations, roots = live_poses(model, solved_on, measured, positions_m, label)
         calibration = calibrate_offsets_over_motion(
             skeleton, marker_set.joints, marker_set.offsets_m, positions_m, rotations, roots,
-            rotation_sigma_rad=rotation_sigma_rad)
+            rotation_sigma_rad=rotation_sigma_rad, pose_prior=prior, fit_bones=bones)
         measured = replace(marker_set, offsets_m=calibration.offsets_m)
+        solved_on = calibration.skeleton(skeleton)
     return measured, calibration
 
 
 def fit_marker_set_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
-                               frames: list[MarkerFrame], source: str, progress: bool = False
-                               ) -> tuple[MarkerSet, MotionCalibration]:
+                               frames: list[MarkerFrame], source: str, progress: bool = False,
+                               bones: bool = False) -> tuple[MarkerSet, MotionCalibration]:
     """`fit_offsets_over_motion` on ``frames`` (at the model's rate); InputError naming
     ``source`` when it cannot be made (no frames, too few markers to tell the poses)."""
     if not frames:
@@ -131,21 +141,24 @@ def fit_marker_set_over_motion(marker_set: MarkerSet, skeleton: Skeleton, model,
     positions = np.stack([f.positions_world_m for f in frames])
     try:
         return fit_offsets_over_motion(marker_set, skeleton, model, positions,
-                                       progress=progress)
+                                       progress=progress, bones=bones)
     except ValueError as exc:
         raise InputError(source, f"over its {len(frames)} frames: {exc}") from None
 
 
 def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, out: Path,
                           seconds: float | None = None, up: str | None = None,
-                          model_path: Path | None = None, rest_pose: bool = False
+                          model_path: Path | None = None, rest_pose: bool = False,
+                          bones_out: Path | None = None
                           ) -> tuple[MarkerCalibration | MotionCalibration, MarkerSet, Skeleton]:
     """Measure the offsets and write the marker set ``out`` (module docstring): over the
     motion of the source's first ``seconds`` (default its whole length up to
     `MARKER_CALIBRATION_MAX_SECONDS`) with the model ``model_path`` (default the bundled one),
     or with ``rest_pose`` on its first ``seconds`` (default `MARKER_CALIBRATION_SECONDS`) as
-    the rest pose. Returns the calibration, the measured marker set and the skeleton.
-    InputError for bad input, before anything is written."""
+    the rest pose. With ``bones_out`` (over motion only) the bones' lengths are fitted too
+    and the performer's skeleton is written there (.bvh, laid out like ``skeleton_path``).
+    Returns the calibration, the measured marker set and the skeleton (the fitted one with
+    ``bones_out``). InputError for bad input, before anything is written."""
     from capture.replay import open_source
     from runtime.demo import DEFAULT_MODEL as DEFAULT_MODEL_PATH
     from runtime.live import at_model_rate, rate_step
@@ -155,7 +168,14 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
         seconds = MARKER_CALIBRATION_SECONDS if rest_pose else MARKER_CALIBRATION_MAX_SECONDS
     check_seconds(seconds)
     out = check_output_path(out)
-    skeleton = load_skeleton(skeleton_path)[0]
+    if bones_out is not None:
+        if rest_pose:
+            raise InputError("--bones", "fits the bones over motion: give it without "
+                                        "--rest-pose")
+        if Path(bones_out).suffix.lower() != ".bvh":
+            raise InputError(bones_out, "the performer's skeleton is written as .bvh")
+        bones_out = check_output_path(bones_out)
+    skeleton, template, unit_m = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
     model = None if rest_pose else load_model(DEFAULT_MODEL_PATH if model_path is None
                                               else model_path)
@@ -168,10 +188,14 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
                                                    seconds)
         how = f"the first {seconds:g} s ({len(head)} frames) of {source_spec} as the rest pose"
     else:
-        measured, calibration = fit_marker_set_over_motion(marker_set, skeleton, model, head,
-                                                           source_spec, progress=True)
+        measured, calibration = fit_marker_set_over_motion(
+            marker_set, skeleton, model, head, source_spec, progress=True,
+            bones=bones_out is not None)
         how = (f"the motion of {len(head)} frames ({len(calibration.frames)} fitted) of "
                f"{source_spec}")
+    if bones_out is not None:
+        skeleton = calibration.skeleton(skeleton)
+        write_bvh(bones_out, skeleton_bvh(skeleton, template, unit_m))
     atomic_write_text(out, marker_set_text(measured, skeleton, (
         f"{Path(markers).name} with its offsets measured on the performer by pantomap\n"
         f"calibrate markers, from {how}")))
@@ -205,7 +229,7 @@ def calibration_summary(calibration: MarkerCalibration | MotionCalibration, name
     markers left to their prior; from the rest pose, a warning when a joint stood more than
     `OFF_REST_DEG` off it."""
     if isinstance(calibration, MotionCalibration):
-        return _motion_summary(calibration, names)
+        return _motion_summary(calibration, names, joint_names)
     seen = calibration.seen
     shift, residual = 100 * calibration.shift_m, 100 * calibration.residual_m
     order = np.argsort(-np.where(seen, shift, -1.0))[:3]
@@ -226,7 +250,7 @@ def calibration_summary(calibration: MarkerCalibration | MotionCalibration, name
     return "\n".join(lines)
 
 
-def _motion_summary(calibration: MotionCalibration, names) -> str:
+def _motion_summary(calibration: MotionCalibration, names, joint_names) -> str:
     seen = calibration.seen
     shift, sigma = 100 * calibration.shift_m, 100 * calibration.offset_sigma_m
     order = np.argsort(-np.where(seen, shift, -1.0))[:3]
@@ -239,6 +263,12 @@ def _motion_summary(calibration: MotionCalibration, names) -> str:
     if not seen.all():
         lines.append("not seen, offsets kept: " + ", ".join(
             n for n, s in zip(names, seen) if not s))
+    fitted = np.flatnonzero(~np.isnan(calibration.bone_scale_sigma))
+    if len(fitted):
+        order = fitted[np.argsort(-np.abs(calibration.bone_scale[fitted] - 1.0))][:4]
+        lines.append(f"{len(fitted)} bones fitted; most changed: " + ", ".join(
+            f"{joint_names[j]} {100 * (calibration.bone_scale[j] - 1):+.0f} +- "
+            f"{100 * calibration.bone_scale_sigma[j]:.0f} %" for j in order))
     under = np.flatnonzero(calibration.under_determined)
     if len(under):
         lines.append("warning: the markers left these offsets mostly to their prior (one "

@@ -116,7 +116,8 @@ def cmd_live(args) -> int:
     run_live(args.model, args.skeleton, args.markers, args.source, args.pace, args.record,
              args.stats, settings, args.up, args.quiet, sinks=args.sink, loop=args.loop,
              extra_sinks=viewer, record_raw=args.record_raw,
-             calibrate_s=args.calibrate_markers, uncertainty=args.uncertainty)
+             calibrate_s=args.calibrate_markers, uncertainty=args.uncertainty,
+             rest_pose=args.rest_pose)
     return 0
 
 
@@ -188,9 +189,9 @@ def cmd_calibrate_markers(args) -> int:
     from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
     calibration, measured, skeleton = run_calibrate_markers(
         args.source, args.markers, args.skeleton, args.out, args.seconds, args.up,
-        args.model, args.rest_pose)
+        args.model, args.rest_pose, args.bones)
     print(calibration_summary(calibration, measured.names, skeleton.names))
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out}" + ("" if args.bones is None else f" and {args.bones}"))
     return 0
 
 
@@ -324,8 +325,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "serial://DEVICE?protocol=maestro|ssc32&map=SERVOS.toml[&baud=N], "
                    "bvh://FILE, c3d://FILE")
     p.add_argument("--calibrate-markers", type=float, metavar="SECONDS",
-                   help="the performer stands in the rest pose for the first SECONDS: measure "
-                   "the marker offsets on them before solving (as calibrate markers)")
+                   help="fit the marker offsets over the motion of the first SECONDS before "
+                   "solving (as calibrate markers; a range of motion is best)")
+    p.add_argument("--rest-pose", action="store_true",
+                   help="with --calibrate-markers: the performer stands in the skeleton's "
+                   "rest pose for those seconds; fit that pose, not the motion")
     p.add_argument("--stats", type=Path, help="frame counts and timings (.json)")
     p.add_argument("--uncertainty", type=Path, metavar="FILE.csv",
                    help="each output frame's joints' posterior position scale: CSV "
@@ -436,6 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--rest-pose", action="store_true",
                    help="the performer stands in the skeleton's rest pose for the first "
                    "--seconds: fit that pose, not the motion")
+    q.add_argument("--bones", type=Path, default=None, metavar="PERFORMER.bvh",
+                   help="fit the skeleton's bone lengths too (from a generic skeleton) and "
+                   "write the performer's skeleton there, for live --skeleton")
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
     q.set_defaults(run=cmd_calibrate_markers)
 

@@ -17,7 +17,8 @@ from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
 from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
-                                       measure_marker_set, split_rest)
+                                       fit_marker_set_over_motion, measure_marker_set,
+                                       split_rest)
 from runtime.heap import keep_freed_memory
 from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_residuals import MarkerResiduals
@@ -115,7 +116,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
              settings: HorizonSettings = HorizonSettings(), up: str | None = None,
              quiet: bool = False, sinks: Sequence[str] = (), loop: int = 1,
              extra_sinks: Sequence = (), record_raw: Path | None = None,
-             calibrate_s: float | None = None, uncertainty: Path | None = None) -> dict:
+             calibrate_s: float | None = None, uncertainty: Path | None = None,
+             rest_pose: bool = False) -> dict:
     """Run the live loop; returns the statistics (also written to ``stats``).
 
     sinks : sink URLs (`runtime.sinks.url`); ``record`` adds ``bvh://record``. Poses come
@@ -123,10 +125,11 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     extra_sinks : already-made sink objects (e.g. the viewer), opened and closed like the rest
     uncertainty : a CSV of every output frame's joints' posterior position scale
         (`runtime.sinks.uncertainty_recorder`)
-    calibrate_s : the performer stands in the rest pose for the source's first seconds: the
-        marker offsets are measured on them (`runtime.calibrate_markers`) before the solver
-        starts (a camera source labels with them too), and those frames are then solved
-        like the rest
+    calibrate_s : the marker offsets are fitted over the motion of the source's first
+        seconds (`runtime.calibrate_markers.fit_marker_set_over_motion`, as ``calibrate
+        markers``) before the solver starts (a camera source labels with them too), and those
+        frames are then solved like the rest; with ``rest_pose`` the performer stands in the
+        skeleton's rest pose for them and that pose is fitted (`measure_marker_set`)
     """
     urls = list(sinks) + ([f"bvh://{record}"] if record is not None else [])
     specs = [parse_sink_url(u) for u in urls]           # every URL checked before anything
@@ -135,6 +138,9 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     marker_set = load_marker_set(markers_path, skeleton)
     if calibrate_s is not None:
         check_seconds(calibrate_s, "--calibrate-markers")
+    elif rest_pose:
+        raise InputError("--rest-pose", "says how to calibrate: give it with "
+                                        "--calibrate-markers SECONDS")
     context = SinkContext(bvh_template=template, bvh_unit_m=unit_m)
     outputs = [make_sink(spec, context) for spec in specs] + list(extra_sinks)
     if uncertainty is not None:
@@ -161,16 +167,20 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         calibration = None
         if calibrate_s is not None:
             head, rest = split_rest(taken, calibrate_s)
-            marker_set, measured = measure_marker_set(marker_set, skeleton, head, source,
-                                                      calibrate_s)
+            if rest_pose:
+                marker_set, measured = measure_marker_set(marker_set, skeleton, head, source,
+                                                          calibrate_s)
+            else:
+                marker_set, measured = fit_marker_set_over_motion(
+                    marker_set, skeleton, model, head, source, progress=not quiet)
             calibration = calibration_report(measured, calibrate_s, len(head))
             taken = itertools.chain(head, rest)
             horizon = make_horizon(marker_set.offsets_m)
             if hasattr(frames, "use_marker_set"):     # a camera source's labeller too
                 frames.use_marker_set(marker_set, skeleton)
             if not quiet:
-                print("live: marker offsets measured on the first "
-                      f"{calibrate_s:g} s: " + calibration_summary(
+                print(f"live: marker offsets measured on the first {calibrate_s:g} s"
+                      f"{' (the rest pose)' if rest_pose else ''}: " + calibration_summary(
                           measured, marker_set.names, skeleton.names))
         session = SessionInfo(horizon.layout.skeleton, tuple(marker_set.names), model.fps,
                               settings.lag)

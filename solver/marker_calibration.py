@@ -30,17 +30,18 @@ markers told (`MotionCalibration.under_determined`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
 from solver.rigid import MIN_ALIGNMENT_POINTS, kabsch
-from solver.rotations import matrix_from_rotvec, rotvec_from_matrix
+from solver.rotations import inverse_right_jacobian, matrix_from_rotvec, rotvec_from_matrix
 from solver.skeleton import Skeleton
 
 __all__ = ["CalibrationSettings", "MarkerCalibration", "calibrate_marker_offsets",
-           "MotionCalibration", "calibrate_offsets_over_motion", "motion_frames"]
+           "MotionCalibration", "calibrate_offsets_over_motion", "motion_frames", "PosePrior",
+           "pose_prior_from_model"]
 
 
 @dataclass(frozen=True)
@@ -228,11 +229,62 @@ START_MARKER_SIGMA_M = 0.01
 #: A fit over motion stops when a step lowers its cost by less than this fraction (its cost
 #: sums thousands of residuals: 1e-6 of it is far below one marker's).
 MOTION_TOLERANCE = 1e-6
+#: How far a performer's bones are from a generic skeleton's (``--bones``), as relative
+#: scales: each bone's is ``1 + size + own_b``, one size for the whole body and one more for
+#: each bone, Gaussian with these standard deviations. Measured on the six subjects of
+#: ``../shared/mocap/body/cmu31`` (log bone lengths about their means over the subjects): the
+#: whole body's size spreads 8.4 %, each bone's after it 9 % (median; fingers 30-37 %); a
+#: generic skeleton is one subject, so the difference of two is sqrt(2) times that.
+BODY_SIZE_SIGMA = 0.12
+BONE_SCALE_SIGMA = 0.13
 #: Rounds of fitting, each at the marker noise the last one measured.
 NOISE_ROUNDS = 2
 #: An offset whose posterior scale is above this share of its prior's was measured mostly by
 #: the prior: the markers leave it under-determined (one marker on a bone, for example).
 UNDER_DETERMINED_SHARE = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class PosePrior:
+    """A Gaussian over the local rotations of some joints, learned from motion capture, that
+    holds the poses of a fit over motion where the markers cannot (a bone's twist, the spine's
+    chain): ``w_j = log(reference_j^T R_j)`` stacked over ``joints`` (3 n,) is Gaussian with
+    ``mean_rad`` and ``precision`` (3 n, 3 n; 1/rad^2). `pose_prior_from_model` makes it."""
+
+    joints: np.ndarray
+    reference_rot: np.ndarray
+    mean_rad: np.ndarray
+    precision: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.joints)
+        if (np.shape(self.reference_rot) != (n, 3, 3) or np.shape(self.mean_rad) != (3 * n,)
+                or np.shape(self.precision) != (3 * n, 3 * n)):
+            raise ValueError("a pose prior's joints, reference, mean and precision disagree")
+
+
+def pose_prior_from_model(model) -> PosePrior:
+    """The pose density of a body model (`solver.model.StatisticalModel`) as a `PosePrior`
+    over its modelled joints: its calibrated state mixture moment-matched to one Gaussian in
+    the PCA's span, the variance the PCA left out (its mean per discarded direction, at the
+    state density's temperature) across it, and the root's tilt marginalised out."""
+    from solver.pose import NUM_TILT
+
+    pca, calibration, layout = model.pca, model.calibration, model.layout
+    mix = calibration.state_prior
+    mean_x = mix.weights @ mix.means
+    centred = mix.means - mean_x
+    cov_x = np.einsum("k,kij->ij", mix.weights, mix.covariances) + np.einsum(
+        "k,ki,kj->ij", mix.weights, centred, centred)
+    basis = pca.basis
+    left_out = pca.variances[basis.shape[1]:]
+    perp = (calibration.state_temperature * float(left_out.mean()) if len(left_out)
+            else 0.0)
+    cov_y = basis @ cov_x @ basis.T + perp * (np.eye(len(basis)) - basis @ basis.T)
+    mean_y = pca.mean + basis @ mean_x
+    cov_w, mean_w = cov_y[NUM_TILT:, NUM_TILT:], mean_y[NUM_TILT:]
+    joints = layout.modelled_joints
+    return PosePrior(joints, layout.reference_rot[joints], mean_w, np.linalg.inv(cov_w))
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,6 +301,8 @@ class MotionCalibration:
         their count less the unknowns)
     frames : the frames fitted; iterations : Gauss-Newton steps taken over all rounds
     rot_local : (F, J, 3, 3), root_pos_m : (F, 3) the fitted poses
+    bone_scale : (J,) each joint's offset from its parent, as a multiple of the skeleton's (1
+        where not fitted); bone_scale_sigma : (J,) their posterior scale (NaN not fitted)
     """
 
     offsets_m: np.ndarray
@@ -262,6 +316,12 @@ class MotionCalibration:
     iterations: int
     rot_local: np.ndarray
     root_pos_m: np.ndarray
+    bone_scale: np.ndarray
+    bone_scale_sigma: np.ndarray
+
+    def skeleton(self, skeleton: Skeleton) -> Skeleton:
+        """``skeleton`` with its bones at the fitted lengths."""
+        return replace(skeleton, offsets_m=skeleton.offsets_m * self.bone_scale[:, None])
 
 
 def motion_frames(num_frames: int, cap: int = MAX_MOTION_FRAMES) -> np.ndarray:
@@ -269,11 +329,51 @@ def motion_frames(num_frames: int, cap: int = MAX_MOTION_FRAMES) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, num_frames - 1, min(num_frames, cap))).astype(int))
 
 
+def _pose_prior_terms(pose_prior: PosePrior | None, active: np.ndarray, f_count: int):
+    """A function of the frames' local rotations (F, J, 3, 3) that gives the pose prior's
+    cost (its negative log-density, doubled, summed over frames) and, over the rotation
+    parameters of the ``active`` joints (F, 3 A), its Gauss-Newton block (F, 3 A, 3 A) and
+    gradient (F, 3 A); zeros without a prior."""
+    n_rot = 3 * len(active)
+    if pose_prior is None:
+        zero_block, zero_grad = np.zeros((f_count, n_rot, n_rot)), np.zeros((f_count, n_rot))
+        return lambda rot: (0.0, zero_block, zero_grad)
+    column = {int(j): i for i, j in enumerate(active)}
+    moving = [i for i, j in enumerate(pose_prior.joints) if int(j) in column]   # prior rows
+    rows = np.array([3 * i + k for i in moving for k in range(3)], dtype=int)
+    cols = np.array([3 * column[int(pose_prior.joints[i])] + k for i in moving
+                     for k in range(3)], dtype=int)
+    sub = pose_prior.precision[np.ix_(rows, rows)]
+    reference_t = np.swapaxes(pose_prior.reference_rot, -1, -2)
+
+    def terms(rot):
+        w = rotvec_from_matrix(reference_t @ rot[:, pose_prior.joints])        # (F, n, 3)
+        r = w.reshape(f_count, -1) - pose_prior.mean_rad
+        pr = r @ pose_prior.precision                                        # (F, 3 n)
+        # d w_j / d(local perturbation of R_j) = J_r^-1(w_j), block-diagonal
+        jinv = inverse_right_jacobian(w[:, moving])                          # (F, m, 3, 3)
+        grad = np.zeros((f_count, n_rot))
+        grad[:, cols] = np.einsum("fmij,fmi->fmj", jinv,
+                                  pr[:, rows].reshape(f_count, -1, 3)).reshape(f_count, -1)
+        m = len(moving)
+        p4 = sub.reshape(m, 3, m, 3)
+        block = np.einsum("faij,aibk,fbkl->fajbl", jinv, p4, jinv,
+                          optimize=True).reshape(f_count, 3 * m, 3 * m)
+        full = np.zeros((f_count, n_rot, n_rot))
+        full[:, cols[:, None], cols[None, :]] = block
+        return float(np.sum(pr * r)), full, grad
+    return terms
+
+
 def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offsets_m: np.ndarray,
                                   frames_world_m: np.ndarray, start_rot_local: np.ndarray,
                                   start_root_pos_m: np.ndarray,
                                   settings: CalibrationSettings = CalibrationSettings(),
-                                  rotation_sigma_rad: float = ROTATION_SIGMA_RAD
+                                  rotation_sigma_rad: float = ROTATION_SIGMA_RAD,
+                                  pose_prior: PosePrior | None = None,
+                                  fit_bones: bool = False,
+                                  bone_scale_sigma: float = BONE_SCALE_SIGMA,
+                                  body_size_sigma: float = BODY_SIZE_SIGMA
                                   ) -> MotionCalibration:
     """Each marker's offset fitted jointly with the poses of many frames of any motion.
 
@@ -282,10 +382,14 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
     marker's offset change ``d_m`` (Gaussian prior ``settings.sigma_offset_m`` per axis); the
     markers are Gaussian with the noise scale the fit measures (RMS residual, `NOISE_ROUNDS`
     rounds from `START_MARKER_SIGMA_M`); each rotation has a Gaussian prior about its start
-    (``rotation_sigma_rad``, `ROTATION_SIGMA_RAD`). Damped Gauss-Newton; each frame's pose
-    block is eliminated (the Schur complement onto the offsets), so a step costs one small
-    solve per frame and one of 3 M unknowns. The offsets' uncertainty is the inverse of that
-    reduced matrix.
+    (``rotation_sigma_rad``, `ROTATION_SIGMA_RAD`), and with a ``pose_prior`` the poses'
+    learned density too. With ``fit_bones``, every bone that moves a marker gets a length
+    scale as well, ``1 + size + own_b``: the body's size and the bone's own, Gaussian about 0
+    with ``body_size_sigma`` and ``bone_scale_sigma`` (`BODY_SIZE_SIGMA`,
+    `BONE_SCALE_SIGMA`).
+    Damped Gauss-Newton; each frame's pose block is eliminated (the Schur complement onto the
+    offsets and bone scales), so a step costs one small solve per frame and one of 3 M (+ B)
+    unknowns. Their uncertainty is the inverse of that reduced matrix.
 
     frames_world_m : (T, M, 3) observed markers, NaN unseen; at most `MAX_MOTION_FRAMES` of
         them, spread evenly, are fitted
@@ -309,6 +413,16 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
     s_count, f_count = len(s_joints), len(pick)
     ancestors = ancestor_mask(skeleton.parents)
     active = np.flatnonzero(ancestors[s_joints].any(axis=0))               # (A,)
+    bone_length = np.linalg.norm(skeleton.offsets_m, axis=1)
+    bones = active[(active > 0) & (bone_length[active] > 0)] if fit_bones else active[:0]
+    bone_parents = skeleton.parents[bones]
+    moves = ancestors[s_joints][:, bones].astype(float)                    # (S, B)
+    # scale = 1 + size_map @ sizes, sizes = (the body's, each bone's own), (B + 1,)
+    b_count = len(bones)
+    size_map = (np.concatenate([np.ones((b_count, 1)), np.eye(b_count)], axis=1) if b_count
+                else np.zeros((0, 0)))
+    n_sizes = size_map.shape[1]
+    g_count = 3 * s_count + n_sizes
     p_count = 3 + 3 * len(active)
     start_rot = np.asarray(start_rot_local, dtype=float)[pick]
     rot = start_rot.copy()
@@ -316,29 +430,34 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
     shift = np.zeros((s_count, 3))
     off_info = 1.0 / settings.sigma_offset_m ** 2
     rot_info = 1.0 / rotation_sigma_rad ** 2
+    size_info = np.concatenate([[1.0 / body_size_sigma ** 2],
+                                np.full(b_count, 1.0 / bone_scale_sigma ** 2)])[:n_sizes]
+    prior_terms = _pose_prior_terms(pose_prior, active, f_count)
 
     residual_count = 3 * int(observed.sum())
-    unknown_count = f_count * p_count + 3 * s_count
+    unknown_count = f_count * p_count + g_count
     if residual_count <= unknown_count:
         raise ValueError(
             f"{s_count} markers on {len(active)} moving joints leave the poses under-determined "
             f"({residual_count} marker coordinates for {unknown_count} unknowns over "
             f"{f_count} frames): a calibration over motion needs several markers per segment")
 
-    def evaluated(rot, root, shift):
-        """(rotations, roots, offset changes, marker errors, world rotations and positions,
-        fitted markers, turns from the start) of a state."""
-        pos_local = np.broadcast_to(skeleton.offsets_m, (f_count,) + skeleton.offsets_m.shape
-                                    ).copy()
+    def evaluated(rot, root, shift, sizes):
+        """(rotations, roots, offset changes, sizes (B + 1,), marker errors, world rotations
+        and positions, fitted markers, turns from the start, pose prior terms) of a state."""
+        offsets = skeleton.offsets_m.copy()
+        offsets[bones] *= 1.0 + (size_map @ sizes)[:, None]
+        pos_local = np.broadcast_to(offsets, (f_count,) + offsets.shape).copy()
         pos_local[:, 0] = root
         rot_w, pos_w = forward_kinematics(skeleton.parents, rot, pos_local)
         points = points_world(rot_w, pos_w, s_joints, nominal[seen] + shift)
         turn = rotvec_from_matrix(np.swapaxes(start_rot[:, active], -1, -2) @ rot[:, active])
-        return rot, root, shift, points - obs, rot_w, pos_w, points, turn
+        return (rot, root, shift, sizes, points - obs, rot_w, pos_w, points, turn,
+                prior_terms(rot))
 
-    def normal_blocks(rot_w, pos_w, points, err, turn, shift, w):
-        """Per frame the pose block A (F, P, P) and gradient (F, P), the pose-offset block B
-        (F, P, 3S); the offsets' block (its diagonal, 3S) and gradient (3S,)."""
+    def normal_blocks(rot_w, pos_w, points, err, turn, prior, shift, sizes, w):
+        """Per frame the pose block A (F, P, P) and gradient (F, P), the pose-global block B
+        (F, P, G); the globals' (offsets', then sizes') block C (G, G) and gradient (G,)."""
         root_w = np.sqrt(w)[..., None, None]                              # (F, S, 1, 1)
         jp = np.empty((f_count, s_count, 3, p_count))
         jp[..., :3] = np.eye(3)
@@ -350,61 +469,86 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
         a[:, 3:, 3:] += rot_info * np.eye(p_count - 3)
         g_p = (jw_t @ (root_w[..., 0] * err).reshape(f_count, -1, 1))[..., 0]
         g_p[:, 3:] += rot_info * turn.reshape(f_count, -1)
+        a[:, 3:, 3:] += prior[1]
+        g_p[:, 3:] += prior[2]
         r_marker = root_w * rot_w[:, s_joints]                            # (F, S, 3, 3)
-        b = np.einsum("fsap,fsab->fpsb", jw.reshape(f_count, s_count, 3, p_count),
-                      r_marker, optimize=True).reshape(f_count, p_count, -1)
-        c_diag = np.repeat(w.sum(axis=0), 3) + off_info
-        g_d = (np.einsum("fsab,fsa->sb", r_marker, root_w[..., 0] * err) + off_info * shift
-               ).ravel()
-        return a, g_p, b, c_diag, g_d
+        jw4 = jw.reshape(f_count, s_count, 3, p_count)
+        err_w = root_w[..., 0] * err
+        b_d = np.einsum("fsap,fsab->fpsb", jw4, r_marker, optimize=True
+                        ).reshape(f_count, p_count, -1)
+        c = np.diag(np.concatenate([np.repeat(w.sum(axis=0), 3) + off_info,
+                                    size_info]))
+        g_d = (np.einsum("fsab,fsa->sb", r_marker, err_w) + off_info * shift).ravel()
+        if not b_count:
+            return a, g_p, b_d, c, g_d
+        # d marker_s / d scale_b = rot_world[parent_b] @ offset_b, for the markers below b
+        along = np.einsum("fbij,bj->fbi", rot_w[:, bone_parents], skeleton.offsets_m[bones])
+        js = root_w * (moves[None, :, None, :] * np.swapaxes(along, 1, 2)[:, None]) @ size_map
+        b_s = np.einsum("fsap,fsab->fpb", jw4, js, optimize=True)
+        c[:3 * s_count, 3 * s_count:] = np.einsum("fsab,fsac->sbc", r_marker, js,
+                                                  optimize=True).reshape(3 * s_count, -1)
+        c[3 * s_count:, :3 * s_count] = c[:3 * s_count, 3 * s_count:].T
+        c[3 * s_count:, 3 * s_count:] += np.einsum("fsai,fsaj->ij", js, js, optimize=True)
+        g_s = np.einsum("fsab,fsa->b", js, err_w) + size_info * sizes
+        return (a, g_p, np.concatenate([b_d, b_s], axis=2), c,
+                np.concatenate([g_d, g_s]))
 
-    def trial(state, step_d_and_p):
-        rot, root, shift = state[:3]
-        step_p, step_d = step_d_and_p
+    def trial(state, step_p_and_g):
+        rot, root, shift, sizes = state[:4]
+        step_p, step_g = step_p_and_g
         new_rot = rot.copy()
         new_rot[:, active] = rot[:, active] @ matrix_from_rotvec(
             step_p[:, 3:].reshape(f_count, -1, 3))
-        return evaluated(new_rot, root + step_p[:, :3], shift + step_d.reshape(s_count, 3))
+        return evaluated(new_rot, root + step_p[:, :3],
+                         shift + step_g[:3 * s_count].reshape(s_count, 3),
+                         sizes + step_g[3 * s_count:])
 
     sigma_m, iterations = START_MARKER_SIGMA_M, 0
-    state = evaluated(rot, root, shift)
+    state = evaluated(rot, root, shift, np.zeros(n_sizes))
     for _ in range(NOISE_ROUNDS):
         w = observed / sigma_m ** 2                                         # (F, S)
 
         def cost(state, w=w):
-            _, _, shift, err, _, _, _, turn = state
+            _, _, shift, sizes, err, _, _, _, turn, prior = state
             return (np.sum(w[..., None] * err ** 2) + rot_info * np.sum(turn ** 2)
-                    + off_info * np.sum(shift ** 2))
+                    + off_info * np.sum(shift ** 2) + np.sum(size_info * sizes ** 2)
+                    + prior[0])
 
         def linearised(state, w=w):
-            _, _, shift, err, rot_w, pos_w, points, turn = state
-            a, g_p, b, c_diag, g_d = normal_blocks(rot_w, pos_w, points, err, turn, shift, w)
+            _, _, shift, sizes, err, rot_w, pos_w, points, turn, prior = state
+            a, g_p, b, c, g_g = normal_blocks(rot_w, pos_w, points, err, turn, prior, shift,
+                                              sizes, w)
 
             def solve(damping):
                 a_damped = a + damping * (np.diagonal(a, axis1=1, axis2=2)[..., None] + 1.0
                                           ) * np.eye(p_count)
                 solved = np.linalg.solve(a_damped, np.concatenate([b, g_p[..., None]], axis=2))
                 ainv_b, ainv_g = solved[..., :-1], solved[..., -1]
-                reduced = np.diag(c_diag * (1.0 + damping) + damping) - np.einsum(
+                reduced = c + damping * np.diag(np.diagonal(c) + 1.0) - np.einsum(
                     "fpi,fpj->ij", b, ainv_b)
-                step_d = np.linalg.solve(reduced, -(g_d - np.einsum("fpi,fp->i", b, ainv_g)))
-                return -ainv_g - ainv_b @ step_d, step_d
+                step_g = np.linalg.solve(reduced, -(g_g - np.einsum("fpi,fp->i", b, ainv_g)))
+                return -ainv_g - ainv_b @ step_g, step_g
             return solve
 
         state, taken, _ = _damped_gauss_newton(state, cost, linearised, trial,
                                                settings.max_iterations, MOTION_TOLERANCE, 1e-4)
         iterations += taken
-        err = state[3]
+        err = state[4]
         sq = np.sum(err ** 2, axis=-1)[observed]
         sigma_m = float(np.sqrt(sq.sum() / (residual_count - unknown_count)))
-    rot, root, shift, err, rot_w, pos_w, points, turn = state
+    rot, root, shift, sizes, err, rot_w, pos_w, points, turn, prior = state
 
-    # Offsets' posterior covariance: the reduced matrix at the measured noise, undamped.
+    # The globals' posterior covariance: the reduced matrix at the measured noise, undamped.
     w = observed / sigma_m ** 2
-    a, _, b, c_diag, _ = normal_blocks(rot_w, pos_w, points, err, turn, shift, w)
-    reduced = np.diag(c_diag) - np.einsum("fpi,fpj->ij", b, np.linalg.solve(a, b))
+    a, _, b, c, _ = normal_blocks(rot_w, pos_w, points, err, turn, prior, shift, sizes, w)
+    reduced = c - np.einsum("fpi,fpj->ij", b, np.linalg.solve(a, b))
     cov = np.linalg.inv(reduced)
-    sigma = np.sqrt(np.diagonal(cov).reshape(s_count, 3).mean(axis=1))
+    sigma = np.sqrt(np.diagonal(cov)[:3 * s_count].reshape(s_count, 3).mean(axis=1))
+    cov_sizes = cov[3 * s_count:, 3 * s_count:]
+    bone_scale, bone_scale_sd = np.ones(skeleton.num_joints), np.full(skeleton.num_joints,
+                                                                       np.nan)
+    bone_scale[bones] = 1.0 + size_map @ sizes
+    bone_scale_sd[bones] = np.sqrt(np.einsum("bi,ij,bj->b", size_map, cov_sizes, size_map))
 
     m_count = len(joints)
     offsets = nominal.copy()
@@ -417,8 +561,8 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
         residual[seen] = np.nanmedian(np.where(observed.any(axis=0), dist, 0.0), axis=0)
     under = np.zeros(m_count, dtype=bool)
     under[seen] = sigma > UNDER_DETERMINED_SHARE * settings.sigma_offset_m
-    for value in (offsets, out_sigma, residual, under):
+    for value in (offsets, out_sigma, residual, under, bone_scale, bone_scale_sd):
         value.setflags(write=False)
     return MotionCalibration(offsets, out_sigma, seen, residual,
                              np.linalg.norm(offsets - nominal, axis=1), under, sigma_m, pick,
-                             iterations, rot, root)
+                             iterations, rot, root, bone_scale, bone_scale_sd)

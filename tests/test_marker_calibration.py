@@ -243,8 +243,9 @@ def test_summary_warns_when_the_performer_was_not_in_the_rest_pose():
 
 def test_live_measures_the_offsets_first_and_solves_every_frame(tmp_path):
     """A second of the rest pose, then the bundled walk, with markers worn 2 cm off: live
-    with the offsets measured on that second follows the walk closer than with the marker
-    set's, and every frame (the standing ones too) comes out."""
+    with the offsets measured on that second, over its motion (the default) or as the rest
+    pose, follows the walk closer than with the marker set's, and every frame (the standing
+    ones too) comes out."""
     import json
 
     from capture.synthetic_rig import with_rest_pose
@@ -255,7 +256,8 @@ def test_live_measures_the_offsets_first_and_solves_every_frame(tmp_path):
     track = tmp_path / "take.npz"
     markers, pos_w = write_worn_track(track, truth, worn(0.02))
     errors = {}
-    for name, extra in (("marker set", []), ("measured", ["--calibrate-markers", "1"])):
+    for name, extra in (("marker set", []), ("motion", ["--calibrate-markers", "1"]),
+                        ("rest pose", ["--calibrate-markers", "1", "--rest-pose"])):
         out, stats = tmp_path / f"{len(extra)}.bvh", tmp_path / f"{len(extra)}.json"
         assert main(["live", "--model", str(REPO / "runtime" / "data" / "default_model.npz"),
                      "--skeleton", str(take), "--markers",
@@ -267,9 +269,21 @@ def test_live_measures_the_offsets_first_and_solves_every_frame(tmp_path):
         solved = load_bvh_motion(out)[0]
         pos = forward_kinematics(SKELETON.parents, solved.rot_local, solved.pos_local_m)[1]
         errors[name] = np.linalg.norm(pos[lead:] - pos_w[lead:], axis=-1).mean()
-    assert report["marker_calibration"]["frames"] == 30
-    assert report["marker_calibration"]["markers_seen"] == MARKERS.num_markers
-    assert errors["measured"] < 0.9 * errors["marker set"], errors
+        if extra:
+            assert report["marker_calibration"]["frames"] == 30
+            assert report["marker_calibration"]["markers_seen"] == MARKERS.num_markers
+            assert ("fitted_frames" in report["marker_calibration"]) == (name == "motion")
+    assert errors["motion"] < 0.9 * errors["marker set"], errors
+    assert errors["rest pose"] < 0.9 * errors["marker set"], errors
+
+
+def test_live_rest_pose_needs_calibrate_markers():
+    proc = subprocess_cli(["live", "--model", "runtime/data/default_model.npz", "--skeleton",
+                           "recordings/takes/cmu_05_01.bvh", "--markers",
+                           "recordings/markersets/cmu41.toml", "--source",
+                           "replay:recordings/takes/cmu_05_01_six.npz", "--rest-pose"])
+    assert proc.returncode == 2 and "--rest-pose: " in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
 def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
@@ -371,3 +385,128 @@ def test_a_c3d_readers_warning_is_one_clean_line(mocap_dir, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert lines and all(line.startswith("pantomap: warning: ") for line in lines), lines
     assert any("Y_SCREEN" in line for line in lines), lines
+
+
+# --- bone lengths (``calibrate markers --bones``) and the pose prior ------------------------
+
+def test_bone_lengths_are_fitted_from_a_walk_on_a_generic_skeleton():
+    """The markers worn on the bundled walk's own skeleton; the fit starts from that skeleton
+    grown 10 % (the body's size) with the legs a further 8 % longer: it brings the bones back
+    towards the performer's, says how sure it is, and writes the scale only where fitted."""
+    from dataclasses import replace
+
+    markers, start_rot, start_root = walking_markers(MARKERS, MARKERS.offsets_m)
+    legs = [SKELETON.index(n) for n in ("LeftLeg", "RightLeg", "LeftFoot", "RightFoot")]
+    grown = SKELETON.offsets_m * 1.1
+    grown[legs] *= 1.08
+    generic = replace(SKELETON, offsets_m=grown)
+    fit = calibrate_offsets_over_motion(generic, MARKERS.joints, MARKERS.offsets_m, markers,
+                                        start_rot, start_root,
+                                        rotation_sigma_rad=FREE_TURNS_RAD, fit_bones=True)
+    length = np.linalg.norm(SKELETON.offsets_m, axis=1)
+    moving = np.flatnonzero(~np.isnan(fit.bone_scale_sigma))
+    assert set(legs) <= set(moving) and 0 not in moving
+    before = np.abs(np.linalg.norm(grown, axis=1) - length)[moving].mean()
+    fitted = fit.skeleton(generic)
+    after = np.abs(np.linalg.norm(fitted.offsets_m, axis=1) - length)[moving].mean()
+    assert after < 0.5 * before, f"bone length error {before:.4f} -> {after:.4f} m"
+    np.testing.assert_allclose(fit.bone_scale[legs], 1 / (1.1 * 1.08), atol=0.03)
+    assert (fit.bone_scale_sigma[moving] > 0).all()
+    unfitted = np.setdiff1d(np.arange(SKELETON.num_joints), moving)
+    np.testing.assert_array_equal(fitted.offsets_m[unfitted], grown[unfitted])
+    # without fit_bones nothing is fitted and the skeleton comes back as it was
+    plain = calibrate_offsets_over_motion(SKELETON, MARKERS.joints, MARKERS.offsets_m, markers,
+                                          start_rot, start_root)
+    assert np.isnan(plain.bone_scale_sigma).all() and (plain.bone_scale == 1).all()
+
+
+def test_cli_bones_writes_the_performers_skeleton_which_live_reads(tmp_path):
+    """``calibrate markers --bones OUT.bvh`` from a skeleton 10 % too big, over two seconds of
+    the walk: the written BVH
+    has the bundled skeleton's layout, reads back as the fitted skeleton, and is nearer the
+    performer's."""
+    from runtime.formats.bvh import read_bvh
+
+    truth = worn(0.01)
+    track = tmp_path / "walk.npz"
+    write_worn_track(track, WALK, truth)
+    big = tmp_path / "big.bvh"
+    _, template, unit = load_skeleton(REPO / "recordings" / "takes" / "cmu_05_01.bvh")
+    from dataclasses import replace
+
+    from runtime.formats.bvh import write_bvh
+    from runtime.skeleton_file import skeleton_bvh
+    write_bvh(big, skeleton_bvh(replace(SKELETON, offsets_m=SKELETON.offsets_m * 1.1),
+                                template, unit))
+    out, bones = tmp_path / "mine.toml", tmp_path / "mine.bvh"
+    proc = run_cli("--source", f"replay:{track}", "--markers",
+                   "recordings/markersets/cmu41.toml", "--skeleton", str(big), "--out", str(out),
+                   "--bones", str(bones), "--seconds", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "bones fitted" in proc.stdout and f"wrote {out} and {bones}" in proc.stdout
+    assert read_bvh(bones).names == template.names
+    mine = load_skeleton(bones)[0]
+    length = np.linalg.norm(SKELETON.offsets_m, axis=1)
+    err = lambda sk: np.abs(np.linalg.norm(sk.offsets_m, axis=1) - length).sum()  # noqa: E731
+    assert err(mine) < 0.5 * err(load_skeleton(big)[0])
+    load_marker_set(out, mine)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--bones", "x.npz"], "written as .bvh"),
+    (["--bones", "nowhere/x.bvh"], "does not exist"),
+    (["--bones", "x.bvh", "--rest-pose"], "without --rest-pose"),
+])
+def test_cli_bones_bad_input_is_one_line(tmp_path, args, words):
+    track = tmp_path / "rest.npz"
+    write_rest_track(track, standing_frames(MARKERS.offsets_m, 0.0))
+    proc = run_cli("--source", f"replay:{track}", "--markers", "recordings/markersets/cmu41.toml",
+                   "--skeleton", "recordings/takes/cmu_05_01.bvh", "--out",
+                   str(tmp_path / "o.toml"), *[str(tmp_path / a) if a.endswith("bvh") or
+                                               a.endswith("npz") else a for a in args])
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], proc.stderr
+    assert not (tmp_path / "o.toml").exists()
+
+
+def test_skeleton_bvh_reads_back_as_the_skeleton():
+    from dataclasses import replace
+
+    from runtime.formats.bvh import format_bvh, infer_unit_m, parse_bvh, skeleton_from_bvh
+    from runtime.skeleton_file import skeleton_bvh
+
+    _, template, unit = load_skeleton(REPO / "recordings" / "takes" / "cmu_05_01.bvh")
+    scaled = replace(SKELETON, offsets_m=SKELETON.offsets_m * np.linspace(0.9, 1.2,
+                                                                          SKELETON.num_joints)[:, None])
+    bvh = parse_bvh(format_bvh(skeleton_bvh(scaled, template, unit)))
+    assert bvh.num_frames == 1
+    np.testing.assert_allclose(skeleton_from_bvh(bvh, infer_unit_m(bvh)).offsets_m,
+                               scaled.offsets_m, atol=1e-12)
+
+
+def test_the_pose_priors_gradient_is_its_cost_derivative():
+    """`_pose_prior_terms` against central differences of its own cost, per frame and joint
+    axis (local perturbations ``R_j exp(d)``)."""
+    from solver.marker_calibration import _pose_prior_terms, pose_prior_from_model
+    from solver.model_file import load_model
+
+    prior = pose_prior_from_model(load_model(REPO / "runtime" / "data" / "default_model.npz"))
+    rng = np.random.default_rng(3)
+    active = np.arange(0, SKELETON.num_joints, 2)
+    rot = matrix_from_rotvec(rng.normal(0, 0.3, (2, SKELETON.num_joints, 3)))
+    terms = _pose_prior_terms(prior, active, 2)
+    _, block, grad = terms(rot)
+    numeric, eps = np.zeros_like(grad), 1e-6
+    for i, j in enumerate(active):
+        for k in range(3):
+            for f in range(2):
+                moved = []
+                for sign in (1, -1):
+                    r = rot.copy()
+                    r[f, j] = rot[f, j] @ matrix_from_rotvec(sign * eps * np.eye(3)[k])
+                    moved.append(terms(r)[0])
+                numeric[f, 3 * i + k] = (moved[0] - moved[1]) / (4 * eps)
+    np.testing.assert_allclose(grad, numeric, atol=1e-4 * np.abs(grad).max())
+    assert np.allclose(block, np.swapaxes(block, 1, 2))
+    assert (np.linalg.eigvalsh(block) > -1e-9).all()
