@@ -18,7 +18,11 @@ single
     the one start before issue 18: the mean pose at the markers, facing them;
 multi
     the live solver as it is (`RecedingHorizon._best_start`: the mean pose and the state
-    density's components' means, the one of least objective after a few iterations);
+    density's components' means, the one of least objective after a few iterations; and a
+    marker far off its body point for `solver.horizon.REINIT_FRAMES` frames solves the frame
+    afresh, `RecedingHorizon._reinitialise`);
+no-reinit
+    ``multi`` without that re-initialisation (the live solver before it);
 oracle
     the first frame started from the truth (not available to a solver; what the rest of the
     solver does with a right start);
@@ -27,7 +31,8 @@ headings
     least objective.
 
 Reported per marker set and mode: the share of wrong starts, the median and 90th percentile
-of the second-half error, and the first frame's solve time.
+of the second-half error, the first frame's solve time, the slowest later frame's, and how
+many spans reset (the body lost) or were re-initialised.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from solver.kinematics import forward_kinematics
 from solver.objective import FRAME_HEADING, frame_variables
 from solver.pose import features_from_motion
 
-MODES = ("single", "multi", "oracle", "headings")
+MODES = ("single", "multi", "oracle", "headings", "no-reinit")
 #: ``headings``: the markers' heading turned by these (rad).
 TURNS_RAD = (0.0, np.pi / 2, np.pi, 3 * np.pi / 2)
 
@@ -83,6 +88,13 @@ class HeadingsStart(RecedingHorizon):
         return out
 
 
+class NoReinit(RecedingHorizon):
+    """The live solver without `RecedingHorizon._reinitialise`."""
+
+    def _reinitialise(self, markers_world_m, far):
+        pass
+
+
 class OracleStart(RecedingHorizon):
     """The first frame started from the truth's (``truth_start``, set per take)."""
 
@@ -111,7 +123,7 @@ def main() -> None:
     if set(modes) - set(MODES):
         raise SystemExit(f"--modes: unknown {', '.join(sorted(set(modes) - set(MODES)))}")
     classes = {"single": SingleStart, "multi": RecedingHorizon, "oracle": OracleStart,
-               "headings": HeadingsStart}
+               "headings": HeadingsStart, "no-reinit": NoReinit}
     started = time.perf_counter()
     clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
     rows = []
@@ -134,7 +146,10 @@ def main() -> None:
                                      "markers": set_name, "mode": mode,
                                      "first_cm": float(error[0]),
                                      "settled_cm": float(error[span // 2:].mean()),
-                                     "first_ms": float(step_ns[0] / 1e6)})
+                                     "first_ms": float(step_ns[0] / 1e6),
+                                     "later_ms_max": float(np.max(step_ns[1:]) / 1e6),
+                                     "resets": horizon.resets,
+                                     "reinitialised": horizon.reinitialised})
                         r = rows[-1]
                         print(f"{subject} {r['clip']}@{start} {set_name} {mode}: first "
                               f"{r['first_cm']:.1f} cm, settled {r['settled_cm']:.1f} cm, "
@@ -149,12 +164,18 @@ def main() -> None:
                         "settled_cm_p90": float(np.percentile(settled, 90)),
                         "first_ms_p50": float(np.median([r["first_ms"] for r in sel])),
                         "first_ms_max": float(np.max([r["first_ms"] for r in sel])),
+                        "later_ms_max_p50": float(np.median([r["later_ms_max"] for r in sel])),
+                        "later_ms_max": float(np.max([r["later_ms_max"] for r in sel])),
+                        "spans_reset": int(sum(r["resets"] > 0 for r in sel)),
+                        "spans_reinitialised": int(sum(r["reinitialised"] > 0 for r in sel)),
                         "wrong": [f"{r['clip']}@{r['start']}" for r in sel
                                   if r["settled_cm"] > WRONG_CM]})
         s = summary[-1]
         print(f"{set_name} {mode}: {s['starts']} starts, wrong {100 * s['wrong_share']:.1f} %, settled "
               f"p50 {s['settled_cm_p50']:.2f} cm p90 {s['settled_cm_p90']:.2f} cm, first frame"
-              f" {s['first_ms_p50']:.0f} ms (max {s['first_ms_max']:.0f})")
+              f" {s['first_ms_p50']:.0f} ms (max {s['first_ms_max']:.0f}), slowest later frame "
+              f"p50 {s['later_ms_max_p50']:.0f} ms (max {s['later_ms_max']:.0f}), "
+              f"{s['spans_reset']} spans reset, {s['spans_reinitialised']} re-initialised")
     write_report(args.out, {"seconds": time.perf_counter() - started, "wrong_cm": WRONG_CM,
                             "every_s": args.every_s, "span_s": args.span_s,
                             "summary": summary, "rows": rows})

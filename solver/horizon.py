@@ -73,11 +73,12 @@ from solver.constraints import ConstraintSet, PointPosition
 from solver.kernels import warm_up
 from solver.kinematics import forward_kinematics, points_world
 from solver.marginal import Elimination, GaussianPrior, eliminated, marginalised
-from solver.marker_noise import DEFAULT_SIGMA_M, inlier_probability, robust_sigma_m
+from solver.marker_noise import (DEFAULT_SIGMA_M, inlier_probability, marker_log_likelihood,
+                                 robust_sigma_m)
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
                               mixture_whitening, root_acceleration_sqrt_precision)
-from solver.pose import (NUM_GLOBAL, PoseFeatures, local_rotations, local_translations,
+from solver.pose import (NUM_GLOBAL, NUM_TILT, PoseFeatures, local_rotations, local_translations,
                          pose_point_jacobian)
 from solver.posterior import dense_frame_covariance, joint_position_sigma_m
 from solver.skeleton import Skeleton
@@ -112,6 +113,15 @@ START_ITERATIONS = 8
 #: adding the heading turned by 90, 180 and 270 degrees found no more and cost 4x the time,
 #: and the turns alone made six markers worse (11.9 %).
 START_CANDIDATE_ITERATIONS = 4
+#: A marker the body's prediction has not taken in (`RecedingHorizon._inlier_probabilities`)
+#: in this many frames in a row that it was seen in is far off its body point for longer than
+#: a swap or a ghost lasts: the limb it is on may have settled wrong (a flipped arm, an arm
+#: that moved faster than predicted), and the limb is solved afresh
+#: (`RecedingHorizon._reinitialise`). Measured (BENCHMARKS.md, issue 18, session 12): at 10,
+#: wrong mid-motion starts 7.3 -> 3.7 % (six markers) and 0.9 -> 0 % (dense), the live
+#: walks' errors lower or equal, six clean markers' jitter 1.13 -> 1.20; at 5, the starts
+#: gain about as much but that jitter rises to 1.32.
+REINIT_FRAMES = 10
 #: An iteration that lowers the objective (-2 log posterior, so a chi-square) by less than
 #: this ends the solve: a posterior density ratio of exp(5e-4), far below what any data or
 #: test could tell apart. Start frames converge in 3-5 iterations by it, not their 8 or 15.
@@ -155,6 +165,7 @@ class HorizonSettings:
                              f"frames, got {self.window}")
         if self.pose_prior < 0 or self.anchor_s <= 0 or self.noise_s <= 0:
             raise ValueError("pose_prior must be >= 0, anchor_s and noise_s > 0")
+
 
 
 @dataclass(frozen=True, eq=False)
@@ -269,6 +280,9 @@ class RecedingHorizon:
         self.inlier_probability = np.zeros((0, len(self.marker_joints)))
         #: per marker, the frames in a row it was seen and not taken in
         self._rejected_run = np.zeros(len(self.marker_joints), dtype=np.int64)
+        #: per marker, the frames it is still taken in without judging (after `_reinitialise`
+        #: moved its limb: the prediction still carries the old basin for a few frames)
+        self._trusted = np.zeros(len(self.marker_joints), dtype=np.int64)
         self._readmit_frames = max(1, int(round(settings.noise_s * self.fps)))
         self.committed = 0
         #: history frames that stand in for frames before the first (copies of it): no root
@@ -276,6 +290,8 @@ class RecedingHorizon:
         #: no marker is judged an outlier while they are in (nothing predicts it yet)
         self._padding = 0
         self.resets = 0
+        #: times `_reinitialise` moved the newest frame to another basin
+        self.reinitialised = 0
         self._prepared: _Linearisation | None = None   # the next frame's, from `prepare`
         #: the last solve's linearisation and terms, whose Gauss-Newton matrix is the
         #: posterior's information (`joint_sigma_m`)
@@ -303,15 +319,8 @@ class RecedingHorizon:
         markers_world_m = np.asarray(markers_world_m, dtype=float)
         if self.history is None:
             self._take_noise(markers_world_m)
-            self.inlier_probability = np.ones((1, len(self.marker_joints)))
-            self.targets = markers_world_m[None]
-            self.variables = self._best_start(markers_world_m)[None]
-            first_lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
-            self.variables = self._solve(first_lin, FIRST_FRAME_ITERATIONS)
-            self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
-            self.history_prior = self._padding_prior(self.variables[0])
-            self._padding = self.model.dynamics.order
-            self._recent = self.variables[:1, self._states].copy()
+            self._only_frame(markers_world_m)
+            self._start_afresh(self._best_start(self._start_candidates(markers_world_m))[1])
             return self._emit()
         self.prepare()                     # before the markers: as the live loop prepares
         prepared, self._prepared = self._prepared, None
@@ -326,7 +335,118 @@ class RecedingHorizon:
             self._recent_markers_m.pop()
             return self.step(markers_world_m)
         self.history, self.variables = solved[:len(self.history)], solved[len(self.history):]
+        far = np.flatnonzero(self._rejected_run == REINIT_FRAMES)
+        if len(far):
+            self._reinitialise(markers_world_m, far)
         return self._emit()
+
+    def _only_frame(self, markers_world_m: np.ndarray) -> None:
+        """The markers (M, 3) as the only frame's, all taken in: a take's first."""
+        self.inlier_probability = np.ones((1, len(self.marker_joints)))
+        self.targets = markers_world_m[None]
+
+    def _start_afresh(self, start: np.ndarray) -> None:
+        """The take's first frame (`_only_frame`; or the first after a reset) solved from
+        ``start`` (n,): the history is then copies of it (the padding before the take)."""
+        self.variables = start[None]
+        first_lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
+        self.variables = self._solve(first_lin, FIRST_FRAME_ITERATIONS)
+        self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
+        self.history_prior = self._padding_prior(self.variables[0])
+        self._padding = self.model.dynamics.order
+        self._recent = self.variables[:1, self._states].copy()
+
+    def _reinitialise(self, markers_world_m: np.ndarray, far: np.ndarray) -> None:
+        """Markers ``far`` have been far off their body points for `REINIT_FRAMES`: the
+        newest frame is solved as a take's first (markers only, no history, every marker
+        taken in) from the pose it has now, and from that pose with each limb a far marker is
+        on (`_limb_joints`) put in each start pose of `_start_candidates`. Each is then
+        scored by the frame's posterior under the markers' outlier mixture
+        (`_mixture_objective`: a marker no pose can reach, a ghost, costs the same as an
+        outlier to every pose), among those that explain the far markers. If one of the
+        limb's starts scores best, the newest frame moves to its basin, the far markers are
+        taken in (and for `REINIT_FRAMES` more frames without being judged: the dynamics
+        still carry the old basin into the predictions), and the window is solved again with
+        its history (no reset). Else (its own
+        basin scores best, or no start explains them: a ghost, a marker no limb reaches)
+        nothing changes; the markers are taken in again after ``noise_s``, as before."""
+        kept = {k: (v.copy() if hasattr(v, "copy") else v) for k, v in vars(self).items()}
+        current = self._known()[-1].copy()
+        self.reset()
+        self._only_frame(markers_world_m)
+        fresh = self._start_candidates(markers_world_m)
+        chains: dict[int, list[int]] = {}       # per limb (its top joint), its longest chain
+        for m in far:
+            chain = self._limb_joints(self.marker_joints[m])
+            if chain and len(chain) > len(chains.get(chain[-1], ())):
+                chains[chain[-1]] = chain
+        limbs = [self._with_limb(current, chain, start) for chain in chains.values()
+                 for start in fresh]
+        which, best, cost = self._best_start(
+            [current] + limbs, lambda v: self._mixture_objective(v, markers_world_m, far))
+        vars(self).update(kept)
+        if which <= 0 or not np.isfinite(cost):
+            return
+        # The newest frame moves to the limb's better basin, the far markers are taken in,
+        # and the window is solved again with the history: the frames before follow through
+        # the dynamics, with no restart.
+        self.variables = self.variables.copy()
+        self.variables[-1] = best
+        self.inlier_probability = self.inlier_probability.copy()
+        self.inlier_probability[-1, far] = 1.0
+        self._rejected_run[far] = 0
+        self._trusted[far] = REINIT_FRAMES
+        lin = self._linearise(self._known(), eliminate_at=INITIAL_DAMPING)
+        solved = self._solve(lin, FIRST_FRAME_ITERATIONS)
+        self.history, self.variables = solved[:len(self.history)], solved[len(self.history):]
+        self.reinitialised += 1
+
+    def _mixture_objective(self, v: np.ndarray, markers_world_m: np.ndarray,
+                           explained: np.ndarray | None = None) -> float:
+        """-2 log posterior (up to a constant) of a frame v (n,) seen alone: its markers
+        (M, 3) under the measurement-or-outlier mixture at their noise scales
+        (`solver.marker_noise.marker_log_likelihood`) and the state density; infinite
+        unless the markers ``explained`` (indices) are then more likely measurements than
+        outliers (a start that does not reach the far markers is no reason to start afresh)."""
+        error = self._marker_points(v[None], keep=False)[0] - markers_world_m
+        seen = ~np.any(np.isnan(error), axis=1)
+        if explained is not None:
+            sigma = self.marker_sigma_m[explained]
+            inlier = inlier_probability(error[explained], (sigma ** 2)[:, None, None]
+                                        * np.eye(3))
+            if not np.all(inlier > 0.5):
+                return np.inf
+        log_markers = marker_log_likelihood(error[seen], self.marker_sigma_m[seen]).sum()
+        return float(-2.0 * log_markers
+                     - 2.0 * self.model.calibration.state_prior.log_density(v[self._states]))
+
+    def _limb_joints(self, joint: int) -> list[int]:
+        """The joint and its ancestors up to (not including) the first that branches, the
+        root never: the limb a marker on ``joint`` is on (a hand's arm up to the shoulder)."""
+        skeleton, out = self.layout.skeleton, []
+        while joint > 0:
+            out.append(joint)
+            joint = int(skeleton.parents[joint])
+            if len(skeleton.children(joint)) > 1:
+                break
+        return out
+
+    def _with_limb(self, v: np.ndarray, joints, start: np.ndarray) -> np.ndarray:
+        """The frame ``v`` (n,) with the rotations of ``joints`` those of frame ``start``, in
+        the model's space (the features' projection onto the PCA)."""
+        pca = self.model.pca
+        y, y_start = pca.features_from_states(np.stack([v[self._states], start[self._states]]))
+        dims = self._feature_dims(joints)
+        y[dims] = y_start[dims]
+        out = v.copy()
+        out[self._states] = pca.states_from_features(y)
+        return out
+
+    def _feature_dims(self, joints) -> np.ndarray:
+        """The feature vector's entries for the modelled ones of ``joints``."""
+        modelled = list(self.layout.modelled_joints)
+        return np.array([NUM_TILT + 3 * modelled.index(j) + a for j in joints if j in modelled
+                         for a in range(3)], dtype=np.int64)
 
     def _take_noise(self, markers_world_m: np.ndarray) -> None:
         """The new frame's markers into the track the markers' noise scales are measured
@@ -386,6 +506,9 @@ class RecedingHorizon:
         prob[seen] = inlier_probability(error[seen], predictive[seen])
         if seen.any() and _median(prob[seen]) < 0.5:
             prob[seen] = 1.0
+        trusted = self._trusted > 0
+        prob[trusted & seen] = 1.0
+        self._trusted = np.maximum(self._trusted - 1, 0)
         self._rejected_run = np.where(seen & (prob < 0.5), self._rejected_run + 1,
                                       np.where(seen, 0, self._rejected_run))
         back = self._rejected_run >= self._readmit_frames
@@ -419,6 +542,7 @@ class RecedingHorizon:
         self._prepared = None
         self.inlier_probability = np.zeros((0, len(self.marker_joints)))
         self._rejected_run[:] = 0
+        self._trusted[:] = 0
         self.resets += 1
 
     def _commit(self) -> None:
@@ -488,19 +612,23 @@ class RecedingHorizon:
             x.append(sum(transition[i - 1] @ x[-i] for i in range(1, m + 1)))
         return mu + x[-1]
 
-    def _best_start(self, markers_world_m: np.ndarray) -> np.ndarray:
-        """A take's first frame (or the first after the body was lost), globally: every start
-        of `_start_candidates` gets `START_CANDIDATE_ITERATIONS` of the first frame's solve,
-        and the one of least objective (`_first_frame_objective`) is kept."""
-        best, best_cost = None, np.inf
-        for start in self._start_candidates(markers_world_m):
+    def _best_start(self, starts: list[np.ndarray], objective=None
+                    ) -> tuple[int, np.ndarray, float]:
+        """A take's first frame (or the first after the body was lost), globally: every one
+        of ``starts`` (`_start_candidates`) gets `START_CANDIDATE_ITERATIONS` of the first
+        frame's solve, and the one of least ``objective`` (a function of the frame;
+        `_first_frame_objective` by default) is kept (the first of equals). Returns its
+        index, the frame it ended at and its objective."""
+        objective = self._first_frame_objective if objective is None else objective
+        best, best_cost, which = None, np.inf, -1
+        for i, start in enumerate(starts):
             self.variables = start[None]
             lin = self._linearise(self.variables, eliminate_at=INITIAL_DAMPING)
             v = self._solve(lin, START_CANDIDATE_ITERATIONS)[0]
-            cost = self._first_frame_objective(v)
+            cost = objective(v)
             if cost < best_cost:
-                best, best_cost = v, cost
-        return best
+                best, best_cost, which = v, cost, i
+        return which, best, best_cost
 
     def _start_candidates(self, markers_world_m: np.ndarray) -> list[np.ndarray]:
         """The first frame's starts: `_first_frame` (the mean pose), and the same in each

@@ -83,6 +83,15 @@ def robust_sigma_m(markers_m: np.ndarray) -> np.ndarray:
     return np.maximum(robust_scale_m(diff), SIGMA_FLOOR_M)
 
 
+def marker_log_likelihood(error_m: np.ndarray, sigma_m: np.ndarray) -> np.ndarray:
+    """(N,) log p of markers (N, 3 errors from their body points, noise scales (N,) m) under
+    the measurement-or-outlier mixture (module docstring), per m^3."""
+    error_m = np.ascontiguousarray(error_m, dtype=float)
+    cov = (np.asarray(sigma_m, dtype=float) ** 2)[:, None, None] * np.eye(3)
+    log_in = np.log1p(-OUTLIER_RATE) + gaussian_log_density_3d(error_m, cov)
+    return np.logaddexp(log_in, np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3))
+
+
 def inlier_probability(error_m: np.ndarray, predictive_m2: np.ndarray) -> np.ndarray:
     """(N,) posterior probability that markers with prediction errors (N, 3) under predictive
     covariances (N, 3, 3) are measurements, not outliers (module docstring)."""

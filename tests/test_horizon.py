@@ -131,7 +131,8 @@ def test_a_ghost_marker_does_not_drag_the_body(setting):
     _, clean = run(setting, markers)
     ghost = markers.copy()
     ghost[20:, 2] += np.array([0.0, 0.0, 1.0])          # the left hand's label on a ghost 1 m off
-    _, dragged = run(setting, ghost)
+    horizon, dragged = run(setting, ghost)
+    assert horizon.reinitialised == 0                  # no limb reaches it: nothing moves
     others = [i for i in range(len(joints)) if i != 2]
     moved = np.linalg.norm(dragged[20:, joints[others]] - clean[20:, joints[others]], axis=-1)
     assert moved.mean() < 0.03
@@ -297,10 +298,49 @@ def test_the_first_frame_keeps_the_start_that_explains_its_markers_best(setting)
     horizon.inlier_probability = np.ones((1, len(joints)))
     kept = {}
     for order in ((wrong, right), (right, wrong)):
-        horizon._start_candidates = lambda m, order=order: list(order)
-        kept[len(kept)] = horizon._best_start(markers[0])
+        which, kept[len(kept)], _ = horizon._best_start(list(order))
+        assert order[which] is right
     np.testing.assert_allclose(kept[0], kept[1])
-    horizon._start_candidates = lambda m: [wrong]
-    alone = horizon._best_start(markers[0])
+    _, alone, _ = horizon._best_start([wrong])
     assert horizon._first_frame_objective(kept[0]) < horizon._first_frame_objective(alone)
     assert np.linalg.norm(kept[0] - right) < np.linalg.norm(alone - right)
+
+
+def test_an_arm_that_moved_faster_than_predicted_is_re_initialised():
+    """From frame 20 the performer's left arm is turned 90 degrees at once: the hand marker
+    is then far from the body's prediction and is not taken in. After `REINIT_FRAMES` the
+    arm is solved afresh from the start poses' arms (`RecedingHorizon._reinitialise`), and
+    the hand follows its marker; without that it stays half a metre off until the marker
+    is taken in again (``noise_s``) a second after it went. A ghost the arm cannot reach changes nothing
+    (`test_a_ghost_marker_does_not_drag_the_body`)."""
+    from solver.horizon import REINIT_FRAMES
+    from solver.kinematics import forward_kinematics
+    from solver.rotations import matrix_from_rotvec
+
+    truth, _, joints, _ = six_marker_take(50)
+    model = load_model(MODEL)
+    arm = truth.skeleton.index("LeftArm")
+    rot = truth.rot_local.copy()
+    rot[20:, arm] = rot[20:, arm] @ matrix_from_rotvec(np.array([0.0, 0.0, -np.pi / 2]))
+    markers = forward_kinematics(truth.skeleton.parents, rot, truth.pos_local_m)[1][:, joints]
+
+    class WithoutReinit(RecedingHorizon):
+        def _reinitialise(self, markers_world_m, far):
+            pass
+
+    hand = {}
+    for cls in (RecedingHorizon, WithoutReinit):
+        horizon = cls(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                      HorizonSettings())
+        poses = [horizon.step(m) for m in markers]
+        _, pos = pose_forward(horizon.layout, np.concatenate([p.root_pos_world_m for p in poses]),
+                              np.concatenate([p.heading_rad for p in poses]),
+                              np.concatenate([p.y for p in poses]))
+        hand[cls.__name__] = np.linalg.norm(pos[:, joints[2]] - markers[:, 2], axis=-1)
+        assert horizon.reinitialised >= (1 if cls is RecedingHorizon else 0)
+        assert horizon.resets == 0
+    readmitted = 20 + int(round(HorizonSettings().noise_s * 30))     # taken in again anyway
+    assert 20 + REINIT_FRAMES + 5 < readmitted
+    late = slice(20 + REINIT_FRAMES + 5, readmitted)
+    assert hand["WithoutReinit"][late].mean() > 0.3, hand
+    assert hand["RecedingHorizon"][late].mean() < 0.02, hand
