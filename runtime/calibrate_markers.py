@@ -47,9 +47,11 @@ __all__ = ["split_rest", "measure_marker_set", "fit_marker_set_over_motion", "li
 #: Rounds of a fit over motion (`fit_offsets_over_motion`): each starts from the live
 #: solver's poses with the last round's offsets, which are closer to the performer's than
 #: the marker set's, so the poses the fit is held near are too. Measured (BENCHMARKS.md,
-#: issue 18): on virtual markers worn 2-4 cm off, joint error 1.27 cm after 2 rounds and
-#: 0.92 cm after 4 (three walks, 0.3 rad).
-MOTION_ROUNDS = 4
+#: issue 18, sessions 11 and 12): on virtual markers worn 2-4 cm off, joint error 1.27 cm
+#: after 2 rounds and 0.92 cm after 4 (three walks, 0.3 rad); on two held-out subjects
+#: 0.81 cm after 4, 0.68 after 8 and 0.66 after 16; on the real takes' leave-one-out 0.77 /
+#: 0.82 cm after 4 and 0.78 / 0.81 after 8, at twice the time.
+MOTION_ROUNDS = 8
 
 #: A joint this far from the rest pose in the fitted standing pose is reported.
 OFF_REST_DEG = 15.0
