@@ -357,19 +357,22 @@ class RecedingHorizon:
         self._recent = self.variables[:1, self._states].copy()
 
     def _reinitialise(self, markers_world_m: np.ndarray, far: np.ndarray) -> None:
-        """Markers ``far`` have been far off their body points for `REINIT_FRAMES`: the
-        newest frame is solved as a take's first (markers only, no history, every marker
-        taken in) from the pose it has now, and from that pose with each limb a far marker is
-        on (`_limb_joints`) put in each start pose of `_start_candidates`. Each is then
-        scored by the frame's posterior under the markers' outlier mixture
-        (`_mixture_objective`: a marker no pose can reach, a ghost, costs the same as an
-        outlier to every pose), among those that explain the far markers. If one of the
-        limb's starts scores best, the newest frame moves to its basin, the far markers are
-        taken in (and for `REINIT_FRAMES` more frames without being judged: the dynamics
-        still carry the old basin into the predictions), and the window is solved again with
-        its history (no reset). Else (its own
-        basin scores best, or no start explains them: a ghost, a marker no limb reaches)
-        nothing changes; the markers are taken in again after ``noise_s``, as before."""
+        """Markers ``far`` have been far off their body points for `REINIT_FRAMES` frames:
+        the limbs they are on may have settled in the wrong basin.
+
+        The newest frame is solved as a take's first (markers only, no history, every marker
+        taken in) from the pose it has now, and from that pose with each far marker's limb
+        (`_limb_joints`) put in each start pose of `_start_candidates`. Each is scored by the
+        frame's posterior under the markers' outlier mixture (`_mixture_objective`), among
+        those that explain the far markers: a marker no pose reaches (a ghost) costs every
+        pose the same. If a limb's start scores best, the newest frame moves to its basin,
+        the far markers are taken in (and for `REINIT_FRAMES` more frames without being
+        judged: the dynamics still carry the old basin into the predictions), and the window
+        is solved again with its history (no reset). Otherwise nothing changes, and the
+        markers are taken in again after ``noise_s`` as before.
+        """
+        # The candidates are solved in a take's first-frame state (`reset`, `_only_frame`);
+        # the horizon's own state is put back afterwards, whichever wins.
         kept = {k: (v.copy() if hasattr(v, "copy") else v) for k, v in vars(self).items()}
         current = self._known()[-1].copy()
         self.reset()
