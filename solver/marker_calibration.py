@@ -25,7 +25,10 @@ of up to `MAX_MOTION_FRAMES` frames of any motion, started from a pose per frame
 solver's), the poses' blocks eliminated per frame as in a bundle adjustment. Markers tell an
 offset only up to a turn that the joint's own turn undoes (a bone's twist, a head's whole
 turn); the offset prior holds those, and each offset's posterior scale says how much the
-markers told (`MotionCalibration.under_determined`).
+markers told (`MotionCalibration.under_determined`). With ``fit_bones`` it fits the bones'
+lengths too, from a generic skeleton (`BODY_SIZE_SIGMA`, `BONE_SCALE_SIGMA`); a `PosePrior`
+(`pose_prior_from_model`) can add the model's pose density to the poses' hold (measured
+worse than the hold alone, BENCHMARKS.md issue 18 session 12, so not the default).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
+from solver.pose import NUM_TILT
 from solver.rigid import MIN_ALIGNMENT_POINTS, kabsch
 from solver.rotations import inverse_right_jacobian, matrix_from_rotvec, rotvec_from_matrix
 from solver.skeleton import Skeleton
@@ -268,8 +272,6 @@ def pose_prior_from_model(model) -> PosePrior:
     over its modelled joints: its calibrated state mixture moment-matched to one Gaussian in
     the PCA's span, the variance the PCA left out (its mean per discarded direction, at the
     state density's temperature) across it, and the root's tilt marginalised out."""
-    from solver.pose import NUM_TILT
-
     pca, calibration, layout = model.pca, model.calibration, model.layout
     mix = calibration.state_prior
     mean_x = mix.weights @ mix.means

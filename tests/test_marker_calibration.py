@@ -508,5 +508,5 @@ def test_the_pose_priors_gradient_is_its_cost_derivative():
                     moved.append(terms(r)[0])
                 numeric[f, 3 * i + k] = (moved[0] - moved[1]) / (4 * eps)
     np.testing.assert_allclose(grad, numeric, atol=1e-4 * np.abs(grad).max())
-    assert np.allclose(block, np.swapaxes(block, 1, 2))
+    np.testing.assert_allclose(block, np.swapaxes(block, 1, 2))
     assert (np.linalg.eigvalsh(block) > -1e-9).all()
