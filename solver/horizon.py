@@ -73,8 +73,8 @@ from solver.constraints import ConstraintSet, PointPosition
 from solver.kernels import warm_up
 from solver.kinematics import forward_kinematics, points_world
 from solver.marginal import Elimination, GaussianPrior, eliminated, marginalised
-from solver.marker_noise import (DEFAULT_SIGMA_M, inlier_probability, marker_log_likelihood,
-                                 robust_sigma_m)
+from solver.marker_noise import (DEFAULT_SIGMA_M, inlier_probability, isotropic,
+                                 marker_log_likelihood, robust_sigma_m)
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
                               mixture_whitening, root_acceleration_sqrt_precision)
@@ -165,7 +165,6 @@ class HorizonSettings:
                              f"frames, got {self.window}")
         if self.pose_prior < 0 or self.anchor_s <= 0 or self.noise_s <= 0:
             raise ValueError("pose_prior must be >= 0, anchor_s and noise_s > 0")
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -410,14 +409,12 @@ class RecedingHorizon:
         (M, 3) under the measurement-or-outlier mixture at their noise scales
         (`solver.marker_noise.marker_log_likelihood`) and the state density; infinite
         unless the markers ``explained`` (indices) are then more likely measurements than
-        outliers (a start that does not reach the far markers is no reason to start afresh)."""
+        outliers (a limb that does not reach the far markers is no reason to move it)."""
         error = self._marker_points(v[None], keep=False)[0] - markers_world_m
         seen = ~np.any(np.isnan(error), axis=1)
         if explained is not None:
             sigma = self.marker_sigma_m[explained]
-            inlier = inlier_probability(error[explained], (sigma ** 2)[:, None, None]
-                                        * np.eye(3))
-            if not np.all(inlier > 0.5):
+            if not np.all(inlier_probability(error[explained], isotropic(sigma)) > 0.5):
                 return np.inf
         log_markers = marker_log_likelihood(error[seen], self.marker_sigma_m[seen]).sum()
         return float(-2.0 * log_markers
@@ -505,7 +502,7 @@ class RecedingHorizon:
         error = self.targets[-1] - lin.points[-1]
         seen = ~np.any(np.isnan(error), axis=1)
         prob = np.zeros(len(error))
-        predictive = lin.predictive_m2 + (self.marker_sigma_m ** 2)[:, None, None] * np.eye(3)
+        predictive = lin.predictive_m2 + isotropic(self.marker_sigma_m)
         prob[seen] = inlier_probability(error[seen], predictive[seen])
         if seen.any() and _median(prob[seen]) < 0.5:
             prob[seen] = 1.0

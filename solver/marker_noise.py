@@ -83,20 +83,29 @@ def robust_sigma_m(markers_m: np.ndarray) -> np.ndarray:
     return np.maximum(robust_scale_m(diff), SIGMA_FLOOR_M)
 
 
+def isotropic(sigma_m: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) covariances sigma^2 I of noise scales (N,) m."""
+    return (np.asarray(sigma_m, dtype=float) ** 2)[:, None, None] * np.eye(3)
+
+
+def _log_measurement_and_outlier(error_m: np.ndarray, covariance_m2: np.ndarray
+                                 ) -> tuple[np.ndarray, float]:
+    """log of the mixture's two parts for errors (N, 3) under covariances (N, 3, 3): the
+    measurement's (N,) and the outlier's, per m^3 (module docstring)."""
+    log_in = np.log1p(-OUTLIER_RATE) + gaussian_log_density_3d(
+        np.ascontiguousarray(error_m, dtype=float), np.ascontiguousarray(covariance_m2,
+                                                                          dtype=float))
+    return log_in, float(np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3))
+
+
 def marker_log_likelihood(error_m: np.ndarray, sigma_m: np.ndarray) -> np.ndarray:
     """(N,) log p of markers (N, 3 errors from their body points, noise scales (N,) m) under
     the measurement-or-outlier mixture (module docstring), per m^3."""
-    error_m = np.ascontiguousarray(error_m, dtype=float)
-    cov = (np.asarray(sigma_m, dtype=float) ** 2)[:, None, None] * np.eye(3)
-    log_in = np.log1p(-OUTLIER_RATE) + gaussian_log_density_3d(error_m, cov)
-    return np.logaddexp(log_in, np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3))
+    return np.logaddexp(*_log_measurement_and_outlier(error_m, isotropic(sigma_m)))
 
 
 def inlier_probability(error_m: np.ndarray, predictive_m2: np.ndarray) -> np.ndarray:
     """(N,) posterior probability that markers with prediction errors (N, 3) under predictive
     covariances (N, 3, 3) are measurements, not outliers (module docstring)."""
-    log_in = np.log1p(-OUTLIER_RATE) + gaussian_log_density_3d(
-        np.ascontiguousarray(error_m, dtype=float), np.ascontiguousarray(predictive_m2,
-                                                                          dtype=float))
-    log_out = np.log(OUTLIER_RATE / OUTLIER_VOLUME_M3)
+    log_in, log_out = _log_measurement_and_outlier(error_m, predictive_m2)
     return 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -700.0, 700.0)))
