@@ -21,8 +21,8 @@ pinhole model).
 Units: Anipose writes the translation in the units of its board's square size -- millimetres
 as often as not, and the file does not say. pantomap writes metres and says so
 (``[metadata] units = "m"``). When reading, the units come from ``[metadata] units`` ("m",
-"cm" or "mm") or from the caller (``units=``, the command line's ``--units``); a file that
-does not state them read without ``units`` is an `InputError` asking for them (a guess from
+"cm" or "mm") or from the caller (``units=``); a file that does not state them read without
+``units`` is an `InputError` that says how to state them (a guess from
 the magnitude would silently scale a small rig by 1000), and a file stating units other than
 the caller's is one too. Translations are converted to metres once, here. The other
 ``[metadata]`` keys are kept as they are (Anipose writes ``adjusted`` and ``error``).
@@ -165,7 +165,7 @@ def parse_calibration(doc: dict, source: str, units: str | None = None) -> Calib
 def _units_scale(metadata: dict, source: str, units: str | None) -> float:
     stated = metadata.get("units")
     if units is not None and units not in UNITS_M:
-        raise InputError("--units", f"must be one of {', '.join(UNITS_M)}, got {units!r}")
+        raise InputError("units", f"must be one of {', '.join(UNITS_M)}, got {units!r}")
     if stated is not None and stated not in UNITS_M:
         raise InputError(source, f"[metadata]: units must be one of {', '.join(UNITS_M)}, "
                                  f"got {describe(stated)}")
@@ -175,8 +175,9 @@ def _units_scale(metadata: dict, source: str, units: str | None) -> float:
     chosen = stated if stated is not None else units
     if chosen is None:
         raise InputError(source, "[metadata]: the file does not state the units of its "
-                                 "translations (Anipose uses its board's, often mm): say "
-                                 f"which with --units ({', '.join(UNITS_M)})")
+                                 "translations (Anipose uses its board's square size's, often "
+                                 "mm): add a line units = \"mm\" to its [metadata] table (or "
+                                 f"the unit it uses: {', '.join(UNITS_M)})")
     return UNITS_M[chosen]
 
 

@@ -75,9 +75,14 @@ def test_units_are_required(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(ANIPOSE_MM)
     with pytest.raises(InputError, match=r"c.toml: \[metadata\]: the file does not state the "
-                                         r"units .* --units \(m, cm, mm\)"):
+                                         r"units .* add a line units = \"mm\" to its "
+                                         r"\[metadata\] table \(or the unit it uses: m, cm, mm\)"):
         read_calibration(path)
-    with pytest.raises(InputError, match="--units: must be one of m, cm, mm"):
+    # what the message says works
+    path.write_text(ANIPOSE_MM.replace("[metadata]", '[metadata]\nunits = "mm"'))
+    np.testing.assert_allclose(read_calibration(path).cameras[0].translation,
+                               [0.0025, -0.00275, -0.018])
+    with pytest.raises(InputError, match="units: must be one of m, cm, mm"):
         read_calibration(path, units="inch")
 
 
