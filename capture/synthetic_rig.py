@@ -62,7 +62,8 @@ class RigSettings:
         (module docstring)
     marker_radius_px : spot radius (2 sigma) at distance_m; marker_peak : spot brightness
     blur_sigma_px : Gaussian blur of the whole image (0: none); noise_std : sensor noise, grey
-        levels; ghosts_per_view : random bright spots per view and frame; static_ghosts :
+        levels; spot_jitter_px : each marker's spot drawn this far off its projection (a
+        Gaussian per image axis, drawn afresh per view and frame: a blob's centroid noise); ghosts_per_view : random bright spots per view and frame; static_ghosts :
         fixed 3D reflections in the volume
     occlusion : hide markers behind the body; occlusion_radius_m : the bones' capsule radius
     rest_s, transition_s : the rest pose before the motion, and the blend into it
@@ -81,6 +82,7 @@ class RigSettings:
     marker_peak: float = 230.0
     blur_sigma_px: float = 0.0
     noise_std: float = 0.0
+    spot_jitter_px: float = 0.0
     ghosts_per_view: int = 0
     static_ghosts: int = 0
     occlusion: bool = False
@@ -323,7 +325,10 @@ def render_views(take: SyntheticTake, frame: int, rng: np.random.Generator
                               own, s.occlusion_radius_m)
         visible[c] = seen
         sigma = 0.5 * s.marker_radius_px * s.distance_m / np.maximum(depth[seen], 0.1)
-        centres, sigmas = [pixels[seen]], [sigma]
+        spots = pixels[seen]
+        if s.spot_jitter_px > 0:
+            spots = spots + rng.normal(0.0, s.spot_jitter_px, spots.shape)
+        centres, sigmas = [spots], [sigma]
         if len(take.static_ghosts_world_m):
             g = take.static_ghosts_world_m
             gd = g @ world2cam[2, :3] + world2cam[2, 3]

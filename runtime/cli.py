@@ -230,12 +230,12 @@ def cmd_triangulate(args) -> int:
             raise InputError("--source", "takes the cameras from the source: give it without "
                                          "--videos and --calibration")
         run_triangulate_source(args.source, args.markers, args.skeleton, args.out,
-                               quiet=args.quiet)
+                               quiet=args.quiet, model_path=args.model)
     elif args.videos is None or args.calibration is None:
         raise InputError("--videos", "give --videos and --calibration, or --source")
     else:
         run_triangulate(args.videos, args.calibration, args.markers, args.skeleton, args.out,
-                        quiet=args.quiet)
+                        quiet=args.quiet, model_path=args.model)
     return 0
 
 
@@ -468,6 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skeleton", type=Path, required=True, help="the performer's skeleton "
                    "(.bvh or .asf), for the rest-pose bootstrap of the labelling")
     p.add_argument("--out", type=Path, required=True, help="C3D file to write")
+    p.add_argument("--model", type=Path, help="the body model whose live solve the labelling "
+                   "follows (default: the bundled one)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=cmd_triangulate)
 

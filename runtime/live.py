@@ -16,6 +16,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
+from runtime.body_following import MarkerPredictor
 from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
                                        fit_marker_set_over_motion, measure_marker_set,
                                        split_rest)
@@ -69,27 +70,6 @@ class FramePoses:
         return [pose_frame(self.horizon, f, p, self.horizon.joint_sigma_m(len(pairs) - 1 - i)
                            if self.uncertainty else None)
                 for i, (f, p) in enumerate(pairs)]
-
-
-class MarkerPredictor:
-    """Where the solver expects the markers next: the last two solved frames' markers
-    extrapolated at constant velocity (one frame old when the source asks, as the solver
-    runs behind it). A camera source's labeller follows it (``source.predictor``)."""
-
-    def __init__(self):
-        self._last = self._before = None
-
-    def update(self, markers_world_m: np.ndarray | None) -> None:
-        """The newest solved frame's markers (M, 3) (`RecedingHorizon.newest_markers_world_m`),
-        not a lagged pose's."""
-        self._last, self._before = markers_world_m, self._last
-
-    def __call__(self) -> np.ndarray | None:
-        if self._last is None:
-            return None
-        if self._before is None:
-            return self._last
-        return 2.0 * self._last - self._before
 
 
 def rate_step(source_fps: float, model_fps: float, source: str) -> int:

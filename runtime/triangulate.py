@@ -2,22 +2,27 @@
 a C3D file.
 
 The same path as ``pantomap live --source stereo:...`` (`capture.stereo_pipeline`: blobs,
-epipolar matching, triangulation, rest-pose bootstrap and labelling), written as a C3D in
-millimetres with Y up stated (`runtime.formats.c3d.write_c3d`), so a take can be replayed
-later through ``replay:``.
+epipolar matching, triangulation, rest-pose bootstrap and labelling), the labeller following
+the body as there: the live solver (the model ``--model``, default the bundled one, on the
+performer's skeleton) solves each labelled frame, and its markers are the next frame's
+predictions (`runtime.body_following`). Written as a C3D in millimetres with Y up stated
+(`runtime.formats.c3d.write_c3d`), so a take can be replayed later through ``replay:``.
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from capture.calibration_file import read_camera_pair
 from capture.pair_source import MarkerFrameSource
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.video_pairs import VideoPairSource
+from runtime.body_following import body_followed_frames
 from runtime.formats.c3d import write_c3d
 from runtime.marker_set import load_marker_set
 from runtime.markers import MarkerTrack
@@ -26,8 +31,9 @@ from solver.errors import InputError
 
 
 def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skeleton_path: Path,
-                    out: Path, quiet: bool = False) -> dict:
-    """Triangulate and label a recorded pair; returns a summary (frames, markers seen)."""
+                    out: Path, quiet: bool = False, model_path: Path | None = None) -> dict:
+    """Triangulate and label a recorded pair, following the body of the model
+    ``model_path`` (default the bundled one); returns a summary (frames, markers seen)."""
     if len(videos) != 2:
         raise InputError("--videos", f"give exactly two videos, got {len(videos)}")
     for video in videos:
@@ -36,6 +42,7 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
+    model = _load_model(model_path)
     pairs = VideoPairSource([str(v) for v in videos])
     try:
         cameras = read_camera_pair(calibration, pairs.size)
@@ -43,12 +50,13 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
         pairs.close()
         raise
     pipeline = StereoMarkerPipeline.for_marker_set(*cameras, marker_set, skeleton, pairs.fps)
-    return _triangulate(MarkerFrameSource(pairs, pipeline), marker_set, out, str(videos[0]),
-                        quiet)
+    return _triangulate(MarkerFrameSource(pairs, pipeline), body_horizon(
+        model, skeleton, marker_set, pairs.fps, str(videos[0])), marker_set, out,
+        str(videos[0]), quiet)
 
 
 def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out: Path,
-                           quiet: bool = False) -> dict:
+                           quiet: bool = False, model_path: Path | None = None) -> dict:
     """The same from any camera source (``--source``, `capture.camera_sources`): a raw
     recording (``raw:DIR?calibration=world.toml``), two videos or cameras, or an OAK-D."""
     from capture.camera_sources import open_camera_source
@@ -56,8 +64,38 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    return _triangulate(open_camera_source(source, marker_set, skeleton), marker_set, out,
-                        source, quiet)
+    model = _load_model(model_path)
+    frames = open_camera_source(source, marker_set, skeleton)
+    try:
+        body = body_horizon(model, skeleton, marker_set, frames.fps, source)
+    except BaseException:
+        frames.close()
+        raise
+    return _triangulate(frames, body, marker_set, out, source, quiet)
+
+
+def _load_model(model_path: Path | None):
+    from runtime.demo import DEFAULT_MODEL
+    from solver.model_file import load_model
+
+    return load_model(DEFAULT_MODEL if model_path is None else model_path)
+
+
+def body_horizon(model, skeleton, marker_set, fps: float, source: str):
+    """The live solver (`solver.horizon.RecedingHorizon`, default settings) whose markers the
+    labeller follows, and every how many source frames it solves one (`runtime.live.rate_step`:
+    the source runs at the model's rate or an integer multiple of it); None, said on stderr,
+    at any other rate: the labeller then follows its own extrapolation alone."""
+    from runtime.live import rate_step
+    from solver.horizon import HorizonSettings, RecedingHorizon
+
+    try:
+        step = rate_step(fps, model.fps, source)
+    except InputError as exc:
+        print(f"triangulate: labelling without the body: {exc}", file=sys.stderr)
+        return None
+    return RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
+                           model.fps, HorizonSettings()), step
 
 
 def _check_out(out: Path) -> None:
@@ -65,12 +103,20 @@ def _check_out(out: Path) -> None:
         raise InputError(out, f"no such folder {Path(out).parent}")
 
 
-def _triangulate(source, marker_set, out: Path, what: str, quiet: bool) -> dict:
-    """Every frame of a camera source (`capture.pair_source.MarkerFrameSource`) into the C3D
-    ``out``; the summary."""
+def triangulated_frames(source, body):
+    """The labelled frames of a camera source, following the body where ``body`` (the
+    solver and its rate step, `body_horizon`) is not None."""
+    return source if body is None else body_followed_frames(source, *body)
+
+
+def _triangulate(source, body, marker_set, out: Path, what: str, quiet: bool) -> dict:
+    """Every frame of a camera source (`capture.pair_source.MarkerFrameSource`), labelled
+    following the body (`runtime.body_following.body_followed_frames`; ``body``: the solver
+    and its rate step, `body_horizon`), into the C3D ``out``; the summary."""
     positions = []
-    with source:
-        for frame in tqdm(source, desc="triangulating", unit="pair", disable=quiet):
+    with source, threadpool_limits(limits=1):
+        for frame in tqdm(triangulated_frames(source, body), desc="triangulating",
+                          unit="pair", disable=quiet):
             positions.append(frame.positions_world_m)
     if not positions:
         raise InputError(what, "no frame pairs could be read")
