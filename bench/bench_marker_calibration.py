@@ -16,7 +16,9 @@ draws its own errors (seeded by `SEED` and the clip's name).
 The offsets are measured as ``pantomap live --calibrate-markers`` does: on the standing second
 as the rest pose (``--rest-pose``, `solver.marker_calibration.calibrate_marker_offsets`), and
 over the motion of the first second (standing only) and of the first two (standing, then
-blending into the walk; `runtime.calibrate_markers.fit_offsets_over_motion`). Then the whole
+blending into the walk; `runtime.calibrate_markers.fit_offsets_over_motion`), with how much
+the fitted poses move (`solver.marker_calibration.pose_spread_rad`, which the still-stretch
+warning reads). Then the whole
 take goes through the live solver (`bench.live_solves.solve_live`) with each: the marker set's
 offsets, the measured ones, and the true worn ones (the bound). Scored
 on the walk's frames: joint position error (cm) and geodesic angle error over the moving
@@ -94,20 +96,26 @@ def clip_rows(model, truth: Motion, nominal: MarkerSet, rng, about: dict) -> lis
                                            markers[:n_rest])
             sets = {"marker set": nominal, "worn": worn,
                     "rest pose": MarkerSet(nominal.names, nominal.joints, cal.offsets_m)}
+            spread = {}
             for seconds in (1, 2):
-                sets[f"motion {seconds} s"] = fit_offsets_over_motion(
-                    nominal, skeleton, model, markers[:int(round(seconds * FPS))])[0]
+                name = f"motion {seconds} s"
+                sets[name], fitted = fit_offsets_over_motion(
+                    nominal, skeleton, model, markers[:int(round(seconds * FPS))])
+                spread[name] = np.degrees(fitted.pose_spread_rad)
             base = {**about, "error_cm": 100 * error_m, "standing_deg": standing_deg}
             for name in OFFSETS:
                 motion, _, _ = solve_live(model, skeleton, sets[name], markers, FPS)
                 rows.append({**base, "offsets": name, "frames": truth.num_frames,
+                             "pose_spread_deg": spread.get(name),
                              "offset_cm": float(100 * np.linalg.norm(
                                  sets[name].offsets_m - worn.offsets_m, axis=1).mean()),
                              **errors(motion.frames(lead, take.num_frames),
                                       take.frames(lead, take.num_frames), moving)})
             print(f"{about['clip']} error {100 * error_m:.0f} cm, standing {standing_deg:g} deg: "
                   + ", ".join(f"{r['offsets']} {r['cm']:.2f} cm {r['deg']:.1f} deg "
-                              f"(offsets {r['offset_cm']:.2f} cm off)"
+                              f"(offsets {r['offset_cm']:.2f} cm off"
+                              + (f", poses spread {r['pose_spread_deg']:.1f} deg"
+                                 if r['pose_spread_deg'] is not None else "") + ")"
                               for r in rows[-len(OFFSETS):]), flush=True)
     return rows
 

@@ -34,7 +34,7 @@ from runtime.skeleton_file import load_skeleton, skeleton_bvh
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
-from solver.marker_calibration import (ROTATION_SIGMA_RAD, MarkerCalibration,
+from solver.marker_calibration import (ROTATION_SIGMA_RAD, STILL_SPREAD_RAD, MarkerCalibration,
                                        MotionCalibration, calibrate_marker_offsets,
                                        calibrate_offsets_over_motion, pose_prior_from_model)
 from solver.rotations import geodesic_angle
@@ -220,7 +220,9 @@ def calibration_report(calibration: MarkerCalibration | MotionCalibration, secon
         report.update(fitted_frames=len(calibration.frames),
                       marker_sigma_cm=100 * calibration.marker_sigma_m,
                       offset_sigma_cm_mean=float(100 * np.nanmean(calibration.offset_sigma_m)),
-                      under_determined=int(calibration.under_determined.sum()))
+                      under_determined=int(calibration.under_determined.sum()),
+                      pose_spread_deg=float(np.degrees(calibration.pose_spread_rad)),
+                      still=calibration.still)
     return report
 
 
@@ -261,10 +263,18 @@ def _motion_summary(calibration: MotionCalibration, names, joint_names) -> str:
              ", ".join(f"{names[i]} {shift[i]:.1f} +- {sigma[i]:.1f} cm" for i in order
                        if seen[i]) + f"); markers' noise {100 * calibration.marker_sigma_m:.2f}"
              f" cm, median residual {100 * np.nanmedian(calibration.residual_m):.2f} cm, "
-             f"{calibration.iterations} iterations"]
+             f"{calibration.iterations} iterations; poses spread "
+             f"{np.degrees(calibration.pose_spread_rad):.1f} degrees"]
     if not seen.all():
         lines.append("not seen, offsets kept: " + ", ".join(
             n for n, s in zip(names, seen) if not s))
+    if calibration.still:
+        lines.append(f"warning: the performer hardly moved over these frames (the marked joints "
+                     f"turned {np.degrees(calibration.pose_spread_rad):.1f} degrees RMS, under "
+                     f"{np.degrees(STILL_SPREAD_RAD):.0f}); a fit over motion cannot tell the "
+                     "offsets from the poses there and may be worse than the marker set's. "
+                     "Calibrate over a stretch of motion (a range-of-motion take, or more "
+                     "--seconds), or with --rest-pose if the performer stands in the rest pose.")
     fitted = np.flatnonzero(~np.isnan(calibration.bone_scale_sigma))
     if len(fitted):
         order = fitted[np.argsort(-np.abs(calibration.bone_scale[fitted] - 1.0))][:4]

@@ -40,7 +40,8 @@ import numpy as np
 from solver.kinematics import ancestor_mask, forward_kinematics, point_jacobian, points_world
 from solver.pose import NUM_TILT
 from solver.rigid import MIN_ALIGNMENT_POINTS, kabsch
-from solver.rotations import inverse_right_jacobian, matrix_from_rotvec, rotvec_from_matrix
+from solver.rotations import (chordal_mean, geodesic_angle, inverse_right_jacobian,
+                              matrix_from_rotvec, rotvec_from_matrix)
 from solver.skeleton import Skeleton
 
 __all__ = ["CalibrationSettings", "MarkerCalibration", "calibrate_marker_offsets",
@@ -246,6 +247,14 @@ NOISE_ROUNDS = 2
 #: An offset whose posterior scale is above this share of its prior's was measured mostly by
 #: the prior: the markers leave it under-determined (one marker on a bone, for example).
 UNDER_DETERMINED_SHARE = 0.5
+#: Fitted frames whose marked joints turn less than this (`pose_spread_rad`) are a still
+#: stretch: the fit over motion has little to tell the offsets from the poses by. Measured
+#: (BENCHMARKS.md, issue 18, session 13): a second of the rest pose fitted over motion, 1 mm
+#: of noise, spreads 3.8-4.7 degrees (the fit's own jitter; 44 held-out walks, 2.2-3.4 at
+#: the median joint); the motions of ``../shared/mocap/body/cmu31`` 11-34 degrees, but for
+#: one that barely moves but an arm (2.4); on 19 of the 44 still seconds the fit over motion
+#: was worse than the marker set's offsets.
+STILL_SPREAD_RAD = float(np.radians(7.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,6 +314,8 @@ class MotionCalibration:
     rot_local : (F, J, 3, 3), root_pos_m : (F, 3) the fitted poses
     bone_scale : (J,) each joint's offset from its parent, as a multiple of the skeleton's (1
         where not fitted); bone_scale_sigma : (J,) their posterior scale (NaN not fitted)
+    pose_spread_rad : how much the fitted frames move (`pose_spread_rad`); below
+        `STILL_SPREAD_RAD` the stretch was still
     """
 
     offsets_m: np.ndarray
@@ -320,10 +331,26 @@ class MotionCalibration:
     root_pos_m: np.ndarray
     bone_scale: np.ndarray
     bone_scale_sigma: np.ndarray
+    pose_spread_rad: float
+
+    @property
+    def still(self) -> bool:
+        """The fitted frames hardly moved (`STILL_SPREAD_RAD`)."""
+        return self.pose_spread_rad < STILL_SPREAD_RAD
 
     def skeleton(self, skeleton: Skeleton) -> Skeleton:
         """``skeleton`` with its bones at the fitted lengths."""
         return replace(skeleton, offsets_m=skeleton.offsets_m * self.bone_scale[:, None])
+
+
+def pose_spread_rad(rot_local: np.ndarray, joints: np.ndarray) -> float:
+    """How much poses move: each of ``joints``' RMS angle (rad) from its chordal mean over
+    the frames of ``rot_local`` (F, J, 3, 3), its 90th percentile over the joints (a stretch
+    in which most joints move)."""
+    turns = np.asarray(rot_local)[:, np.asarray(joints, dtype=np.int64)]      # (F, n, 3, 3)
+    mean = chordal_mean(turns, axis=0)
+    angle = geodesic_angle(turns, mean[None])
+    return float(np.percentile(np.sqrt(np.mean(angle ** 2, axis=0)), 90))
 
 
 def motion_frames(num_frames: int, cap: int = MAX_MOTION_FRAMES) -> np.ndarray:
@@ -567,4 +594,5 @@ def calibrate_offsets_over_motion(skeleton: Skeleton, joints: np.ndarray, offset
         value.setflags(write=False)
     return MotionCalibration(offsets, out_sigma, seen, residual,
                              np.linalg.norm(offsets - nominal, axis=1), under, sigma_m, pick,
-                             iterations, rot, root, bone_scale, bone_scale_sd)
+                             iterations, rot, root, bone_scale, bone_scale_sd,
+                             pose_spread_rad(rot, np.setdiff1d(s_joints, [0])))

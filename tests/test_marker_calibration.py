@@ -368,6 +368,34 @@ def test_a_head_marker_turns_with_the_head_and_is_reported_under_determined(walk
     assert (fit.offset_sigma_m[head] > 0.5 * CalibrationSettings().sigma_offset_m).all()
 
 
+def test_pose_spread_is_each_joints_rms_turn_about_its_mean():
+    from solver.marker_calibration import pose_spread_rad
+    still = np.broadcast_to(matrix_from_rotvec(np.full((4, 3), 0.3)), (6, 4, 3, 3))
+    assert pose_spread_rad(still, [1, 2, 3]) == pytest.approx(0.0, abs=1e-7)
+    swing = np.zeros((6, 4, 3))
+    swing[:, 1, 0] = 0.2 * np.array([1, -1, 1, -1, 1, -1])     # +-0.2 rad about x: RMS 0.2
+    swing[:, 2, 2] = 0.4 * np.array([1, -1, 1, -1, 1, -1])
+    swing[:, 3, 1] = 0.1 * np.array([1, -1, 1, -1, 1, -1])
+    # 0.1, 0.2, 0.4: the 90th percentile
+    assert pose_spread_rad(matrix_from_rotvec(swing), [1, 2, 3]) == pytest.approx(0.36)
+
+
+def test_a_still_stretch_is_warned_of_and_a_walk_is_not(walk_fit):
+    """Standing frames give the fit over motion nothing to tell offsets from poses by."""
+    from runtime.calibrate_markers import calibration_summary
+    truth = worn(0.02)
+    markers = standing_frames(truth, 3.0, frames=30)
+    start_rot = np.broadcast_to(np.eye(3), (30, SKELETON.num_joints, 3, 3))
+    start_root = np.tile([0.3, 0.95, -0.2], (30, 1))
+    still = calibrate_offsets_over_motion(SKELETON, MARKERS.joints, MARKERS.offsets_m, markers,
+                                          start_rot, start_root)
+    assert still.still
+    assert "hardly moved" in calibration_summary(still, MARKERS.names, SKELETON.names)
+    _, walk = walk_fit
+    assert not walk.still
+    assert "hardly moved" not in calibration_summary(walk, MARKERS.names, SKELETON.names)
+
+
 def test_motion_frames_are_capped_and_spread_over_the_take():
     assert list(motion_frames(5)) == [0, 1, 2, 3, 4]
     picked = motion_frames(10_000, cap=120)
