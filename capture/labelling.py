@@ -179,12 +179,14 @@ class LabellerSettings:
 class LabelResult(NamedTuple):
     """positions_world_m : (M, 3), NaN for a marker not found; point_of_marker : (M,) int, the
     row of the points given for each marker, -1 if none; ghosts : points left unlabelled;
-    bootstrapping : the frame was labelled from the rest pose."""
+    bootstrapping : the frame was labelled from the rest pose; merged : (marker, hidden
+    marker) index pairs of the merged blobs whose points were withheld (`capture.merges`)."""
 
     positions_world_m: np.ndarray
     point_of_marker: np.ndarray
     ghosts: int
     bootstrapping: bool
+    merged: tuple[tuple[int, int], ...] = ()
 
 
 def _nanmedian_axis1(x: np.ndarray) -> np.ndarray:
@@ -464,12 +466,17 @@ class Labeller:
                           s.max_gate_m)
 
     def label(self, points_world_m: np.ndarray, timestamp_ns: int,
-              predicted_world_m: np.ndarray | None = None) -> LabelResult:
+              predicted_world_m: np.ndarray | None = None, merges=None) -> LabelResult:
         """Label one frame's points (P, 3) at ``timestamp_ns`` (non-decreasing over calls);
-        ``predicted_world_m`` (M, 3) as in `predict`. Returns `LabelResult`."""
+        ``predicted_world_m`` (M, 3) as in `predict`. ``merges(point_of_marker)``: the
+        (marker, hidden marker) pairs of merged blobs among a tracking frame's labels
+        (`capture.merges.merged_pairs`, which knows the images), whose markers are left
+        unlabelled: a merged blob's point lies between two markers and is neither's. Returns
+        `LabelResult`."""
         points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
         points = points[~np.isnan(points).any(axis=1)]
         stamp = int(timestamp_ns)
+        merged = ()
         if self._start_ns is None and len(points):
             self._start_ns = stamp
         if (not self._tracking and self._start_ns is not None and self._fit is not None
@@ -481,6 +488,9 @@ class Labeller:
             if predicted_world_m is not None:       # the solver's, or else the labeller's
                 expected = np.stack([np.asarray(predicted_world_m, dtype=float), expected])
             of = self._track(expected, points)
+            if merges is not None:
+                merged = tuple(merges(of))
+                of[[a for a, _ in merged]] = -1
         else:
             of = self._bootstrap(points)
         positions = _labelled_positions(of, points)
@@ -489,7 +499,7 @@ class Labeller:
             self._rest_frames.append(positions)
         self._update(positions, found, stamp)
         ghosts = len(points) - int(found.sum())
-        return LabelResult(positions, of, ghosts, not self._tracking)
+        return LabelResult(positions, of, ghosts, not self._tracking, merged)
 
     def _calibrate(self) -> None:
         """At the end of the bootstrap: the distance bounds measured on its frames."""
@@ -537,6 +547,9 @@ class Labeller:
                 step = np.median(positions[both] - self._last[both], axis=0)
                 self._body_velocity = step / dt
                 self._body = self._body + step
+            # zero for a marker found again: its displacement over the gap as its velocity was
+            # measured worse (BENCHMARKS.md, issue 19: a wrong point found again then throws
+            # the next prediction off)
             velocity = np.zeros_like(self._velocity)
             velocity[both] = (positions[both] - self._last[both]) / dt
             self._velocity = velocity

@@ -25,7 +25,8 @@ from capture.camera_model import CameraCalibration
 from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
                                marker_distance_bounds, rigid_groups_from_joints)
 from capture.rest_pose_fit import rest_pose_markers
-from capture.triangulation import StereoGeometry, match_and_triangulate
+from capture.merges import blob_radii_px, merged_pairs
+from capture.triangulation import StereoGeometry, match_and_triangulate, reproject
 from runtime.frames import MarkerFrame
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
@@ -64,7 +65,8 @@ class FrameStats(NamedTuple):
     """What one frame pair gave: blobs per view, triangulated points, labelled markers,
     ghosts (points left unlabelled), whether the labeller was bootstrapping and whether it
     searched the rest pose's heading from scratch (`Labeller.searching`: the take's first
-    frame, as a rule), the points (P, 3) themselves, nanoseconds (``time.perf_counter_ns``)
+    frame, as a rule), the points (P, 3) themselves, the merges (`capture.merges`: (marker
+    whose label was withheld, the marker its blob hid) index pairs), nanoseconds (``time.perf_counter_ns``)
     spent detecting, matching, labelling and in all, and the thread's processor time in all
     (``time.thread_time_ns``: the wall time less what it spent waiting for a core that other
     processes held)."""
@@ -77,6 +79,7 @@ class FrameStats(NamedTuple):
     bootstrapping: bool
     heading_search: bool
     points_world_m: np.ndarray
+    merged: tuple[tuple[int, int], ...]
     ns_detect: int
     ns_match: int
     ns_label: int
@@ -150,7 +153,7 @@ class StereoMarkerPipeline:
         s = self.settings
         cpu0 = time.thread_time_ns()
         t0 = time.perf_counter_ns()
-        undistorted = undistorted_blobs(self.cameras, (image0_u8, image1_u8), s)
+        undistorted, radii = view_blobs(self.cameras, (image0_u8, image1_u8), s)
         counts = [len(u) for u in undistorted]
         t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
@@ -159,7 +162,17 @@ class StereoMarkerPipeline:
                                         s.min_depth_m, expected, s.prior_scale_m)
         t2 = time.perf_counter_ns()
         searching = self.labeller.searching
-        result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m)
+        merges = None
+        if predicted_world_m is not None:         # where the body says the hidden markers are
+            predicted_px = np.stack([reproject(p, predicted_world_m) for p in (
+                self.geometry.projection0, self.geometry.projection1)])
+
+            def merges(point_of_marker):
+                return merged_pairs(point_of_marker, (matches.index0, matches.index1),
+                                    undistorted, radii, predicted_px)
+
+        result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m,
+                                     merges)
         positions = result.positions_world_m
         positions.setflags(write=False)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions)
@@ -168,7 +181,7 @@ class StereoMarkerPipeline:
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
                                      int(np.sum(result.point_of_marker >= 0)), result.ghosts,
                                      result.bootstrapping, searching, matches.points_world_m,
-                                     t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
+                                     result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
 
 
@@ -177,13 +190,21 @@ class StereoMarkerPipeline:
 def undistorted_blobs(cameras, images_u8, settings: StereoSettings) -> list[np.ndarray]:
     """Each view's bright blobs (`capture.blobs.detect_blobs`), as undistorted pixel
     centroids (N_i, 2): cameras and images (H, W) uint8 in the same order."""
+    return view_blobs(cameras, images_u8, settings)[0]
+
+
+def view_blobs(cameras, images_u8, settings: StereoSettings
+               ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Each view's blobs as `undistorted_blobs`, and their radii (N_i,) in pixels
+    (`capture.merges.blob_radii_px`)."""
     s = settings
-    out = []
+    out, radii = [], []
     for cam, image in zip(cameras, images_u8):
         blobs = detect_blobs(image, s.threshold, s.min_area_px, s.max_area_px, s.min_roundness)
         out.append(cam.undistort(blobs.centroids_px) if len(blobs.centroids_px)
                    else blobs.centroids_px)
-    return out
+        radii.append(blob_radii_px(blobs.areas_px))
+    return out, radii
 
 
 def stereo_points(cam0: CameraCalibration, cam1: CameraCalibration, image0_u8: np.ndarray,
