@@ -21,6 +21,7 @@ from runtime.calibrate_markers import (calibration_report, calibration_summary, 
                                        fit_marker_set_over_motion, measure_marker_set,
                                        split_rest)
 from runtime.heap import keep_freed_memory
+from runtime.labelling_report import LabellingTally
 from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_residuals import MarkerResiduals
 from runtime.marker_set import load_marker_set
@@ -168,12 +169,14 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
         with opened_sinks(outputs, session):
             poses = FramePoses(horizon, uncertainty=uncertainty is not None)
             residuals = MarkerResiduals(marker_set.names)
+            labelling = LabellingTally(marker_set.names) if predictor is not None else None
 
             def after_frame(frame, result) -> None:
                 solved = horizon.newest_markers_world_m()
                 residuals.add(frame.positions_world_m, solved)
                 if predictor is not None:
                     predictor.update(solved)
+                    labelling.add(frames.stats)
 
             live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
                             outputs, drop_late=(pace == "realtime"), on_frame=after_frame,
@@ -186,6 +189,8 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                 loop_stats = live.run()
     report = loop_stats.report(outputs)
     report["marker_residual"] = residuals.report()
+    if labelling is not None:
+        report["labelling"] = labelling.report()
     if calibration is not None:
         report["marker_calibration"] = calibration
     if stats is not None:

@@ -24,6 +24,7 @@ from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.video_pairs import VideoPairSource
 from runtime.body_following import body_followed_frames
 from runtime.formats.c3d import write_c3d
+from runtime.labelling_report import LabellingTally
 from runtime.marker_set import load_marker_set
 from runtime.markers import MarkerTrack
 from runtime.skeleton_file import load_skeleton
@@ -114,21 +115,25 @@ def _triangulate(source, body, marker_set, out: Path, what: str, quiet: bool) ->
     following the body (`runtime.body_following.body_followed_frames`; ``body``: the solver
     and its rate step, `body_horizon`), into the C3D ``out``; the summary."""
     positions = []
+    tally = LabellingTally(marker_set.names)
     with source, threadpool_limits(limits=1):
         for frame in tqdm(triangulated_frames(source, body), desc="triangulating",
                           unit="pair", disable=quiet):
             positions.append(frame.positions_world_m)
+            tally.add(source.stats)
     if not positions:
         raise InputError(what, "no frame pairs could be read")
     track = MarkerTrack(marker_set.names, np.stack(positions), source.fps, what)
     write_c3d(out, track, units="mm", up="y")
     seen = float(np.mean(~np.isnan(track.positions_world_m[..., 0])))
-    summary = {"frames": len(positions), "fps": source.fps, "markers_seen": seen}
+    summary = {"frames": len(positions), "fps": source.fps, "markers_seen": seen,
+               "labelling": tally.report()}
     counts = getattr(source.pairs, "counts", None)          # two videos' unpaired frames
     if counts is not None:
         summary["unpaired"] = {"cam0": counts.dropped0, "cam1": counts.dropped1}
     if not quiet:
         print(f"triangulate: {len(positions)} frame pairs at {source.fps:g} fps, "
-              f"{100 * seen:.1f} % of the {len(marker_set.names)} markers labelled; wrote "
+              f"{100 * seen:.1f} % of the {len(marker_set.names)} markers labelled, "
+              f"{summary['labelling']['merges']} labels withheld in merged blobs; wrote "
               f"{out} (mm, Y up)")
     return summary

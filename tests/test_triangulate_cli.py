@@ -70,7 +70,13 @@ def test_live_runs_on_the_stereo_videos(rig, tmp_path):
     assert main(["live", "--model", str(REPO_ROOT / "runtime" / "data" / "default_model.npz"),
                  "--skeleton", str(TAKE), "--markers", str(CMU41), "--source", source,
                  "--stats", str(stats), "--record", str(out), "--quiet"]) == 0
-    assert json.loads(stats.read_text())["frames_out"] == take.num_frames
+    report = json.loads(stats.read_text())
+    assert report["frames_out"] == take.num_frames
+    labelling = report["labelling"]                    # the camera labeller's own figures
+    assert labelling["frames"] == take.num_frames
+    assert 0 < labelling["tracking_frames"] < take.num_frames     # after the bootstrap
+    assert labelling["labelled_per_frame"] > 0.6 * len(take.labels)
+    assert labelling["merges"] == sum(labelling["merged_withheld"].values())
     solved, _, _ = load_bvh_motion(out)
     truth = take.motion
     skel = truth.skeleton
