@@ -41,6 +41,7 @@ from capture.camera_model import CameraCalibration
 from runtime.toml_table import (TomlTable, decode_toml, describe, read_toml_text, toml_key,
                                 toml_value)
 from solver.errors import InputError
+from solver.limits import MAX_CAMERA_DISTANCE_M, beyond
 from solver.files import atomic_write_text
 
 __all__ = ["CalibrationFile", "read_calibration", "read_camera_pair", "parse_calibration",
@@ -48,6 +49,11 @@ __all__ = ["CalibrationFile", "read_calibration", "read_camera_pair", "parse_cal
            "calibration_text",
            "UNITS_M", "FORMAT_VERSION"]
 
+#: The largest image side a calibration may give, pixels (a 100-megapixel sensor's is 12k).
+MAX_IMAGE_PX = 100_000
+#: The largest distortion coefficient a calibration may give (OpenCV's rational model's run
+#: to a few hundred on wide lenses).
+MAX_DISTORTION = 1e6
 #: Metres per unit of the translations, by ``[metadata] units``.
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: pantomap's version of the layout, written as ``[metadata] pantomap_format``.
@@ -164,9 +170,9 @@ def parse_calibration(doc: dict, source: str, units: str | None = None) -> Calib
 
 def _units_scale(metadata: dict, source: str, units: str | None) -> float:
     stated = metadata.get("units")
-    if units is not None and units not in UNITS_M:
+    if units is not None and (not isinstance(units, str) or units not in UNITS_M):
         raise InputError("units", f"must be one of {', '.join(UNITS_M)}, got {units!r}")
-    if stated is not None and stated not in UNITS_M:
+    if stated is not None and (not isinstance(stated, str) or stated not in UNITS_M):
         raise InputError(source, f"[metadata]: units must be one of {', '.join(UNITS_M)}, "
                                  f"got {describe(stated)}")
     if stated is not None and units is not None and stated != units:
@@ -204,5 +210,19 @@ def _camera(t: TomlTable, scale: float) -> CameraCalibration:
         raise t.error(f"distortions must be a list of 4, 5, 8, 12 or 14 numbers, got "
                       f"{describe(distortions)}")
     distortions = t.vector("distortions", len(distortions))
-    return CameraCalibration(name, (int(width), int(height)), matrix, distortions,
-                             t.vector("rotation", 3), t.vector("translation", 3) * scale)
+    if not (width <= MAX_IMAGE_PX and height <= MAX_IMAGE_PX):
+        raise t.error(f"size {int(width)}x{int(height)} is larger than any camera's "
+                      f"({MAX_IMAGE_PX} px a side)")
+    if beyond(matrix, 100 * MAX_IMAGE_PX) or beyond(distortions, MAX_DISTORTION):
+        raise t.error(f"matrix or distortions beyond any camera's (focal length and centre "
+                      f"within {100 * MAX_IMAGE_PX} px, distortions within {MAX_DISTORTION:g})")
+    rotation, translation = t.vector("rotation", 3), t.vector("translation", 3) * scale
+    if beyond(rotation, 100.0):
+        raise t.error("rotation is a Rodrigues vector in radians: its angle is its length, "
+                      f"got a component of {np.abs(rotation).max():.3g}")
+    if beyond(translation, MAX_CAMERA_DISTANCE_M):
+        raise t.error(f"translation puts the camera {np.abs(translation).max():.3g} m from "
+                      f"the world's origin (at most {MAX_CAMERA_DISTANCE_M:g}; check "
+                      "[metadata] units)")
+    return CameraCalibration(name, (int(width), int(height)), matrix, distortions, rotation,
+                             translation)

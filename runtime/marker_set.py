@@ -27,6 +27,7 @@ import numpy as np
 from runtime.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
                                 toml_key, toml_value)
 from solver.errors import InputError
+from solver.limits import MAX_MARKER_OFFSET_M, beyond
 from solver.skeleton import Skeleton
 
 __all__ = ["MarkerSet", "load_marker_set", "parse_marker_set", "marker_set_summary",
@@ -130,7 +131,12 @@ def parse_marker_set(text: str, skeleton: Skeleton, source: str = "<marker set>"
             joints.append(skeleton.index(joint_name))
         except KeyError as exc:
             raise t.error(str(exc.args[0])) from None
-        offsets.append(t.vector("offset", 3) if t.has("offset") else np.zeros(3))
+        offset = t.vector("offset", 3) if t.has("offset") else np.zeros(3)
+        if beyond(offset, MAX_MARKER_OFFSET_M):
+            raise t.error(f"offset is {np.abs(offset).max():.3g} m from the joint; a marker "
+                          f"sits within {MAX_MARKER_OFFSET_M:g} m of it (metres, in the "
+                          "joint's frame)")
+        offsets.append(offset)
         names.append(name)
     # TOML keys are unique, so names are too; MarkerSet re-checks.
     return MarkerSet(tuple(names), np.array(joints), np.array(offsets), source)

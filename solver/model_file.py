@@ -34,6 +34,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,17 @@ FORMAT_VERSION = 3
 #: Versions this module reads (1: body models written before point models existed; 2: before
 #: the calibration).
 READABLE_VERSIONS = (1, 2, 3)
+#: A model file larger than this is refused before it is read: the bundled model is 0.24 MB,
+#: a model of the largest database here (a few hundred states) some 10 MB.
+MAX_MODEL_BYTES = 500 * 2 ** 20
+#: No number in a model reaches this: its features are radians and metres, its variances
+#: their squares, its weights probabilities.
+MAX_MODEL_MAGNITUDE = 1e6
+#: Entries that are text, not numbers.
+_TEXT_ENTRIES = ("format", "metadata", "kind")
+#: Entries that are variances or scales, never negative.
+_NON_NEGATIVE = ("pca_variances", "dynamics_control_singular_values",
+                 "dynamics_residual_variance_perp")
 REPRESENTATION = ("pantomap-pose-v1: y = [body-root tilt (x, z rotation-vector parts, rad), "
                   "per modelled joint rotation vector relative to reference_rot (rad)]; "
                   "root position and heading are not modelled")
@@ -156,17 +168,48 @@ def load_model(path: str | Path) -> StatisticalModel:
     """Read and validate a model file; any problem is one `InputError` naming the file."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
+        size = path.stat().st_size
     except FileNotFoundError:
         raise InputError(path, "no such model file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except OSError as exc:
+        raise InputError(path, f"not a readable model file ({exc.strerror})") from None
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a model file")
+    if size > MAX_MODEL_BYTES:
+        raise InputError(path, f"is {size / 2 ** 20:.0f} MB, more than any model "
+                               f"({MAX_MODEL_BYTES / 2 ** 20:.0f} MB at most)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, RuntimeError,
+            NotImplementedError, KeyError) as exc:
         raise InputError(path, f"not a readable model file ({exc})") from None
     try:
         return model_from_arrays(arrays)
     except (KeyError, ValueError, TypeError, IndexError, np.linalg.LinAlgError,
-            json.JSONDecodeError) as exc:
+            json.JSONDecodeError, RecursionError, OverflowError) as exc:
         raise InputError(path, f"invalid model file: {exc}") from None
+
+
+def _check_numbers(arrays: dict[str, np.ndarray]) -> None:
+    """Every entry but the text ones real numbers (no complex, no strings or objects), finite
+    (the skeleton's end sites may be NaN: no end site) and within `MAX_MODEL_MAGNITUDE`; the
+    variances not negative. ValueError naming the entry."""
+    for name, a in arrays.items():
+        if name in _TEXT_ENTRIES:
+            if a.dtype.kind not in "US":
+                raise ValueError(f"{name} must be text")
+            continue
+        if a.dtype.kind not in "fiub":
+            raise ValueError(f"{name} must hold real numbers, not {a.dtype}")
+        values = a[~np.isnan(a)] if (name == "skeleton_end_sites_m" and a.dtype.kind == "f"
+                                      ) else a
+        if a.dtype.kind == "f" and not np.all(np.isfinite(values)):
+            raise ValueError(f"non-finite numbers in {name}")
+        if values.size and np.max(np.abs(values)) > MAX_MODEL_MAGNITUDE:
+            raise ValueError(f"numbers beyond {MAX_MODEL_MAGNITUDE:g} in {name}")
+        if name in _NON_NEGATIVE and np.any(values < 0):
+            raise ValueError(f"negative variances in {name}")
 
 
 def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
@@ -179,12 +222,21 @@ def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
     kind = "body" if version == 1 else str(arrays["kind"])
     if kind not in ("body", "points"):
         raise ValueError(f"unknown model kind {kind!r} (expected 'body' or 'points')")
+    _check_numbers(arrays)
     meta = json.loads(str(arrays["metadata"]))
+    if not isinstance(meta, dict):
+        raise ValueError("metadata must be a JSON object")
+    fps = float(meta["fps"])
+    if not 0 < fps <= 10_000:
+        raise ValueError(f"fps must be in (0, 10000], got {fps:g}")
     checks = {}
     if kind == "body":
         skeleton = Skeleton(tuple(meta["joint_names"]), arrays["skeleton_parents"],
                             arrays["skeleton_offsets_m"], arrays["skeleton_end_sites_m"])
-        layout = PoseLayout(skeleton, int(arrays["layout_body_root"]),
+        body_root = int(arrays["layout_body_root"])
+        if not 0 <= body_root < skeleton.num_joints:
+            raise ValueError(f"layout_body_root {body_root} is not a joint of the skeleton")
+        layout = PoseLayout(skeleton, body_root,
                             arrays["layout_modelled"].astype(bool),
                             arrays["layout_reference_rot"])
         checks["layout_modelled"] = layout.modelled.shape == (skeleton.num_joints,)
@@ -205,7 +257,7 @@ def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
     checks.update({
         "pca_mean": pca.mean.shape == (dy,) and dy == layout.num_features,
         "dynamics_transition": dynamics.transition.ndim == 3
-        and dynamics.transition.shape[1:] == (dx, dx),
+        and dynamics.transition.shape[0] >= 1 and dynamics.transition.shape[1:] == (dx, dx),
         "dynamics_control_basis": dynamics.control_basis.ndim == 2
         and dynamics.control_basis.shape[0] == dx,
     })
@@ -216,10 +268,6 @@ def model_from_arrays(arrays: dict[str, np.ndarray]) -> StatisticalModel:
     initial_prior = _mixture(arrays, "initial_state_prior")
     if control_prior.dim != dynamics.control_basis.shape[1] or initial_prior.dim != dx:
         raise ValueError("prior dimensions do not match the model")
-    finite = all(np.all(np.isfinite(a)) for k, a in arrays.items()
-                 if a.dtype.kind == "f" and k != "skeleton_end_sites_m")
-    if not finite:
-        raise ValueError("non-finite numbers in the model")
-    return StatisticalModel(layout, float(meta["fps"]), pca, dynamics, control_prior,
+    return StatisticalModel(layout, fps, pca, dynamics, control_prior,
                             initial_prior, meta.get("training", {}),
                             _calibration(arrays, meta, dx))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -104,13 +106,15 @@ def test_round_trip_is_exact(tmp_path):
             np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
 
 
-_finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+def _within(limit):
+    return st.floats(-limit, limit, allow_nan=False, allow_infinity=False)
 
 
+# over the physical ranges a calibration may hold (`capture.calibration_file`, `solver.limits`)
 @settings(max_examples=40, deadline=None)
-@given(name=st.text(min_size=1, max_size=20), r=st.lists(_finite, min_size=3, max_size=3),
-       t=st.lists(_finite, min_size=3, max_size=3), fx=st.floats(1e-3, 1e5),
-       d=st.lists(_finite, min_size=8, max_size=8))
+@given(name=st.text(min_size=1, max_size=20), r=st.lists(_within(100.0), min_size=3, max_size=3),
+       t=st.lists(_within(1000.0), min_size=3, max_size=3), fx=st.floats(1e-3, 1e5),
+       d=st.lists(_within(1e6), min_size=8, max_size=8))
 def test_round_trip_property(tmp_path_factory, name, r, t, fx, d):
     cam = CameraCalibration(name, (3, 2), [[fx, 0, 1], [0, fx, 1], [0, 0, 1]], d, r, t)
     path = tmp_path_factory.mktemp("rt") / "c.toml"
@@ -119,6 +123,23 @@ def test_round_trip_property(tmp_path_factory, name, r, t, fx, d):
     assert back.name == name
     np.testing.assert_array_equal(back.translation, cam.translation)
     np.testing.assert_array_equal(back.distortions, cam.distortions)
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("translation", [3.4e38, 0.0, 0.0], "translation puts the camera 3.4e+38 m from the world"),
+    ("translation", [0.0, 1500.0, 0.0], "at most 1000"),
+    ("rotation", [0.0, 0.0, 1e9], "rotation is a Rodrigues vector in radians"),
+    ("size", [10 ** 7, 480], "larger than any camera's"),
+])
+def test_values_beyond_any_camera_are_refused(tmp_path, field, value, words):
+    path = tmp_path / "c.toml"
+    write_calibration(path, [CAM])
+    text = path.read_text()
+    start = text.index(f"\n{field} = ") + 1
+    end = text.index("\n", start)
+    path.write_text(text[:start] + f"{field} = {value}" + text[end:])
+    with pytest.raises(InputError, match=re.escape(words)):
+        read_calibration(path)
 
 
 def test_writing_refuses_other_units_and_duplicate_names():

@@ -452,8 +452,9 @@ def _bone_entry(block: _BoneBlock, key: str, tokens: list[str], source: str, lin
         raise InputError(source, f"bone block: second {key!r}", line=line)
     args = tokens[1:]
     if key == "id":
-        if len(args) != 1:
-            raise InputError(source, "bone id: expected one value", line=line)
+        if len(args) != 1 or not args[0].isdigit() or len(args[0]) > 6:
+            raise InputError(source, f"bone id: expected one whole number, got "
+                                     f"{' '.join(args)!r}", line=line)
         block.fields[key] = args[0]
     elif key == "name":
         if len(args) != 1:

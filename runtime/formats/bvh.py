@@ -29,6 +29,7 @@ from solver.conventions import (METRES_PER_CM, METRES_PER_CMU_ASF_UNIT, METRES_P
                                 METRES_PER_MM, UP_AXIS_INDEX)
 from runtime.formats.source import decode_text, read_source_bytes
 from solver.errors import InputError
+from solver.limits import MAX_FPS
 from solver.files import atomic_write_bytes
 from solver.kinematics import forward_kinematics
 from solver.rotations import euler_from_matrix, matrix_from_euler
@@ -441,6 +442,10 @@ def _parse_motion_header(lines: list[str], start: int,
     if frame_time is None or frame_time <= 0.0:
         raise err(k + 1, f"expected a positive number of seconds after 'Frame Time:', "
                          f"got {time_text!r}")
+    if not 1.0 / MAX_FPS <= frame_time <= MAX_FRAME_TIME_S:
+        raise err(k + 1, f"'Frame Time: {time_text}' is {1.0 / frame_time:.3g} frames per "
+                         f"second; a recording runs at 1/{MAX_FRAME_TIME_S:g} to "
+                         f"{MAX_FPS:g}")
     return int(count_text), frame_time, k + 1, i + 1
 
 
@@ -497,6 +502,10 @@ def _split_lines(text: str) -> list[str]:
     if len(lines) > 1 and not lines[-1]:
         lines.pop()  # the text ends with a line break, not with an empty last line
     return lines
+
+
+#: The longest frame time a BVH may give, seconds: one frame a minute.
+MAX_FRAME_TIME_S = 60.0
 
 
 def parse_bvh(text: str, source: str = "<string>") -> BvhFile:

@@ -49,6 +49,7 @@ from runtime.markers import MarkerTrack
 from solver.conventions import METRES_PER_CM, METRES_PER_MM
 from runtime.formats.source import read_source_bytes
 from solver.errors import InputError
+from solver.limits import MAX_FPS, MAX_POSITION_M
 
 #: world = WORLD_FROM_ZUP_FILE @ file for Z-up files: world (x, y, z) = file (y, z, x). A cyclic
 #: permutation (det +1); the README's CMU relation ASF/BVH (x, y, z) = C3D (y, z, x).
@@ -191,6 +192,14 @@ def _read_c3d(source: str, up: str | None) -> tuple[MarkerTrack, C3dInfo]:
     xyz = np.where(missing[None], np.nan, xyz)
     file_tm3 = np.transpose(xyz, (2, 1, 0)) * METRES_PER_C3D_UNIT[units.lower()]
     world = file_tm3 @ WORLD_FROM_FILE[up_used].T
+    far = np.abs(np.nan_to_num(world)) > MAX_POSITION_M
+    if far.any():
+        t, m, _ = np.argwhere(far)[0]
+        raise InputError(source, f"marker {labels[m]} is {np.abs(world[t, m]).max():.3g} m "
+                                 f"from the origin, beyond any capture ({MAX_POSITION_M:g} m; "
+                                 f"POINT:UNITS says {units})", frame=int(t))
+    if not rate <= MAX_FPS:
+        raise InputError(source, f"a rate of {rate:g} Hz is beyond any capture ({MAX_FPS:g})")
     track = MarkerTrack(tuple(labels), world, rate, source)
     info = C3dInfo(units=units, up_axis_file=up_file, up_axis_used=up_used,
                    duplicate_labels=tuple(duplicates), dropped_labels=tuple(dropped),

@@ -46,6 +46,7 @@ import numpy as np
 from runtime.formats.source import read_source_bytes
 from runtime.markers import MarkerTrack
 from solver.errors import InputError
+from solver.limits import MAX_FPS, MAX_POSITION_M
 from solver.files import atomic_write
 
 __all__ = ["FORMAT", "VERSION", "MEMBERS", "TrackFile", "write_track", "read_track",
@@ -246,13 +247,18 @@ def _parse(source: str, archive) -> TrackFile:
         t, m, _ = np.argwhere(inf)[0]
         raise InputError(source, f"marker {labels[m]} has an infinite coordinate (missing "
                                  "markers are NaN)", frame=int(t))
+    far = np.abs(np.nan_to_num(positions)) > MAX_POSITION_M
+    if far.any():
+        t, m, _ = np.argwhere(far)[0]
+        raise InputError(source, f"marker {labels[m]} is beyond any capture ({MAX_POSITION_M:g}"
+                                 " m from the origin)", frame=int(t))
 
     fps_arr = archive["fps"]
     if fps_arr.shape != () or fps_arr.dtype.kind not in "fiu":
         raise InputError(source, f"fps must be a number, got {fps_arr.dtype} {fps_arr.shape}")
     fps = float(fps_arr)
-    if not (math.isfinite(fps) and fps > 0):
-        raise InputError(source, f"fps must be finite and positive, got {fps}")
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(source, f"fps must be positive and at most {MAX_FPS:g}, got {fps:g}")
 
     meta_text = _scalar_string(source, archive, "metadata")
     try:
