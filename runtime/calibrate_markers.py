@@ -205,8 +205,9 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
 
 
 def check_seconds(seconds: float, option: str = "--seconds") -> None:
-    if not seconds > 0:
-        raise InputError(option, f"must be positive, got {seconds}")
+    """A positive, finite number of seconds (InputError naming ``option``)."""
+    if not 0 < seconds < float("inf"):
+        raise InputError(option, f"must be a positive number of seconds, got {seconds}")
 
 
 def calibration_report(calibration: MarkerCalibration | MotionCalibration, seconds: float,

@@ -11,18 +11,37 @@ from pathlib import Path
 from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
                               BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES,
                               MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS)
-from solver.errors import InputError
+from solver.errors import InputError, shortened
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
 
 EXIT_BAD_INPUT = 2
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+def _int_from(low: int):
+    """An argparse type: a whole number of at least ``low``."""
+    def parse(text: str) -> int:
+        value = int(text)
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+    parse.__name__ = "whole number"
+    return parse
+
+
+def _output_file(text: str) -> Path:
+    """An argparse type: a file to write, whose folder exists and which is not a folder
+    (`solver.files.check_output_path`), checked before any work is done."""
+    path = Path(text)
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: the folder {path.parent} does not exist")
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file to write")
+    return path
+
+
+_count = _int_from(0)
+_positive_count = _int_from(1)
 
 
 def _orders(text: str) -> list[int]:
@@ -44,13 +63,13 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
                    "subject's .asf beside each AMC)")
     p.add_argument("--fps", type=float, default=TrainingSettings.fps,
                    help=f"model frame rate (default {TrainingSettings.fps:g})")
-    p.add_argument("--order", type=_positive_int, default=DEFAULT_ORDER,
+    p.add_argument("--order", type=_count, default=DEFAULT_ORDER,
                    help=f"dynamic order m (default {DEFAULT_ORDER})")
-    p.add_argument("--controls", type=_positive_int, default=None,
+    p.add_argument("--controls", type=_count, default=None,
                    help="control dimensions du (default: by singular-value energy)")
-    p.add_argument("--states", type=_positive_int, default=None,
+    p.add_argument("--states", type=_count, default=None,
                    help="PCA dimensions dx (default: by retained variance)")
-    p.add_argument("--components", type=_positive_int, default=DEFAULT_COMPONENTS,
+    p.add_argument("--components", type=_count, default=DEFAULT_COMPONENTS,
                    help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
     p.add_argument("--ridge", type=float, default=None,
                    help="pull of the dynamics fit towards its target, worth this many "
@@ -251,20 +270,28 @@ def _add_clip_options(p) -> None:
     p.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser whose errors are one line on stderr, exit status 2, as every other
+    bad input's (the usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {shortened(message)} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pantomap", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="pantomap", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="learn a statistical dynamic model from motion capture")
     _add_training_options(p)
-    p.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
+    p.add_argument("--out", type=_output_file, required=True, help="model file to write (.npz)")
     p.set_defaults(run=cmd_train)
 
     p = sub.add_parser("crossval", help="leave-one-subject-out reconstruction error by "
                        "order and control dimension (paper Fig. 2)")
     _add_training_options(p)
-    p.add_argument("--json", type=Path, required=True, help="results to write (.json)")
-    p.add_argument("--plot", type=Path, help="plot to write (.png)")
+    p.add_argument("--json", type=_output_file, required=True, help="results to write (.json)")
+    p.add_argument("--plot", type=_output_file, help="plot to write (.png)")
     p.add_argument("--orders", type=_orders, default=[1, 2, 3, 4, 5],
                    help="orders to evaluate, e.g. 1-5 or 1,3 (default 1-5)")
     p.set_defaults(run=cmd_crossval)
@@ -273,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", type=Path, help="AMC file")
     p.add_argument("--asf", type=Path, help="ASF skeleton (default: the subject's .asf "
                    "beside the AMC)")
-    p.add_argument("--out", type=Path, required=True, help="BVH file to write")
+    p.add_argument("--out", type=_output_file, required=True, help="BVH file to write")
     p.set_defaults(run=cmd_convert)
 
     p = sub.add_parser("solve", help="synthesise motion offline from a constraint file")
@@ -282,18 +309,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the output skeleton (.bvh or .asf) of a body model; the output BVH "
                    "uses its layout (a point model needs none)")
     p.add_argument("--constraints", type=Path, required=True, help="constraint file (.toml)")
-    p.add_argument("--out", type=Path, required=True, help="BVH file to write (C3D of every "
+    p.add_argument("--out", type=_output_file, required=True, help="BVH file to write (C3D of every "
                    "point, mm, for a point model)")
     p.add_argument("--method", choices=("map", "interp", "ik", "pca-ik", "per-frame"),
                    default="map", help="map (default), or one of the paper's baselines "
                    "(per-frame: least squares in the PCA subspace, point models only)")
-    p.add_argument("--log", type=Path, help="objective per iteration (.json)")
-    p.add_argument("--uncertainty", type=Path, metavar="FILE.csv",
+    p.add_argument("--log", type=_output_file, help="objective per iteration (.json)")
+    p.add_argument("--uncertainty", type=_output_file, metavar="FILE.csv",
                    help="each frame's joints' posterior position scale: CSV "
                    "frame,joint,sigma_m (frames numbered as in the BVH, from 0)")
     p.add_argument("--head", type=Path, metavar="POINTS.c3d|.csv", help="point models: put "
                    "back the rigid head motion of this file (its frame i on solved frame i)")
-    p.add_argument("--spline", type=_positive_int, default=None, metavar="FRAMES",
+    p.add_argument("--spline", type=_positive_count, default=None, metavar="FRAMES",
                    help="represent the unknowns as a cubic B-spline with a knot every FRAMES "
                    "frames (default: one set of unknowns per frame)")
     p.add_argument("--quiet", action="store_true")
@@ -314,11 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pace", choices=("none", "realtime"), default="none",
                    help="replay as fast as possible (default, deterministic) or in real time")
     p.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
-    p.add_argument("--record", type=Path, help="BVH of the emitted poses, one per input frame "
+    p.add_argument("--record", type=_output_file, help="BVH of the emitted poses, one per input frame "
                    "(the same as --sink bvh://FILE)")
     p.add_argument("--viewer", action="store_true", help="show the live character in a window "
                    "(a separate process; without a display it warns and the loop goes on)")
-    p.add_argument("--loop", type=_positive_int, default=1, metavar="N",
+    p.add_argument("--loop", type=_positive_count, default=1, metavar="N",
                    help="replay the recording N times (soak tests; default 1)")
     p.add_argument("--sink", action="append", default=[], metavar="URL",
                    help="an output, repeatable: vmc://HOST:PORT (default 127.0.0.1:39539), "
@@ -330,17 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rest-pose", action="store_true",
                    help="with --calibrate-markers: the performer stands in the skeleton's "
                    "rest pose for those seconds; fit that pose, not the motion")
-    p.add_argument("--stats", type=Path, help="frame counts and timings (.json)")
-    p.add_argument("--uncertainty", type=Path, metavar="FILE.csv",
+    p.add_argument("--stats", type=_output_file, help="frame counts and timings (.json)")
+    p.add_argument("--uncertainty", type=_output_file, metavar="FILE.csv",
                    help="each output frame's joints' posterior position scale: CSV "
                    "frame,joint,sigma_m (frames numbered as in the recorded BVH, from 0)")
-    p.add_argument("--lag", type=_positive_int, default=0, help="emit frame t-L (default 0)")
-    p.add_argument("--predict", type=_positive_int, default=0,
+    p.add_argument("--lag", type=_count, default=0, help="emit frame t-L (default 0)")
+    p.add_argument("--predict", type=_count, default=0,
                    help="extrapolate K frames ahead (default 0)")
-    p.add_argument("--window", type=_positive_int,
+    p.add_argument("--window", type=_positive_count,
                    help="free frames re-solved per new frame (default: the live solver's, "
                    "`HorizonSettings.window`, or lag + 1)")
-    p.add_argument("--iterations", type=_positive_int,
+    p.add_argument("--iterations", type=_positive_count,
                    help="Gauss-Newton iterations per frame (default: the live solver's, "
                    "`HorizonSettings.iterations`)")
     p.add_argument("--quiet", action="store_true")
@@ -351,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bvh", type=Path, help="BVH motion file, or a C3D (or marker CSV) of "
                    "points (a solved face: drawn as points and a triangulated mesh, .png "
                    "only)")
-    p.add_argument("--out", type=Path, required=True, help=".png (one frame, or a contact "
+    p.add_argument("--out", type=_output_file, required=True, help=".png (one frame, or a contact "
                    "sheet with --sheet) or .mp4 (a range of frames)")
     p.add_argument("--frame", type=int, help="the frame of a .png (default 0)")
     p.add_argument("--frames", metavar="START:STOP", help="the frames of an .mp4 or a sheet, "
@@ -383,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     q = calibrate.add_parser("board", help="write a printable ChArUco board (PNG; by default "
                              "7x5 squares of 35 mm on A4 landscape at 254 dpi)")
     _add_board_options(q)
-    q.add_argument("--out", type=Path, required=True, help="PNG to write")
+    q.add_argument("--out", type=_output_file, required=True, help="PNG to write")
     q.add_argument("--dpi", type=float, default=BOARD_DPI,
                    help=f"print resolution (default {BOARD_DPI:g}: 10 pixels per mm)")
     q.set_defaults(run=cmd_calibrate)
@@ -392,14 +419,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_board_options(q)
     q.add_argument("--videos", type=Path, nargs="+", required=True, metavar="VIDEO",
                    help="one video per camera, recorded together; the first is camera 0")
-    q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
+    q.add_argument("--out", type=_output_file, required=True, help="calibration file to write (.toml)")
     q.add_argument("--floor", type=Path, metavar="VIDEO_OR_IMAGE", help="camera 0's view of "
                    "the board lying on the floor: sets the world (Y up, origin at the board's "
                    "centre); without it the world is camera 0's frame")
-    q.add_argument("--max-frames", type=_positive_int, default=BOARD_SCAN_FRAMES,
+    q.add_argument("--max-frames", type=_positive_count, default=BOARD_SCAN_FRAMES,
                    help="frames searched per video, spread evenly over it (default "
                    f"{BOARD_SCAN_FRAMES})")
-    q.add_argument("--every", type=_positive_int, default=None, metavar="K",
+    q.add_argument("--every", type=_positive_count, default=None, metavar="K",
                    help="search every K-th frame instead")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(run=cmd_calibrate)
@@ -414,8 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--recording", type=Path, metavar="DIR",
                    help="a raw recording (--record-raw, pantomap record) instead: its videos "
                    "and its cameras' calibration")
-    q.add_argument("--out", type=Path, required=True, help="calibration file to write (.toml)")
-    q.add_argument("--frames", type=_positive_int, default=L_FRAME_FRAMES,
+    q.add_argument("--out", type=_output_file, required=True, help="calibration file to write (.toml)")
+    q.add_argument("--frames", type=_positive_count, default=L_FRAME_FRAMES,
                    help="frame pairs read from the start of the videos (default "
                    f"{L_FRAME_FRAMES})")
     q.add_argument("--quiet", action="store_true")
@@ -429,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     q.add_argument("--skeleton", type=Path, required=True,
                    help="the performer's skeleton (.bvh or .asf)")
-    q.add_argument("--out", type=Path, required=True, help="marker set to write (.toml)")
+    q.add_argument("--out", type=_output_file, required=True, help="marker set to write (.toml)")
     q.add_argument("--seconds", type=float, default=None,
                    help="how much of the source to fit, from its start (default: all of it "
                    f"up to {MARKER_CALIBRATION_MAX_SECONDS:g} s; with --rest-pose "
@@ -440,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--rest-pose", action="store_true",
                    help="the performer stands in the skeleton's rest pose for the first "
                    "--seconds: fit that pose, not the motion")
-    q.add_argument("--bones", type=Path, default=None, metavar="PERFORMER.bvh",
+    q.add_argument("--bones", type=_output_file, default=None, metavar="PERFORMER.bvh",
                    help="fit the skeleton's bone lengths too (from a generic skeleton) and "
                    "write the performer's skeleton there, for live --skeleton")
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
@@ -467,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     p.add_argument("--skeleton", type=Path, required=True, help="the performer's skeleton "
                    "(.bvh or .asf), for the rest-pose bootstrap of the labelling")
-    p.add_argument("--out", type=Path, required=True, help="C3D file to write")
+    p.add_argument("--out", type=_output_file, required=True, help="C3D file to write")
     p.add_argument("--model", type=Path, help="the body model whose live solve the labelling "
                    "follows (default: the bundled one)")
     p.add_argument("--quiet", action="store_true")

@@ -31,7 +31,7 @@ from runtime.sinks.uncertainty_recorder import UncertaintyRecorder
 from runtime.sinks.url import SinkContext, make_sink, parse_sink_url
 from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
-from solver.files import atomic_write_text
+from solver.files import atomic_write_text, check_output_path
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon
 from solver.kinematics import points_world
 from solver.model_file import load_model
@@ -114,6 +114,11 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     """
     urls = list(sinks) + ([f"bvh://{record}"] if record is not None else [])
     specs = [parse_sink_url(u) for u in urls]           # every URL checked before anything
+    if loop < 1:
+        raise InputError("--loop", f"must be at least 1, got {loop}")
+    for option, path in (("--stats", stats), ("--uncertainty", uncertainty)):
+        if path is not None:
+            check_output_path(path, option)
     model = load_model(model_path)
     skeleton, template, unit_m = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers_path, skeleton)

@@ -15,6 +15,7 @@ from runtime.dataset import (Clip, check_same_joint_tree, collect_motion_files,
                              load_clips_of_file,
                              mean_skeleton, training_digest)
 from solver.crossval import crossvalidate
+from solver.errors import InputError
 from solver.files import atomic_write, atomic_write_text
 from solver.model import TRAINING_STAGES, StatisticalModel, TrainingSettings, train_model
 from solver.model_file import save_model
@@ -107,14 +108,23 @@ def run_train(data, out: Path, settings: TrainingSettings, asf: Path | None = No
     names point files (C3D, marker CSV)."""
     from runtime.point_training import collect_point_files, is_point_data, train_point_model
     start = time.perf_counter()
-    if is_point_data(data):
-        with tqdm(total=len(TRAINING_STAGES), desc="training", unit="stage",
-                  disable=quiet) as bar:
-            model = train_point_model(collect_point_files(data), settings,
-                                      progress=_ticker(bar))
-    else:
-        model = train_from_clips(load_clips(data, settings.fps, asf, quiet), settings, quiet)
+    try:
+        if is_point_data(data):
+            with tqdm(total=len(TRAINING_STAGES), desc="training", unit="stage",
+                      disable=quiet) as bar:
+                model = train_point_model(collect_point_files(data), settings,
+                                          progress=_ticker(bar))
+        else:
+            model = train_from_clips(load_clips(data, settings.fps, asf, quiet), settings,
+                                     quiet)
+    except InputError:
+        raise
+    except (ValueError, np.linalg.LinAlgError) as exc:    # the data cannot give this model
+        what = str(data[0]) if len(data) == 1 else f"the {len(data)} training inputs"
+        raise InputError(what, f"cannot train a model with these settings: {exc}") from None
     save_model(out, model)
+    if "fewer_components" in model.training:
+        print(f"train: {model.training['fewer_components']}")
     print(model_summary(model))
     print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
     return model

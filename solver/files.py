@@ -18,16 +18,18 @@ def _umask() -> int:
 _NEW_FILE_MODE = 0o666 & ~_umask()
 
 
-def check_output_path(path: str | Path) -> Path:
+def check_output_path(path: str | Path, option: str | None = None) -> Path:
     """``path`` as a Path, checked before any work is done for it: its folder exists and it
-    is not itself a directory (`solver.errors.InputError` otherwise)."""
+    is not itself a directory (`solver.errors.InputError` naming the path, and ``option``
+    if given, otherwise)."""
     from solver.errors import InputError
 
     path = Path(path)
+    where = path if option is None else f"{option} {path}"
     if not path.parent.is_dir():
-        raise InputError(path, f"the folder {path.parent} does not exist")
+        raise InputError(where, f"the folder {path.parent} does not exist")
     if path.is_dir():
-        raise InputError(path, "is a directory")
+        raise InputError(where, "is a directory")
     return path
 
 

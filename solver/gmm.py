@@ -81,6 +81,12 @@ class GaussianMixture:
         return e / np.sum(e, axis=-1, keepdims=True)
 
 
+def supported_components(num_samples: int, dim: int, wanted: int) -> int:
+    """The most components, up to ``wanted``, that ``num_samples`` samples in ``dim``
+    dimensions can fit (each full-covariance Gaussian needs ``dim + 1``); at least 1."""
+    return max(1, min(int(wanted), int(num_samples) // (int(dim) + 1)))
+
+
 def fit_gaussian_mixture(data: np.ndarray, num_components: int, seed: int = 0
                          ) -> GaussianMixture:
     """EM fit (scikit-learn, full covariances, k-means initialisation). data: (N, d)."""

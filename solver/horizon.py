@@ -133,6 +133,11 @@ DAMPING_GROWTH = 10.0
 MAX_DAMPING_TRIALS = 4
 
 
+#: The most frames a window, lag or prediction may span: 10 s at 30 fps (the window is
+#: re-solved every frame, so its cost grows with it; the default is a few frames).
+MAX_WINDOW = 300
+
+
 @dataclass(frozen=True)
 class HorizonSettings:
     """window : frames whose markers are relinearised at each new frame (>= lag + 1)
@@ -160,6 +165,9 @@ class HorizonSettings:
     def __post_init__(self):
         if self.window < 1 or self.iterations < 1 or self.lag < 0 or self.predict < 0:
             raise ValueError("window and iterations must be >= 1, lag and predict >= 0")
+        if max(self.window, self.lag, self.predict) > MAX_WINDOW or self.iterations > 1000:
+            raise ValueError(f"window, lag and predict must be at most {MAX_WINDOW} frames "
+                             "and iterations at most 1000")
         if self.lag >= self.window:
             raise ValueError(f"lag {self.lag} needs a window of at least {self.lag + 1} "
                              f"frames, got {self.window}")

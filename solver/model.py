@@ -20,7 +20,7 @@ import numpy as np
 from solver.calibration import (Calibration, calibrate, clip_innovations,
                                 innovation_prior_from_controls, root_acceleration_sigma,
                                 tempered, uncalibrated)
-from solver.gmm import GaussianMixture, fit_gaussian_mixture
+from solver.gmm import GaussianMixture, fit_gaussian_mixture, supported_components
 from solver.point_layout import PointLayout
 from solver.pose import PoseLayout
 
@@ -41,6 +41,16 @@ DEFAULT_COMPONENTS = 4
 #: What `train_model` reports to its progress callback, in order.
 TRAINING_STAGES = ("calibration (leave-subject-out)", "PCA and dynamics", "control prior (EM)",
                    "initial-state prior (EM)", "innovation prior (EM)")
+
+
+#: Bounds of the training options: a model's rate, its dynamic order (frames of history),
+#: its PCA and control dimensions and its mixtures' components. Far beyond any use (the
+#: paper's order is 3 and its dx some 30); an order or a mixture that size would take the
+#: memory of the machine.
+MAX_MODEL_FPS = 1000.0
+MAX_ORDER = 100
+MAX_DIMENSIONS = 1000
+MAX_COMPONENTS = 100
 
 
 @dataclass(frozen=True)
@@ -70,18 +80,22 @@ class TrainingSettings:
     seed: int = 0
 
     def __post_init__(self):
-        if not (self.fps > 0):
-            raise ValueError(f"--fps must be positive, got {self.fps}")
-        if self.order < 1:
-            raise ValueError(f"--order must be at least 1, got {self.order}")
-        if self.num_controls is not None and self.num_controls < 0:
-            raise ValueError(f"--controls must be >= 0, got {self.num_controls}")
-        if self.num_states is not None and self.num_states < 1:
-            raise ValueError(f"--states must be >= 1, got {self.num_states}")
-        if self.num_components < 1:
-            raise ValueError(f"--components must be >= 1, got {self.num_components}")
-        if self.ridge is not None and self.ridge < 0:
-            raise ValueError(f"--ridge must be >= 0, got {self.ridge}")
+        if not (0 < self.fps <= MAX_MODEL_FPS):
+            raise ValueError(f"--fps must be a frame rate in (0, {MAX_MODEL_FPS:g}], got "
+                             f"{self.fps:g}")
+        if not 1 <= self.order <= MAX_ORDER:
+            raise ValueError(f"--order must be from 1 to {MAX_ORDER}, got {self.order}")
+        if self.num_controls is not None and not 0 <= self.num_controls <= MAX_DIMENSIONS:
+            raise ValueError(f"--controls must be from 0 to {MAX_DIMENSIONS}, got "
+                             f"{self.num_controls}")
+        if self.num_states is not None and not 1 <= self.num_states <= MAX_DIMENSIONS:
+            raise ValueError(f"--states must be from 1 to {MAX_DIMENSIONS}, got "
+                             f"{self.num_states}")
+        if not 1 <= self.num_components <= MAX_COMPONENTS:
+            raise ValueError(f"--components must be from 1 to {MAX_COMPONENTS}, got "
+                             f"{self.num_components}")
+        if self.ridge is not None and not 0 <= self.ridge < float("inf"):
+            raise ValueError(f"--ridge must be a number >= 0, got {self.ridge}")
         if self.ridge_target not in RIDGE_TARGETS:
             raise ValueError(f"--ridge-target must be one of {', '.join(RIDGE_TARGETS)}, got "
                              f"{self.ridge_target!r}")
@@ -335,16 +349,20 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
     basis = w[:, :du].copy()
     dynamics = LinearDynamics(transition, basis, s, perpendicular_variance(residuals, basis))
     done(TRAINING_STAGES[1])
-    control_prior = fit_gaussian_mixture(residuals @ basis, settings.num_components,
-                                         settings.seed)
-    done(TRAINING_STAGES[2])
     states = np.concatenate([pca.states_from_features(y) for y in clip_features])
-    initial_prior = fit_gaussian_mixture(states, settings.num_components, settings.seed)
-    state_prior = (initial_prior if report["state_components"] == settings.num_components
-                   else fit_gaussian_mixture(states, report["state_components"], settings.seed))
+    # too few frames for K full Gaussians: fewer, said in the training record
+    k_control = supported_components(len(residuals), basis.shape[1], settings.num_components)
+    k_initial = supported_components(len(states), states.shape[1], settings.num_components)
+    k_state = supported_components(len(states), states.shape[1], report["state_components"])
+    k_innovation = supported_components(len(residuals), residuals.shape[1],
+                                        report["innovation_components"])
+    control_prior = fit_gaussian_mixture(residuals @ basis, k_control, settings.seed)
+    done(TRAINING_STAGES[2])
+    initial_prior = fit_gaussian_mixture(states, k_initial, settings.seed)
+    state_prior = (initial_prior if k_state == k_initial
+                   else fit_gaussian_mixture(states, k_state, settings.seed))
     done(TRAINING_STAGES[3])
-    innovation_prior = fit_gaussian_mixture(residuals, report["innovation_components"],
-                                            settings.seed)
+    innovation_prior = fit_gaussian_mixture(residuals, k_innovation, settings.seed)
     done(TRAINING_STAGES[4])
     root_sigma = None if clip_roots is None else root_acceleration_sigma(clip_roots)
     calibration = Calibration(
@@ -354,6 +372,12 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
         report["ridge"],
         report["innovation_temperature"], report["state_temperature"], root_sigma, report)
     info = {**(training_info or {}), "learned_spectral_radius": learned_radius}
+    if min(k_control, k_initial) < settings.num_components:
+        info["fewer_components"] = (
+            f"{len(states)} frames in {states.shape[1]} state dimensions support "
+            f"{min(k_control, k_initial)} Gaussian(s) per mixture, not the "
+            f"{settings.num_components} asked for: the priors have {k_control} (controls) and "
+            f"{k_initial} (initial state)")
     if "settings" in info:
         info["settings"] = {**info["settings"], "ridge": report["ridge"]}
     return StatisticalModel(layout, settings.fps, pca, dynamics, control_prior, initial_prior,

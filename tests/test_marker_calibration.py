@@ -182,7 +182,7 @@ def test_cli_fits_the_offsets_over_a_walk_with_no_rest_pose(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--seconds", "0"], "--seconds: must be positive"),
+    (["--seconds", "0"], "--seconds: must be a positive number of seconds"),
     (["--markers", "missing.toml"], "missing.toml: no such file"),
     (["--out", "nowhere/mine.toml"], "does not exist"),
 ])
@@ -292,7 +292,7 @@ def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
                            "recordings/markersets/cmu41.toml", "--source",
                            "replay:recordings/takes/cmu_05_01_six.npz", "--calibrate-markers",
                            "0"])
-    assert proc.returncode == 2 and "--calibrate-markers: must be positive" in proc.stderr
+    assert proc.returncode == 2 and "--calibrate-markers: must be a positive number of seconds" in proc.stderr
 
 
 # --- over motion (`calibrate_offsets_over_motion`) ------------------------------------------
