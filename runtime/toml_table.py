@@ -13,7 +13,7 @@ import tomllib
 
 import numpy as np
 
-from runtime.formats.source import read_source_bytes
+from runtime.formats.source import read_source_text_bytes
 from solver.errors import InputError
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
@@ -26,7 +26,7 @@ _LONG_DIGITS = re.compile(r"[0-9_]{4000,}")
 def read_toml_text(path, what: str) -> str:
     """The text of a TOML file: UTF-8 (a BOM allowed), else one `InputError` naming the file
     and the line of the first bad byte."""
-    data = read_source_bytes(path, what)
+    data = read_source_text_bytes(path, what, "config")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

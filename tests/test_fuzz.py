@@ -122,3 +122,36 @@ def test_a_corrupt_model_container_is_refused(tmp_path):
     (tmp_path / "deflate.npz").write_bytes(bytes(data))
     with pytest.raises(InputError, match="deflate.npz: not a readable model file"):
         load_model(tmp_path / "deflate.npz")
+
+
+def test_a_device_is_not_read_as_a_file(tmp_path):
+    from runtime.constraint_file import load_constraints
+    from runtime.formats.bvh import read_bvh
+    from runtime.skeleton_file import load_skeleton
+
+    with pytest.raises(InputError, match="/dev/zero: is not a regular file"):
+        read_bvh("/dev/zero")
+    take = REPO / "recordings" / "takes" / "cmu_05_01.bvh"
+    constraints = _replaced(REPO / "tests" / "data" / "constraints" / "walk_keys.toml",
+                            '"../../../recordings/takes/cmu_05_01.bvh"', '"/dev/zero"',
+                            tmp_path, "c.toml")
+    with pytest.raises(InputError, match="/dev/zero: is not a regular file"):
+        load_constraints(constraints, load_skeleton(take)[0])
+
+
+def test_sparse_files_are_refused_before_they_are_parsed(tmp_path):
+    from runtime.formats.bvh import read_bvh
+    from runtime.formats.source import MAX_BYTES
+
+    header = (REPO / "recordings" / "takes" / "cmu_05_01.bvh").read_bytes()[:2000]
+    holed = tmp_path / "holed.bvh"                   # a header, then 100 MB of nothing
+    with open(holed, "wb") as f:
+        f.write(header)
+        f.truncate(100 * 2 ** 20)
+    with pytest.raises(InputError, match="holed.bvh:line \\d+: holds a NUL byte"):
+        read_bvh(holed)
+    huge = tmp_path / "huge.bvh"
+    with open(huge, "wb") as f:
+        f.truncate(MAX_BYTES["text"] + 1)
+    with pytest.raises(InputError, match="huge.bvh: is 256 MB, larger than any BVH file"):
+        read_bvh(huge)

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.conventions import METRES_PER_INCH
-from runtime.formats.source import read_source_bytes
+from runtime.formats.source import read_source_text_bytes
 from solver.errors import InputError
 from solver.rotations import matrix_from_euler
 from solver.skeleton import Motion, Skeleton
@@ -162,7 +162,7 @@ class AmcMotion:
 def _read_text(path) -> tuple[str, str]:
     """(text with CRLF -> LF, source name); unreadable paths become InputError."""
     source = str(path)
-    data = read_source_bytes(path, "ASF/AMC file")
+    data = read_source_text_bytes(path, "ASF/AMC file")
     return data.decode("latin-1").replace("\r\n", "\n"), source
 
 

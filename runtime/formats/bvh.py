@@ -27,7 +27,7 @@ import numpy as np
 
 from solver.conventions import (METRES_PER_CM, METRES_PER_CMU_ASF_UNIT, METRES_PER_INCH,
                                 METRES_PER_MM, UP_AXIS_INDEX)
-from runtime.formats.source import decode_text, read_source_bytes
+from runtime.formats.source import decode_text, read_source_text_bytes
 from solver.errors import InputError
 from solver.limits import MAX_FPS
 from solver.files import atomic_write_bytes
@@ -554,7 +554,7 @@ def read_bvh(path) -> BvhFile:
     solver.errors.InputError
         If the file cannot be read or is malformed (see `parse_bvh`).
     """
-    data = read_source_bytes(path, "BVH file")
+    data = read_source_text_bytes(path, "BVH file")
     return parse_bvh(decode_text(data), str(path))
 
 

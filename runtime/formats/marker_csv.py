@@ -71,7 +71,7 @@ import numpy as np
 from runtime.formats.c3d import WORLD_FROM_YUP_FILE
 from runtime.markers import MarkerTrack
 from solver.conventions import METRES_PER_CM, METRES_PER_MM
-from runtime.formats.source import decode_text, read_source_bytes
+from runtime.formats.source import decode_text, read_source_text_bytes
 from solver.errors import InputError
 
 __all__ = ["read_marker_csv", "read_animface_csv", "read_blenderface_csv",
@@ -258,7 +258,7 @@ def _guard(source: str, what: str, run):
 
 
 def _read_text(source: str) -> str:
-    return decode_text(read_source_bytes(source, "CSV file"))
+    return decode_text(read_source_text_bytes(source, "CSV file"))
 
 
 @dataclass(frozen=True)

@@ -301,7 +301,8 @@ def repair_bvh(path) -> BvhRepair:
         If the file cannot be read or its header is incomplete or malformed.
     """
     source = str(path)
-    lines = decode_text(read_source_bytes(path, "BVH file")).split("\n")
+    # a crash can leave NUL bytes where the last writes were: they are cut with the rest
+    lines = decode_text(read_source_bytes(path, "BVH file", "text")).split("\n")
     lines = [line.removesuffix("\r") for line in lines]
     frames_at, time_at = _motion_header_lines(lines, source)
     declared_text = lines[frames_at].split(":", 1)[-1].strip()
