@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import REPO_ROOT
 from runtime.sinks.serial_sink import SerialServoSink
 from runtime.sinks.servo_map import (load_servo_map, parse_servo_map, pulse_from_angle,
                                      rate_limited, twist_angle_rad)
@@ -307,3 +308,35 @@ def test_unplug_and_replug(tmp_path, capsys):
         sink.close()
         os.close(master)
         os.close(slave)
+
+
+def test_a_baud_rate_the_map_overfills_is_warned_of_at_start_with_one_that_fits(capsys):
+    """The example map's 4 servos on SSC-32 at 30 fps: 4 x '#NP2500' + 'T33' + CR = 32 bytes a
+    frame at the widest pulses, 9.6 kbit/s against 9600 baud."""
+    master, slave = os.openpty()
+    try:
+        example = load_servo_map(REPO_ROOT / "recordings" / "servos" / "example_arm.toml",
+                                 "ssc32")
+        slow = SerialServoSink(os.ttyname(slave), example, baud=9600)
+        slow.open(session())
+        slow.close()
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "more than 90 % of baud=9600" in err[0], err
+        assert "32 bytes a frame, 9.6 kbit/s at 30 fps" in err[0]
+        assert "use baud=19200" in err[0] and slow.status.warnings == 1
+        fast = SerialServoSink(os.ttyname(slave), example, baud=115200)
+        fast.open(session())
+        fast.close()
+        assert capsys.readouterr().err == "" and fast.status.warnings == 0
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_wire_rate_by_hand():
+    from runtime.sinks.servo_protocols import fitting_baud, wire_bits_per_s
+
+    assert wire_bits_per_s(60, 30.0) == 18_000.0
+    assert fitting_baud(18_000.0) == 38400            # 19200 * 0.9 = 17280 < 18000
+    assert fitting_baud(9000.0) == 19200 and fitting_baud(8000.0) == 9600
+    assert fitting_baud(1e7) is None

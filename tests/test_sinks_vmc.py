@@ -270,3 +270,32 @@ def test_precomputed_world_transforms_give_the_same_pose():
     b = humanoid_pose(hmap, skeleton, frame.rot_local, frame.pos_local_m, world)
     for field in ("root_rot", "root_pos_m", "rot_local", "pos_local_m"):
         np.testing.assert_allclose(getattr(a, field), getattr(b, field), atol=1e-12)
+
+
+def test_a_receiver_not_listening_is_one_warning_and_counted_then_found(capsys):
+    """A real UDP port on 127.0.0.1 with nothing bound: the kernel's ICMP "port unreachable"
+    comes back on the connected socket."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()                                       # now nothing listens there
+    sink = VmcSink("127.0.0.1", port)
+    sink.open(session())
+    for k in range(20):
+        sink.send(frame_at(k))
+    status = sink.status
+    assert status.frames_failed >= 5 and status.outages == 1 and not status.connected
+    assert "refused" in status.last_error.lower()
+    assert capsys.readouterr().err.count("warning: sink vmc://") == 1
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)   # the receiver starts
+    listener.bind(("127.0.0.1", port))
+    listener.settimeout(2.0)
+    try:
+        for k in range(20, 26):
+            sink.send(frame_at(k))
+        assert listener.recv(65536)
+        assert sink.status.connected and sink.status.outages == 1
+        assert "working again" in capsys.readouterr().err
+    finally:
+        listener.close()
+        sink.close()

@@ -30,6 +30,7 @@ class SinkStatus:
     frames_failed : frames lost to an error (device gone, send refused, disk full)
     errors : failed operations, including failed attempts to reconnect
     outages : times the sink went from working to failing
+    warnings : problems said at start that do not stop it (a serial line too slow)
     connected : whether the last operation worked
     last_error : text of the most recent error, or None
     """
@@ -38,6 +39,7 @@ class SinkStatus:
     frames_failed: int = 0
     errors: int = 0
     outages: int = 0
+    warnings: int = 0
     connected: bool = True
     last_error: str | None = None
 

@@ -20,6 +20,7 @@ Unplugging
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 import numpy as np
@@ -29,7 +30,8 @@ from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from runtime.sinks.servo_map import (AXES, ServoMap, pulse_from_angle, rate_limited,
                                      resolve_joints, twist_angle_rad)
-from runtime.sinks.servo_protocols import encode_command
+from runtime.sinks.servo_protocols import (MAX_WIRE_SHARE, encode_command, fitting_baud,
+                                          wire_bits_per_s)
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 
@@ -85,10 +87,30 @@ class SerialServoSink:
     def open(self, session: SessionInfo) -> None:
         self._joints = resolve_joints(self.servo_map, session.skeleton.names)
         self._period_ms = max(1, round(1000.0 / session.fps))
+        self._warn_if_too_slow(session.fps)
         try:
             self._port = self._connect()
         except (serial.SerialException, OSError, ValueError) as exc:
             raise InputError(self.name, f"cannot open {self.device}: {exc}") from None
+
+    def _warn_if_too_slow(self, fps: float) -> None:
+        """One line on stderr when the longest frame's command at ``fps`` fills more than
+        `MAX_WIRE_SHARE` of the baud rate (the writes would fall behind and time out), naming
+        a rate that fits."""
+        widest = np.full(len(self._channels), 2500.0)        # the most digits a pulse takes
+        command = encode_command(self.servo_map.protocol, self._channels, widest,
+                                 self._period_ms)
+        need = wire_bits_per_s(len(command), fps)
+        if need <= MAX_WIRE_SHARE * self.baud:
+            return
+        fit = fitting_baud(need)
+        advice = (f"use baud={fit} (and set the controller to it)" if fit is not None
+                  else "no standard baud rate carries it: drive fewer servos")
+        print(f"pantomap: warning: sink {self.name}: {len(self._channels)} servos take "
+              f"{len(command)} bytes a frame, {need / 1000:.1f} kbit/s at {fps:g} fps, more "
+              f"than {100 * MAX_WIRE_SHARE:.0f} % of baud={self.baud}; the writes would fall "
+              f"behind and time out: {advice}", file=sys.stderr)
+        self.status.warnings += 1
 
     def pulses_us(self, frame: PoseFrame) -> np.ndarray:
         """(S,) the pulse widths this frame commands, rate limited against the last sent."""

@@ -82,3 +82,24 @@ def encode_command(protocol: str, channels: np.ndarray, pulses_us: np.ndarray,
     if protocol == "ssc32":
         return ssc32_command(channels, pulses_us, period_ms)
     raise ValueError(f"unknown servo protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
+
+
+#: Bits on the wire per byte: a start bit, eight data bits, a stop bit (8N1).
+WIRE_BITS_PER_BYTE = 10
+#: The rates a serial port is commonly set to, bit/s.
+STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+#: The share of the baud rate a sink may fill before it warns: a write then takes most of
+#: the frame, and any jitter makes it time out.
+MAX_WIRE_SHARE = 0.9
+
+
+def wire_bits_per_s(command_bytes: int, fps: float) -> float:
+    """Bits per second that ``command_bytes`` a frame take at ``fps`` (8N1)."""
+    return WIRE_BITS_PER_BYTE * command_bytes * fps
+
+
+def fitting_baud(bits_per_s: float) -> int | None:
+    """The lowest standard baud rate that carries ``bits_per_s`` within `MAX_WIRE_SHARE`, or
+    None if none does."""
+    return next((b for b in STANDARD_BAUDS if bits_per_s <= MAX_WIRE_SHARE * b), None)
+

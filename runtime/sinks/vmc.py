@@ -30,9 +30,11 @@ frame (forward kinematics, bone transforms, quaternions, packing, send) takes ~0
 (``bench/bench_sinks.py``).
 
 The socket sends from a bound local address: 127.0.0.1 for the default host, else the address the
-kernel routes to the receiver from (never the any-address wildcard), unconnected so that a receiver
-that is not running yet costs nothing. A failing send is counted in the sink's `SinkStatus` and
-reported once per outage; it never raises.
+kernel routes to the receiver from (never the any-address wildcard), and is connected to the
+receiver: then an ICMP "port unreachable" (nothing listens there) comes back as an error on a
+later send, so a receiver that is not running shows, once, as a warning. A failing send is counted
+in the sink's `SinkStatus` and reported once per outage; it never raises, and sending goes on (a
+receiver started later gets the frames from then on).
 """
 
 from __future__ import annotations
@@ -131,13 +133,15 @@ def resolve_udp(host: str, port: int) -> tuple[int, tuple]:
 
 def _bound_socket(family: int, address: tuple) -> socket.socket:
     """A non-blocking UDP socket bound to the local address the kernel would send to
-    ``address`` from (127.0.0.1 for 127.0.0.1), never to the wildcard address."""
+    ``address`` from (127.0.0.1 for 127.0.0.1), never to the wildcard address, and connected
+    to ``address`` (its ICMP errors come back on the socket)."""
     with socket.socket(family, socket.SOCK_DGRAM) as probe:
         probe.connect(address)          # a UDP connect sends nothing; it picks the route
         local = probe.getsockname()
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
         sock.bind((local[0], 0) + tuple(local[2:]))
+        sock.connect(address)
         sock.setblocking(False)
     except OSError:
         sock.close()
@@ -164,6 +168,7 @@ class VmcSink:
         self._sock: socket.socket | None = None
         self._address: tuple | None = None
         self._first_ns: int | None = None
+        self._refused = False
 
     @property
     def local_address(self) -> tuple | None:
@@ -203,11 +208,18 @@ class VmcSink:
             raise RuntimeError(f"sink {self.name} is not open")
         data = self.encode(frame)
         try:
-            self._sock.sendto(data, self._address)
-        except OSError as exc:   # BlockingIOError (buffer full) included: the frame is lost
+            self._sock.send(data)
+        except OSError as exc:   # buffer full, or the last datagram was refused: lost
             self._report.failed("send", exc)
+            self._refused = isinstance(exc, ConnectionRefusedError)
         else:
-            self._report.sent()
+            if self._refused:
+                # the send after a refusal always goes (its refusal comes on the next one):
+                # the receiver is back only when two sends in a row go
+                self.status.frames_sent += 1
+                self._refused = False
+            else:
+                self._report.sent()
 
     def close(self) -> None:
         if self._sock is not None:
