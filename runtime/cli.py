@@ -154,6 +154,13 @@ def cmd_repair_bvh(args) -> int:
     return 0
 
 
+def cmd_repair_c3d(args) -> int:
+    from runtime.sinks.c3d_recorder import journal_path, repair_c3d
+    frames = repair_c3d(args.file)
+    print(f"{args.file}: {frames} whole frames written from {journal_path(args.file).name}")
+    return 0
+
+
 def cmd_render(args) -> int:
     from runtime.face_clip import is_point_motion
     if is_point_motion(args.bvh):                  # a point motion (pantomap solve, face)
@@ -504,6 +511,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "again (whole frames kept, Frames: count fixed)")
     p.add_argument("file", type=Path)
     p.set_defaults(run=cmd_repair_bvh)
+
+    p = sub.add_parser("repair-c3d", help="write the C3D file a crash left unwritten from the "
+                       "journal c3d:// kept beside it (FILE.c3d.journal)")
+    p.add_argument("file", type=Path, help="the C3D file c3d:// was writing")
+    p.set_defaults(run=cmd_repair_c3d)
 
     p = sub.add_parser("demo", help="the bundled default: replay the bundled recording live "
                        "through the default model, stream VMC, write BVH and stats")

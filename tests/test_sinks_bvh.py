@@ -235,3 +235,98 @@ def test_c3d_without_frames_writes_nothing(tmp_path, capsys):
     assert not path.exists() and "no frames, no C3D written" in capsys.readouterr().err
     with pytest.raises(InputError, match=r"cannot write in"):
         C3dRecorder(tmp_path / "missing" / "x.c3d").open(session())
+
+
+C3D_CHILD = textwrap.dedent("""
+    import resource, signal, sys
+    import numpy as np
+    from runtime.pose_frame import PoseFrame, SessionInfo
+    from runtime.formats.bvh import load_bvh_motion
+    from runtime.sinks.c3d_recorder import C3dRecorder
+
+    motion, _, _ = load_bvh_motion(sys.argv[1])
+    names = tuple(f"M{i}" for i in range(41))
+    limit = int(sys.argv[3])
+    if limit:                                  # a file size limit: writes past it fail, EFBIG
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    recorder = C3dRecorder(sys.argv[2])
+    recorder.open(SessionInfo(motion.skeleton, names, 30.0))
+    for k in range(int(sys.argv[4])):
+        markers = np.full((41, 3), 0.001 * (k + 1))     # (0, 0, 0) reads as missing
+        recorder.send(PoseFrame(k, k, motion.rot_local[0], motion.pos_local_m[0], markers,
+                                markers))
+        sys.stdout.write(f"{k + 1}\\n")
+        sys.stdout.flush()
+    recorder.close()
+    print("status", recorder.status.frames_sent, recorder.status.frames_failed,
+          recorder.status.outages, flush=True)
+""")
+
+
+def _c3d_child(path, limit=0, frames=10 ** 9):
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT), OPENBLAS_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, "-c", C3D_CHILD, str(TAKE), str(path), str(limit),
+                             str(frames)], cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_c3d_after_kill_9_is_repaired_with_every_frame_sent(tmp_path):
+    from runtime.cli import main
+    from runtime.sinks.c3d_recorder import journal_path
+
+    path = tmp_path / "killed.c3d"
+    child = _c3d_child(path)
+    try:
+        sent = 0
+        for line in child.stdout:
+            sent = int(line)
+            if sent >= 90:                           # three seconds at 30 fps
+                child.send_signal(signal.SIGKILL)
+                break
+    finally:
+        child.kill()
+        child.wait(timeout=10)
+    rest = child.stdout.read().split()
+    sent = int(rest[-1]) if rest else sent
+    assert not path.exists() and journal_path(path).exists()
+    assert main(["repair-c3d", str(path)]) == 0
+    track, _ = read_c3d(path)
+    assert sent - 1 <= track.num_frames <= sent + 1          # nothing written is lost
+    np.testing.assert_allclose(track.positions_world_m[:, 0, 0],
+                               0.001 * np.arange(1, track.num_frames + 1), atol=1e-6)
+    assert not journal_path(path).exists()
+
+
+def test_c3d_write_failure_is_reported_once_and_the_frames_before_kept(tmp_path):
+    from runtime.sinks.c3d_recorder import journal_path, repair_c3d
+
+    path = tmp_path / "full.c3d"
+    child = _c3d_child(path, limit=40_000, frames=200)   # the journal stops at about 80 frames
+    out, err = child.communicate(timeout=60)
+    assert child.returncode == 0, err
+    sent, failed, outages = (int(v) for v in out.split("status")[1].split())
+    assert (sent, failed, outages) == (0, 200, 1)     # no frame reached a C3D
+    assert err.count("warning: sink c3d://") == 1, err
+    assert "repair-c3d" in err                       # the C3D itself could not be written
+    frames = repair_c3d(path)                        # what the journal kept
+    assert 60 <= frames < 200
+    track, _ = read_c3d(path)
+    np.testing.assert_allclose(track.positions_world_m[:, 0, 0],
+                               0.001 * np.arange(1, frames + 1), atol=1e-6)
+    assert not journal_path(path).exists()
+
+
+def test_repair_c3d_refuses_what_is_not_a_journal(tmp_path):
+    from runtime.sinks.c3d_recorder import journal_path, repair_c3d
+
+    path = tmp_path / "x.c3d"
+    with pytest.raises(InputError, match="x.c3d.journal: no such file"):
+        repair_c3d(path)
+    journal_path(path).write_bytes(b"garbage\n" + bytes(100))
+    with pytest.raises(InputError, match="not a pantomap-c3d-journal file"):
+        repair_c3d(path)
+    journal_path(path).write_bytes(b'{"format": "pantomap-c3d-journal", "fps": 30, '
+                                   b'"labels": ["A"]}\n' + bytes(11))
+    with pytest.raises(InputError, match="holds no whole frame"):
+        repair_c3d(path)

@@ -604,6 +604,13 @@ def write_c3d(path: str | os.PathLike, track: MarkerTrack, units: str = "mm",
     os.close(fd)
     try:
         c3d.write(tmp)
+        # ezc3d does not report a failed write (a full disk leaves a file cut short): the
+        # file must at least hold its float frames
+        data_bytes = 4 * 4 * num_markers * num_frames
+        written = os.path.getsize(tmp)
+        if written < data_bytes + 512:
+            raise OSError(f"the C3D was cut short at {written} bytes (its frames alone take "
+                          f"{data_bytes}): the disk may be full")
         os.replace(tmp, target)
     except BaseException:
         try:
