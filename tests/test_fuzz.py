@@ -155,3 +155,69 @@ def test_sparse_files_are_refused_before_they_are_parsed(tmp_path):
         f.truncate(MAX_BYTES["text"] + 1)
     with pytest.raises(InputError, match="huge.bvh: is 256 MB, larger than any BVH file"):
         read_bvh(huge)
+
+
+def test_a_c3d_whose_data_start_points_into_its_header_is_refused(tmp_path):
+    import struct
+
+    from runtime.formats.c3d import read_c3d, write_c3d
+    from runtime.markers import MarkerTrack
+
+    names = tuple(f"P{i}" for i in range(10))
+    track = MarkerTrack(names, np.random.default_rng(0).normal(0, 0.05, (20, 10, 3)), 30.0, "x")
+    write_c3d(tmp_path / "face.c3d", track)
+    data = bytearray((tmp_path / "face.c3d").read_bytes())
+    data[16:18] = struct.pack("<H", 1)                  # header word 9: the data's first block
+    (tmp_path / "word9.c3d").write_bytes(bytes(data))
+    with pytest.raises(InputError, match="word9.c3d"):
+        read_c3d(tmp_path / "word9.c3d")
+
+
+CLIP = REPO / "recordings" / "mocap" / "walk" / "hdm05_bd_sneak2StepsLStart_001.bvh"
+LIVE = ["live", "--model", str(REPO / "runtime" / "data" / "default_model.npz"), "--skeleton",
+        str(REPO / "recordings" / "takes" / "cmu_05_01.bvh"), "--markers",
+        str(REPO / "recordings" / "markersets" / "six_joint_centres.toml"), "--source",
+        f"replay:{REPO / 'recordings' / 'takes' / 'cmu_05_01_six.npz'}", "--quiet"]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["train", str(CLIP), "--fps", "inf"], "--fps must be a frame rate in (0, 1000]"),
+    (["train", str(CLIP), "--fps", "1e300"], "--fps must be a frame rate in (0, 1000]"),
+    (["train", str(CLIP), "--order", "100000"], "--order must be from 1 to 100"),
+    (["train", str(CLIP), "--states", "100000"], "--states must be from 1 to 1000"),
+    (["train", str(CLIP), "--components", "100000"], "--components must be from 1 to 100"),
+    (["train", str(CLIP), "--ridge", "nan"], "--ridge must be a number >= 0"),
+    (["train", str(CLIP), "--order", "60"], "cannot train a model with these settings"),
+    (LIVE + ["--loop", "0"], "argument --loop: must be >= 1"),
+    (LIVE + ["--calibrate-markers", "inf"], "must be a positive number of seconds"),
+    (LIVE + ["--window", "100000"], "at most 300 frames"),
+    (LIVE + ["--stats", "/nonexistent/s.json"], "the folder /nonexistent does not exist"),
+    (LIVE + ["--record", "{tmp}"], "is a folder; give a file to write"),
+])
+def test_absurd_options_are_one_line_and_exit_2(tmp_path, capsys, argv, words):
+    from runtime.cli import main
+
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    if argv[0] == "train":
+        argv += ["--out", str(tmp_path / "m.npz"), "--quiet"]
+    try:
+        code = main(argv)
+    except SystemExit as exc:                      # the command line's own errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+    assert len(err[0]) <= MAX_MESSAGE_CHARS
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_a_short_clip_trains_with_fewer_components_said_in_one_line(tmp_path, capsys):
+    from runtime.cli import main
+    from solver.model_file import load_model
+
+    assert main(["train", str(CLIP), "--out", str(tmp_path / "m.npz"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("support 3 Gaussian(s) per mixture, not the 4 asked for") == 1
+    model = load_model(tmp_path / "m.npz")
+    assert model.initial_state_prior.num_components == 3
+    assert "fewer_components" in model.training
