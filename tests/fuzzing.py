@@ -223,7 +223,26 @@ def readers(work: Path) -> list[Reader]:
                ".npz", mutate_npz, read_track),
         Reader("model", (REPO / "runtime" / "data" / "default_model.npz").read_bytes(), ".npz",
                mutate_npz, load_model),
-    ]
+    ] + _shared_readers(work)
+
+
+def _shared_readers(work: Path) -> list[Reader]:
+    """The ASF and AMC readers, seeded from ``../shared`` where it is (the project bundles no
+    ASF/AMC)."""
+    from runtime.formats.asf_amc import load_asf_amc_motion, read_asf
+
+    folder = REPO.parent / "shared" / "mocap" / "body" / "cmu31" / "walk"
+    asf, amc = folder / "cmu_05.asf", folder / "cmu_05_01.amc"
+    if not (asf.is_file() and amc.is_file()):
+        return []
+    lines = amc.read_bytes().split(b"\n")
+    first = next(i for i, line in enumerate(lines) if line.strip() == b"1")
+    short_amc = b"\n".join(lines[:first + 30 * 8])        # the header and a few frames
+    seed_asf = work / "seed.asf"
+    seed_asf.write_bytes(asf.read_bytes())
+    return [Reader("asf", asf.read_bytes(), ".asf", mutate_text, read_asf),
+            Reader("amc", short_amc, ".amc", mutate_text,
+                   lambda p: load_asf_amc_motion(p, seed_asf))]
 
 
 def run_cases(work: Path, cases: int, seed: int = 0,

@@ -456,39 +456,49 @@ def _parse_frames(lines: list[str], start: int, num_frames: int, num_channels: i
     The fast path converts everything with numpy; only if that fails does a token-by-token
     scan run, to report the first bad value with its line.
     """
-    rows, line_numbers = [], []
-    for number, text in enumerate(lines[start:], start + 1):
-        words = text.split()
-        if words:
-            rows.append(words)
-            line_numbers.append(number)
-    for k, (words, number) in enumerate(zip(rows, line_numbers)):
-        if k == num_frames:
-            raise err(number, f"more frame lines than the {num_frames} declared by 'Frames:' "
-                              f"at line {frames_line}")
-        if len(words) != num_channels:
-            raise err(number, f"frame {k} has {len(words)} values, the hierarchy declares "
-                              f"{num_channels} channels")
-    if num_channels == 0 and not rows:
+    count = 0                        # frame lines, checked one at a time, none kept
+    for number in range(start, len(lines)):
+        width = len(lines[number].split())
+        if not width:
+            continue
+        if count == num_frames:
+            raise err(number + 1, f"more frame lines than the {num_frames} declared by "
+                                  f"'Frames:' at line {frames_line}")
+        if width != num_channels:
+            raise err(number + 1, f"frame {count} has {width} values, the hierarchy declares "
+                                  f"{num_channels} channels")
+        count += 1
+    if num_channels == 0 and not count:
         return np.zeros((num_frames, 0))  # the frame lines are blank
-    if len(rows) < num_frames:
-        raise err(frames_line, f"'Frames: {num_frames}' but only {len(rows)} frame lines "
+    if count < num_frames:
+        raise err(frames_line, f"'Frames: {num_frames}' but only {count} frame lines "
                                "follow (truncated file?)")
+    block = "\n".join(lines[start:])
     values = None
-    if not _NOT_NUMERIC_RE.search("\n".join(lines[start:])):
+    if not _NOT_NUMERIC_RE.search(block):
         try:
-            values = np.array(rows, dtype=float).reshape(num_frames, num_channels)
-        except ValueError:
-            values = None
-    if values is None or not np.isfinite(values).all():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                flat = np.fromstring(block, dtype=float, sep=" ")
+        except ValueError:                              # a token numpy cannot read: below
+            flat = np.zeros(0)
+        if flat.size == num_frames * num_channels and np.isfinite(flat).all():
+            values = flat.reshape(num_frames, num_channels)
+    del block
+    if values is None:
         values = np.empty((num_frames, num_channels))
-        for k, (words, number) in enumerate(zip(rows, line_numbers)):
+        k = 0
+        for number in range(start, len(lines)):
+            words = lines[number].split()
+            if not words:
+                continue
             for c, word in enumerate(words):
                 value = _number(word)
                 if value is None:
-                    raise err(number, f"frame {k}, value {c + 1}: expected a finite number, "
-                                      f"got {word!r}")
+                    raise err(number + 1, f"frame {k}, value {c + 1}: expected a finite "
+                                          f"number, got {word!r}")
                 values[k, c] = value
+            k += 1
     return values
 
 
@@ -554,8 +564,8 @@ def read_bvh(path) -> BvhFile:
     solver.errors.InputError
         If the file cannot be read or is malformed (see `parse_bvh`).
     """
-    data = read_source_text_bytes(path, "BVH file")
-    return parse_bvh(decode_text(data), str(path))
+    text = decode_text(read_source_text_bytes(path, "BVH file"))      # the bytes freed
+    return parse_bvh(text, str(path))
 
 
 # --- writing --------------------------------------------------------------------------------
