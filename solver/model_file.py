@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -181,9 +179,9 @@ def load_model(path: str | Path) -> StatisticalModel:
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, RuntimeError,
-            NotImplementedError, KeyError) as exc:
-        raise InputError(path, f"not a readable model file ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - zipfile, zlib, numpy header errors: one message
+        raise InputError(path, f"not a readable model file ({type(exc).__name__}: {exc})"
+                         ) from None
     try:
         return model_from_arrays(arrays)
     except (KeyError, ValueError, TypeError, IndexError, np.linalg.LinAlgError,

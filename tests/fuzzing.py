@@ -227,8 +227,8 @@ def readers(work: Path) -> list[Reader]:
 
 
 def _shared_readers(work: Path) -> list[Reader]:
-    """The ASF and AMC readers, seeded from ``../shared`` where it is (the project bundles no
-    ASF/AMC)."""
+    """The ASF, AMC and face CSV readers, seeded from ``../shared`` where it is (the project
+    bundles none of them)."""
     from runtime.formats.asf_amc import load_asf_amc_motion, read_asf
 
     folder = REPO.parent / "shared" / "mocap" / "body" / "cmu31" / "walk"
@@ -240,9 +240,24 @@ def _shared_readers(work: Path) -> list[Reader]:
     short_amc = b"\n".join(lines[:first + 30 * 8])        # the header and a few frames
     seed_asf = work / "seed.asf"
     seed_asf.write_bytes(asf.read_bytes())
-    return [Reader("asf", asf.read_bytes(), ".asf", mutate_text, read_asf),
-            Reader("amc", short_amc, ".amc", mutate_text,
-                   lambda p: load_asf_amc_motion(p, seed_asf))]
+    out = [Reader("asf", asf.read_bytes(), ".asf", mutate_text, read_asf),
+           Reader("amc", short_amc, ".amc", mutate_text,
+                  lambda p: load_asf_amc_motion(p, seed_asf))]
+    face = REPO.parent / "shared" / "mocap" / "face"
+    if (face / "animface_nose.csv").is_file():
+        from runtime.face_clip import read_point_motion
+        from runtime.formats.marker_csv import read_marker_csv
+
+        def head(path, rows):
+            return b"\n".join(path.read_bytes().split(b"\n")[:rows]) + b"\n"
+
+        animface = head(face / "animface_nose.csv", 12)
+        blender = head(face / "blenderface_Subject_01.csv", 12)
+        out += [Reader("animface-csv", animface, ".csv", mutate_text, read_marker_csv),
+                Reader("blenderface-csv", blender, ".csv", mutate_text,
+                       lambda p: read_marker_csv(p, fps=30.0, unit_m=0.01)),
+                Reader("point-motion", animface, ".csv", mutate_text, read_point_motion)]
+    return out
 
 
 def run_cases(work: Path, cases: int, seed: int = 0,
