@@ -11,7 +11,7 @@ from pathlib import Path
 from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
                               BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES,
                               MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS)
-from solver.errors import InputError, shortened
+from solver.errors import MAX_MESSAGE_CHARS, MIN_REASON_CHARS, InputError, shortened
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
 
@@ -282,7 +282,9 @@ class _Parser(argparse.ArgumentParser):
     bad input's (the usage is one ``--help`` away)."""
 
     def error(self, message: str):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {shortened(message)} (see --help)\n")
+        head, tail = f"{self.prog}: error: ", " (see --help)"
+        limit = max(MAX_MESSAGE_CHARS - len(head) - len(tail), MIN_REASON_CHARS)
+        self.exit(EXIT_BAD_INPUT, f"{head}{shortened(message, limit)}{tail}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

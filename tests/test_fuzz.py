@@ -153,7 +153,8 @@ def test_sparse_files_are_refused_before_they_are_parsed(tmp_path):
     huge = tmp_path / "huge.bvh"
     with open(huge, "wb") as f:
         f.truncate(MAX_BYTES["text"] + 1)
-    with pytest.raises(InputError, match="huge.bvh: is 256 MB, larger than any BVH file"):
+    mb = MAX_BYTES["text"] // 2 ** 20
+    with pytest.raises(InputError, match=f"huge.bvh: is {mb} MB, larger than any BVH file"):
         read_bvh(huge)
 
 

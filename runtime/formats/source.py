@@ -17,7 +17,7 @@ from solver.errors import InputError
 #: The largest file of each kind read, bytes: far beyond any real one (a CMU BVH of a
 #: minute at 120 fps is 6 MB, a marker set or servo map a few kB), and small enough that
 #: parsing one stays within a gigabyte of memory.
-MAX_BYTES = {"text": 256 * 2 ** 20, "config": 16 * 2 ** 20, "binary": 512 * 2 ** 20}
+MAX_BYTES = {"text": 200 * 2 ** 20, "config": 16 * 2 ** 20, "binary": 512 * 2 ** 20}
 
 
 def read_source_bytes(path, what: str = "file", kind: str = "binary") -> bytes:
