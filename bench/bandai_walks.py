@@ -93,7 +93,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _polyline_point(points: np.ndarray, fraction: float) -> np.ndarray:
+def polyline_point(points: np.ndarray, fraction: float) -> np.ndarray:
     """The point at an arc-length fraction along polylines (T, N, 3)."""
     seg = np.linalg.norm(np.diff(points, axis=1), axis=-1)           # (T, N-1)
     cum = np.concatenate([np.zeros((len(points), 1)), np.cumsum(seg, axis=1)], axis=1)
@@ -126,7 +126,7 @@ def direction_targets(bandai: Motion, cmu: Skeleton) -> list[Target]:
             return b_pos[:, b_skel.index(source)]
         a, b, _ = source
         points = b_pos[:, [b_skel.index(n) for n in BANDAI_CHAINS[(a, b)]]]
-        return _polyline_point(points, _chain_fraction(cmu, rest, CMU_CHAINS[(a, b)], cmu_name))
+        return polyline_point(points, _chain_fraction(cmu, rest, CMU_CHAINS[(a, b)], cmu_name))
 
     def targeted_ancestor(j: int) -> int:
         p = int(cmu.parents[j])

@@ -1,7 +1,7 @@
 """One calibrated camera: the type the calibration, the stereo pipeline and the DepthAI source
 share.
 
-Conventions (DESIGN §4, declared here once for cameras):
+Conventions (`solver.conventions`, declared here once for cameras):
 
 * World: right-handed, Y up, metres (`solver.conventions`).
 * Camera frame: OpenCV's: x right, y down, z forward (the optical axis), metres.

@@ -15,7 +15,7 @@ the edge (every problem one `solver.errors.InputError` naming the file):
   contact's frames, of its body point in the motion shown, at the contact's ground height
   (world Y = 0 when the file gives none).
 
-A `Clip` turns a frame number into a `viewer.scene.FrameState`.
+A `BodyClip` turns a frame number into a `viewer.scene.FrameState`.
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ def contact_discs(constraints: ConstraintSet, motion: Motion) -> tuple[np.ndarra
 
 
 @dataclass(frozen=True, eq=False)
-class Clip:
+class BodyClip:
     """A motion of T frames and what is drawn with it, world frame (Y up), metres.
 
     points_m : (T, P, 3) the point tree of every frame (`skeleton_points`); parents : (P,)
@@ -188,7 +188,7 @@ class Clip:
 
 
 def load_clip(bvh_path, markers_c3d=None, markerset=None, constraints=None,
-              up: str | None = None) -> Clip:
+              up: str | None = None) -> BodyClip:
     """Read a BVH and what is drawn with it (module docstring); ``up`` is the C3D's up axis
     where the file does not say. Raises InputError for any bad input."""
     motion, _, _ = load_bvh_motion(bvh_path)
@@ -207,12 +207,12 @@ def load_clip(bvh_path, markers_c3d=None, markerset=None, constraints=None,
                                                   motion.pos_local_m)
         solved = points_world(rot_world, pos_world, marker_set.joints, marker_set.offsets_m)
     if constraints is None:
-        return Clip(points, parents, motion.fps, observed, solved)
+        return BodyClip(points, parents, motion.fps, observed, solved)
     cs = load_constraints(constraints, skeleton)
     if cs.num_frames > motion.num_frames or not np.isclose(cs.fps, motion.fps, rtol=1e-3):
         raise InputError(constraints, f"is for {cs.num_frames} frames at {cs.fps:g} fps, but "
                          f"{Path(bvh_path).name} has {motion.num_frames} frames at "
                          f"{motion.fps:g} fps; show it with the motion solved from it")
     spans, discs = contact_discs(cs, motion)
-    return Clip(points, parents, motion.fps, observed, solved, keyframe_ghosts(cs, skeleton),
+    return BodyClip(points, parents, motion.fps, observed, solved, keyframe_ghosts(cs, skeleton),
                 trajectory_paths(cs), spans, discs)

@@ -7,7 +7,7 @@ it (every problem one `solver.errors.InputError` naming the file); `load_face_cl
 triangulated marker mesh (`runtime.face_mesh`) of its first frame in which every point is seen.
 
 A `FaceClip` has the interface `runtime.view` plays (``num_frames``, ``fps``, ``state``,
-``camera``), as `runtime.clip.Clip` has for bodies: each frame is a `viewer.scene.FrameState`
+``camera``), as `runtime.clip.BodyClip` has for bodies: each frame is a `viewer.scene.FrameState`
 of the mesh (``mesh_points_m``, ``mesh_edges``) and the points as markers (the ``markers``
 layer). It has no skeleton, so follow mode and the trail do nothing.
 """

@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from runtime.clip import Clip, load_clip
+from runtime.clip import BodyClip, load_clip
 from runtime.face_clip import FaceClip, is_point_motion, load_face_clip
 from runtime.render import DEFAULT_SIZE, parse_size
 from solver.errors import InputError
@@ -29,9 +29,9 @@ from viewer.scene import Scene
 
 
 def load_view_clip(path, markers=None, markerset=None, constraints=None,
-                   up: str | None = None) -> Clip | FaceClip:
+                   up: str | None = None) -> BodyClip | FaceClip:
     """What ``path`` shows: a `FaceClip` for a point motion (by file type,
-    `runtime.face_clip.is_point_motion`), else a body `Clip` with what is drawn over it.
+    `runtime.face_clip.is_point_motion`), else a `runtime.clip.BodyClip` with what is drawn over it.
     InputError for bad input, including overlays given with a point motion."""
     if not is_point_motion(path):
         return load_clip(path, markers, markerset, constraints, up)

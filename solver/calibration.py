@@ -1,4 +1,4 @@
-"""The calibrated densities of a model (issue 17, DESIGN §2 "Calibration"): chosen by
+"""The calibrated densities of a model (issue 17; BENCHMARKS.md, "The calibrated objective"): chosen by
 leave-subject-out cross-validation, so that the prior is as confident as a performer it never
 saw shows it may be, not as confident as its own training frames.
 

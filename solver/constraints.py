@@ -16,7 +16,7 @@ import numpy as np
 
 #: Default weights, per unit of each residual (1/m^2 for positions, 1/rad^2 for angles,
 #: 1/pixel^2 for projections): 1 / sigma^2 of each kind's Gaussian likelihood. Key frames are
-#: the user's poses and are met to well under a degree (DESIGN §2): sigma 1 mm for the root
+#: the user's poses and are met to well under a degree: sigma 1 mm for the root
 #: and 0.001 rad per feature; the rest 1 cm, 0.03 rad and 1 px.
 DEFAULT_WEIGHTS = {
     "keyframe": 1e6,

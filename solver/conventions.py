@@ -1,4 +1,4 @@
-"""Conventions of the whole project, declared once (DESIGN §4). Each has a test in
+"""Conventions of the whole project, declared once (README, "Conventions"). Each has a test in
 tests/test_conventions.py.
 
 World frame

@@ -1,4 +1,4 @@
-"""The receding horizon (DESIGN §3): the MAP objective over a short sliding window, per frame.
+"""The receding horizon: the MAP objective over a short sliding window, per frame.
 
 Each new marker frame joins a window of at most ``window`` frames. The frame that falls out of
 the window is committed to the history: the m frames the window's dynamics reach back to.

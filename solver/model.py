@@ -8,7 +8,7 @@ basis and Gaussian-mixture priors, learned from pose feature sequences.
 The dynamics are fitted on *per-clip-centred* states (each clip's mean state ``mu`` removed):
 the prior then describes how a motion moves about its own mean, and a solver anchors ``mu``
 (for example at the mean of the user's key frames) instead of being pulled to the training
-subjects' average pose (DESIGN §2).
+subjects' average pose.
 """
 
 from __future__ import annotations

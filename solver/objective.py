@@ -21,7 +21,7 @@ dynamics (Eq. 12-14)
     sigma_perp^2 I). Frames before the motion are fixed history (padding with the first key,
     or the committed frames of the live window); without history the first m frames take the
     initial-state prior instead (majorised the same way).
-root (DESIGN §2)
+root
     root acceleration, and departure from the velocity of the initial guess (the velocity
     implied by neighbouring keys), on root position and heading.
 constraints (Eq. 9, 16)

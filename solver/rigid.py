@@ -1,8 +1,8 @@
 """Rigid head motion: align each frame of facial markers to a neutral frame, and put it back.
 
 A face model describes how the face *deforms*; where the head is and which way it looks is
-rigid motion that the model must not learn (DESIGN §1: the prior must not depend on where the
-performer stands). Each frame is aligned to a neutral frame (the reference, (P, 3)) by the
+rigid motion that the model must not learn (the prior must not depend on where the performer
+stands). Each frame is aligned to a neutral frame (the reference, (P, 3)) by the
 least-squares rotation and translation (Kabsch / Umeyama without scale) over a subset of
 markers that move little with expression (`solver.point_layout.alignment_indices`: forehead
 and nose markers). Solving gives points in the head frame; the per-frame transforms are kept

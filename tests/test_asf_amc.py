@@ -279,7 +279,7 @@ BVH_CASES = [
 
 @pytest.mark.parametrize("amc_rel", BVH_CASES)
 def test_matches_the_shared_bvh(mocap_dir, amc_rel):
-    bvh = pytest.importorskip("runtime.formats.bvh")
+    from runtime.formats import bvh
     amc_path = mocap_dir / "body/cmu31" / amc_rel
     motion = load_asf_amc_motion(amc_path)
     ref = bvh.motion_from_bvh(bvh.read_bvh(amc_path.with_suffix(".bvh")), U)
@@ -293,7 +293,7 @@ def test_matches_the_shared_bvh(mocap_dir, amc_rel):
 
 
 def test_bvh_template_and_conversion_match_the_shared_bvh(mocap_dir, tmp_path):
-    bvh = pytest.importorskip("runtime.formats.bvh")
+    from runtime.formats import bvh
     from runtime.formats.asf_amc import bvh_from_asf_amc, bvh_template_from_asf
 
     folder = mocap_dir / "body/cmu31/walk"

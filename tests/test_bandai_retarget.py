@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.bandai_walks import (CMU_FROM_BANDAI, CMU_TIPS, _polyline_point,
+from bench.bandai_walks import (CMU_FROM_BANDAI, CMU_TIPS, polyline_point,
                                 direction_targets, world_positions)
 from capture.rest_pose_fit import rest_pose
 from runtime.skeleton_file import load_skeleton
@@ -101,7 +101,7 @@ def test_the_extra_cmu_spine_joint_sits_on_the_source_spine_at_the_cmu_fraction(
     chain = [CMU.index(n) for n in ("Hips", "Spine", "Spine1", "Neck")]
     lengths = np.linalg.norm(np.diff(rest[chain], axis=0), axis=-1)
     fraction = lengths[0] / lengths.sum()
-    on_spine = _polyline_point(b_pos[:, [b("Hips"), b("Spine"), b("Chest"), b("Neck")]],
+    on_spine = polyline_point(b_pos[:, [b("Hips"), b("Spine"), b("Chest"), b("Neck")]],
                                fraction)
     step = targets["Spine"].world_m - targets["Hips"].world_m
     expected = on_spine - b_pos[:, b("Hips")]
@@ -112,6 +112,6 @@ def test_the_extra_cmu_spine_joint_sits_on_the_source_spine_at_the_cmu_fraction(
 
 def test_polyline_point_by_arc_length():
     line = np.array([[[0, 0, 0], [1, 0, 0], [1, 3, 0]]], float)
-    np.testing.assert_allclose(_polyline_point(line, 0.5), [[1, 1, 0]])
-    np.testing.assert_allclose(_polyline_point(line, 0.0), [[0, 0, 0]])
-    np.testing.assert_allclose(_polyline_point(line, 1.0), [[1, 3, 0]])
+    np.testing.assert_allclose(polyline_point(line, 0.5), [[1, 1, 0]])
+    np.testing.assert_allclose(polyline_point(line, 0.0), [[0, 0, 0]])
+    np.testing.assert_allclose(polyline_point(line, 1.0), [[1, 3, 0]])

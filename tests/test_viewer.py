@@ -44,6 +44,8 @@ REFERENCE_F0 = REPO_ROOT / "tests" / "data" / "renders" / "cmu_05_01_f0.png"
 #: Mean absolute difference allowed against the reference, in 8-bit levels (other Mesa
 #: versions or drivers rasterise edges slightly differently).
 REFERENCE_TOLERANCE = 2.0
+#: The same over the pixels drawn in either image (`_drawn`), where edges weigh far more.
+REFERENCE_DRAWN_TOLERANCE = 12.0
 
 
 @pytest.fixture(scope="module")
@@ -317,8 +319,22 @@ def test_render_matches_the_stored_reference(ctx, tmp_path):
     run_render(TAKE, out, frame=0, size=(320, 240), ctx=ctx)
     new, reference = cv2.imread(str(out)), cv2.imread(str(REFERENCE_F0))
     assert reference is not None and new.shape == reference.shape
-    difference = np.abs(new.astype(int) - reference.astype(int)).mean()
+    new, reference = new.astype(int), reference.astype(int)
+    difference = np.abs(new - reference).mean()
     np.testing.assert_array_less(difference, REFERENCE_TOLERANCE)
+    # what is drawn, not the background, must match too: a render with the body erased
+    # differs by 76 levels there (and by 11 over the whole image)
+    drawn_ref, drawn_new = _drawn(reference), _drawn(new)
+    both = drawn_ref | drawn_new
+    assert drawn_ref.sum() > 5000
+    assert (drawn_ref & drawn_new).sum() / both.sum() > 0.95
+    np.testing.assert_array_less(np.abs(new - reference)[both].mean(), REFERENCE_DRAWN_TOLERANCE)
+
+
+def _drawn(image: np.ndarray) -> np.ndarray:
+    """(H, W) pixels that differ from their row's background (the first column: the sky's
+    vertical gradient) by more than 12 levels: the body, the floor and its grid."""
+    return np.abs(image - image[:, :1]).max(axis=2) > 12
 
 
 BAD = [
