@@ -22,8 +22,9 @@ import numpy as np
 
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
-from capture.labelling import (Labeller, LabellerSettings, distance_bounds_from_joints,
-                               marker_distance_bounds, rigid_groups_from_joints)
+from capture.assignment import rigid_groups_from_joints
+from capture.distance_bounds import distance_bounds_from_joints, marker_distance_bounds
+from capture.labelling import Labeller, LabellerSettings
 from capture.rest_pose_fit import rest_pose_markers
 from capture.merges import blob_radii_px, merged_pairs
 from capture.triangulation import StereoGeometry, match_and_triangulate, reproject
@@ -100,7 +101,7 @@ class StereoMarkerPipeline:
     marker_joints : (M,) the joint each marker rides on, or None; markers sharing a joint
         form the labeller's rigid groups and keep their distances (`capture.labelling`)
     distance_bounds_m : (M, M, 2) the distances the markers keep
-        (`capture.labelling.marker_distance_bounds`, which knows the skeleton and so bounds
+        (`capture.distance_bounds.marker_distance_bounds`, which knows the skeleton and so bounds
         markers on neighbouring bones too), or None: those of ``marker_joints`` if given
     The state is the labeller's (one take); `reset` starts a new take. After each `process`,
     ``last_stats`` holds its `FrameStats`.
@@ -128,7 +129,7 @@ class StereoMarkerPipeline:
                        ) -> "StereoMarkerPipeline":
         """The pipeline of ``marker_set`` worn on ``skeleton``: its rest-pose markers for the
         bootstrap, its joints' rigid groups and the distances its markers keep in any pose
-        (`capture.labelling.marker_distance_bounds`)."""
+        (`capture.distance_bounds.marker_distance_bounds`)."""
         return cls(cam0, cam1, marker_set.names, rest_pose_markers(skeleton, marker_set), fps,
                    settings, marker_set.joints, marker_distance_bounds(skeleton, marker_set))
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from capture.labelling import Labeller, assign, repair_rigid_groups
+from capture.assignment import assign, repair_rigid_groups
+from capture.labelling import Labeller
 from capture.rest_pose_fit import align_rest_pose, rest_pose_markers
 from runtime.formats.bvh import load_bvh_motion
 from runtime.marker_set import load_marker_set
@@ -121,7 +122,7 @@ def test_nanmedian_axis1_matches_numpy():
 
 
 def test_distance_bounds_hold_in_any_pose(cmu):
-    from capture.labelling import marker_distance_bounds
+    from capture.distance_bounds import marker_distance_bounds
     from solver.kinematics import forward_kinematics, points_world
     from solver.rotations import matrix_from_rotvec
     skeleton, markers = cmu
@@ -145,13 +146,13 @@ def test_distance_bounds_hold_in_any_pose(cmu):
 
 
 def _tetra_bounds():
-    from capture.labelling import distance_bounds_from_joints
+    from capture.distance_bounds import distance_bounds_from_joints
     rest = np.array([[0.0, 0, 0], [0.05, 0, 0], [0.0, 0.08, 0], [0.0, 0, 0.1], [1.0, 1, 1]])
     return rest, distance_bounds_from_joints(rest, [0, 0, 0, 0, 1])
 
 
 def test_inconsistent_markers_names_the_one_on_a_neighbours_point():
-    from capture.labelling import inconsistent_markers
+    from capture.distance_bounds import inconsistent_markers
     rest, bounds = _tetra_bounds()
     seen = rest + [2.0, 0.5, 0.0]
     assert not inconsistent_markers(seen, bounds, 0.01).any()
@@ -167,7 +168,7 @@ def test_inconsistent_markers_names_the_one_on_a_neighbours_point():
 
 
 def test_assign_consistent_lets_the_owner_claim_its_point():
-    from capture.labelling import assign_consistent
+    from capture.assignment import assign_consistent
     rest, bounds = _tetra_bounds()
     seen = rest + [2.0, 0.5, 0.0]
     points = seen[[1, 2, 3, 4]]                             # marker 0's point hidden
@@ -238,7 +239,7 @@ def test_align_rest_pose_all_starts_at_once_as_one_at_a_time(cmu):
 
 
 def test_calibrated_bounds_take_the_performers_distances():
-    from capture.labelling import calibrated_bounds
+    from capture.distance_bounds import calibrated_bounds
     rest = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.0, 0.3, 0], [1.0, 1, 1]])
     bounds = np.full((4, 4, 2), np.nan)
     bounds[0, 1] = bounds[1, 0] = 0.1                      # one bone: fixed
@@ -259,7 +260,7 @@ def test_calibrated_bounds_take_the_performers_distances():
 def test_markers_worn_off_their_offsets_keep_their_labels(cmu):
     """Markers worn 2 cm from where the marker set says break the set's distance bounds; the
     labeller measures the bounds at the bootstrap and keeps every label."""
-    from capture.labelling import marker_distance_bounds
+    from capture.distance_bounds import marker_distance_bounds
     skeleton, markers = cmu
     rest = rest_pose_markers(skeleton, markers)
     bounds = marker_distance_bounds(skeleton, markers)
@@ -284,7 +285,7 @@ def test_a_marker_set_given_mid_take_is_measured_on_the_bootstrap_again(cmu):
     """`Labeller.use_marker_set`: the new rest markers are used from then on; the new bounds
     are active during the bootstrap, and measured on its frames after it (as a bootstrap with
     the new set would have measured them)."""
-    from capture.labelling import calibrated_bounds, marker_distance_bounds
+    from capture.distance_bounds import calibrated_bounds, marker_distance_bounds
     skeleton, markers = cmu
     rest = rest_pose_markers(skeleton, markers)
     bounds = marker_distance_bounds(skeleton, markers)

@@ -7,7 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from capture.labelling import LabellerSettings, marker_distance_bounds
+from capture.distance_bounds import marker_distance_bounds
+from capture.labelling import LabellerSettings
 
 from capture.rest_pose_fit import rest_pose_markers
 from capture.calibration_file import write_calibration
