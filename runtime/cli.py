@@ -1,5 +1,6 @@
 """The `pantomap` command line. Each subcommand validates its arguments here, once, and hands
-typed settings to the module that does the work. Bad input ends in one line on stderr and
+typed settings to the module that does the work (`runtime.commands` runs each subcommand,
+`runtime.cli_arguments` holds the argument types). Bad input ends in one line on stderr and
 exit status 2, never a traceback."""
 
 from __future__ import annotations
@@ -11,49 +12,15 @@ from pathlib import Path
 from capture.defaults import (BOARD_DICTIONARY, BOARD_DPI, BOARD_MARKER_MM, BOARD_SCAN_FRAMES,
                               BOARD_SQUARE_MM, BOARD_SQUARES_FLAG, L_FRAME_FRAMES,
                               MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS)
-from solver.errors import MAX_MESSAGE_CHARS, MIN_REASON_CHARS, InputError, shortened
+from runtime.cli_arguments import (EXIT_BAD_INPUT, OneLineParser, count, orders, output_file,
+                                   positive_count)
+from runtime.commands import (cmd_calibrate, cmd_calibrate_l_frame, cmd_calibrate_markers,
+                              cmd_convert, cmd_crossval, cmd_demo, cmd_live, cmd_record,
+                              cmd_render, cmd_repair_bvh, cmd_repair_c3d, cmd_solve, cmd_train,
+                              cmd_triangulate, cmd_view)
+from solver.errors import InputError
 from solver.model import (DEFAULT_COMPONENTS, DEFAULT_ORDER, DEFAULT_RIDGE, RIDGE_TARGETS,
                           TrainingSettings)
-
-EXIT_BAD_INPUT = 2
-
-
-def _int_from(low: int):
-    """An argparse type: a whole number of at least ``low``."""
-    def parse(text: str) -> int:
-        value = int(text)
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
-        return value
-    parse.__name__ = "whole number"
-    return parse
-
-
-def _output_file(text: str) -> Path:
-    """An argparse type: a file to write, whose folder exists and which is not a folder
-    (`solver.files.check_output_path`), checked before any work is done."""
-    path = Path(text)
-    if not path.parent.is_dir():
-        raise argparse.ArgumentTypeError(f"{text}: the folder {path.parent} does not exist")
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file to write")
-    return path
-
-
-_count = _int_from(0)
-_positive_count = _int_from(1)
-
-
-def _orders(text: str) -> list[int]:
-    """``1-5`` or ``1,3,5``."""
-    if "-" in text:
-        lo, hi = (int(v) for v in text.split("-", 1))
-        values = list(range(lo, hi + 1))
-    else:
-        values = [int(v) for v in text.split(",")]
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"orders must be >= 1, got {text!r}")
-    return values
 
 
 def _add_training_options(p: argparse.ArgumentParser) -> None:
@@ -63,13 +30,13 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
                    "subject's .asf beside each AMC)")
     p.add_argument("--fps", type=float, default=TrainingSettings.fps,
                    help=f"model frame rate (default {TrainingSettings.fps:g})")
-    p.add_argument("--order", type=_count, default=DEFAULT_ORDER,
+    p.add_argument("--order", type=count, default=DEFAULT_ORDER,
                    help=f"dynamic order m (default {DEFAULT_ORDER})")
-    p.add_argument("--controls", type=_count, default=None,
+    p.add_argument("--controls", type=count, default=None,
                    help="control dimensions du (default: by singular-value energy)")
-    p.add_argument("--states", type=_count, default=None,
+    p.add_argument("--states", type=count, default=None,
                    help="PCA dimensions dx (default: by retained variance)")
-    p.add_argument("--components", type=_count, default=DEFAULT_COMPONENTS,
+    p.add_argument("--components", type=count, default=DEFAULT_COMPONENTS,
                    help=f"Gaussian-mixture components K (default {DEFAULT_COMPONENTS})")
     p.add_argument("--ridge", type=float, default=None,
                    help="pull of the dynamics fit towards its target, worth this many "
@@ -80,161 +47,6 @@ def _add_training_options(p: argparse.ArgumentParser) -> None:
                    "velocity (default) or a random walk (in-betweens tend to linear "
                    "interpolation)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-
-
-def _settings(args) -> TrainingSettings:
-    try:
-        return TrainingSettings(fps=args.fps, order=args.order, num_controls=args.controls,
-                                num_states=args.states, num_components=args.components,
-                                ridge=args.ridge, ridge_target=args.ridge_target)
-    except ValueError as exc:
-        raise InputError("command line", str(exc)) from None
-
-
-def cmd_train(args) -> int:
-    from runtime.training import run_train
-    run_train(args.data, args.out, _settings(args), args.asf, args.quiet)
-    return 0
-
-
-def cmd_crossval(args) -> int:
-    from runtime.training import run_crossval
-    run_crossval(args.data, _settings(args), args.orders, args.json, args.plot, args.asf,
-                 args.quiet)
-    return 0
-
-
-def cmd_convert(args) -> int:
-    from runtime.convert import convert_to_bvh
-    convert_to_bvh(args.input, args.out, args.asf)
-    return 0
-
-
-def cmd_solve(args) -> int:
-    from runtime.solve import run_solve
-    run_solve(args.model, args.skeleton, args.constraints, args.out, args.method, args.log,
-              args.quiet, args.spline, args.head, args.uncertainty)
-    return 0
-
-
-def cmd_live(args) -> int:
-    from runtime.live import run_live
-    from solver.horizon import HorizonSettings
-    try:
-        window = args.window if args.window is not None else max(
-            HorizonSettings.window, args.lag + 1)
-        iterations = HorizonSettings.iterations if args.iterations is None else args.iterations
-        settings = HorizonSettings(window=window, iterations=iterations,
-                                   lag=args.lag, predict=args.predict)
-    except ValueError as exc:
-        raise InputError("command line", str(exc)) from None
-    viewer = []
-    if args.viewer:
-        from viewer.live_viewer import ViewerSink
-        viewer.append(ViewerSink())
-    run_live(args.model, args.skeleton, args.markers, args.source, args.pace, args.record,
-             args.stats, settings, args.up, args.quiet, sinks=args.sink, loop=args.loop,
-             extra_sinks=viewer, record_raw=args.record_raw,
-             calibrate_s=args.calibrate_markers, uncertainty=args.uncertainty,
-             rest_pose=args.rest_pose)
-    return 0
-
-
-def cmd_record(args) -> int:
-    from runtime.record import run_record
-    run_record(args.source, args.out, args.seconds, args.quiet)
-    return 0
-
-
-def cmd_repair_bvh(args) -> int:
-    from runtime.sinks.bvh_recorder import repair_bvh
-    done = repair_bvh(args.file)
-    print(f"{args.file}: {done.frames} whole frames kept (the file said {done.declared}), "
-          f"{done.dropped_lines} lines dropped")
-    return 0
-
-
-def cmd_repair_c3d(args) -> int:
-    from runtime.sinks.c3d_recorder import journal_path, repair_c3d
-    frames = repair_c3d(args.file)
-    print(f"{args.file}: {frames} whole frames written from {journal_path(args.file).name}")
-    return 0
-
-
-def cmd_render(args) -> int:
-    from runtime.face_clip import is_point_motion
-    if is_point_motion(args.bvh):                  # a point motion (pantomap solve, face)
-        from runtime.face_render import run_face_render
-        from runtime.render import parse_size
-        run_face_render(args.bvh, args.out, frame=args.frame, frames=args.frames,
-                        sheet=args.sheet, size=parse_size(args.size), quiet=args.quiet,
-                        up=args.up)
-        return 0
-    from runtime.render import run_render
-    from viewer.context import ContextUnavailable
-    try:
-        run_render(args.bvh, args.out, frame=args.frame, frames=args.frames, size=args.size,
-                   markers_c3d=args.markers, sheet=args.sheet, quiet=args.quiet,
-                   markerset=args.markerset, constraints=args.constraints, up=args.up)
-    except ContextUnavailable as exc:
-        print(f"pantomap: error: {exc}", file=sys.stderr)
-        return 1
-    return 0
-
-
-def cmd_view(args) -> int:
-    from runtime.view import run_view
-    from viewer.context import ContextUnavailable
-    try:
-        run_view(args.bvh, markers=args.markers, markerset=args.markerset,
-                 constraints=args.constraints, size=args.size, up=args.up,
-                 paused=args.paused, follow=args.follow)
-    except ContextUnavailable as exc:
-        print(f"pantomap: error: {exc}", file=sys.stderr)
-        return 1
-    return 0
-
-
-def cmd_demo(args) -> int:
-    from runtime.demo import run_demo
-    return run_demo(args.out_dir, quiet=args.quiet, train=args.train)
-
-
-def cmd_calibrate(args) -> int:
-    from runtime.calibrate import board_spec, run_calibrate_board, run_calibrate_cameras
-    spec = board_spec(args.squares, args.square_mm, args.marker_mm, args.dictionary)
-    if args.calibrate_command == "board":
-        run_calibrate_board(args.out, spec, args.dpi)
-    else:
-        run_calibrate_cameras(args.videos, args.out, spec, floor=args.floor,
-                              max_frames=args.max_frames, step=args.every, quiet=args.quiet)
-    return 0
-
-
-def cmd_calibrate_markers(args) -> int:
-    from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
-    calibration, measured, skeleton = run_calibrate_markers(
-        args.source, args.markers, args.skeleton, args.out, args.seconds, args.up,
-        args.model, args.rest_pose, args.bones)
-    print(calibration_summary(calibration, measured.names, skeleton.names))
-    print(f"wrote {args.out}" + ("" if args.bones is None else f" and {args.bones}"))
-    return 0
-
-
-def cmd_calibrate_l_frame(args) -> int:
-    from runtime.l_frame import run_calibrate_l_frame, run_calibrate_l_frame_of_recording
-    if args.recording is not None:
-        if args.calibration is not None or args.videos is not None:
-            raise InputError("--recording", "takes the videos and the calibration from the "
-                                            "recording: give it without --calibration and "
-                                            "--videos")
-        run_calibrate_l_frame_of_recording(args.recording, args.out, args.frames, args.quiet)
-    elif args.calibration is None or args.videos is None:
-        raise InputError("--calibration", "give --calibration and --videos, or --recording")
-    else:
-        run_calibrate_l_frame(args.calibration, args.videos, args.out, args.frames,
-                              args.quiet)
-    return 0
 
 
 def _add_board_options(q) -> None:
@@ -249,22 +61,6 @@ def _add_board_options(q) -> None:
                    help=f"OpenCV ArUco dictionary (default {BOARD_DICTIONARY})")
 
 
-def cmd_triangulate(args) -> int:
-    from runtime.triangulate import run_triangulate, run_triangulate_source
-    if args.source is not None:
-        if args.videos is not None or args.calibration is not None:
-            raise InputError("--source", "takes the cameras from the source: give it without "
-                                         "--videos and --calibration")
-        run_triangulate_source(args.source, args.markers, args.skeleton, args.out,
-                               quiet=args.quiet, model_path=args.model)
-    elif args.videos is None or args.calibration is None:
-        raise InputError("--videos", "give --videos and --calibration, or --source")
-    else:
-        run_triangulate(args.videos, args.calibration, args.markers, args.skeleton, args.out,
-                        quiet=args.quiet, model_path=args.model)
-    return 0
-
-
 def _add_clip_options(p) -> None:
     """What `render` and `view` draw besides the motion (`runtime.clip.load_clip`)."""
     p.add_argument("--markers", type=Path, metavar="C3D", help="C3D file whose markers are "
@@ -277,31 +73,21 @@ def _add_clip_options(p) -> None:
     p.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse's parser whose errors are one line on stderr, exit status 2, as every other
-    bad input's (the usage is one ``--help`` away)."""
-
-    def error(self, message: str):
-        head, tail = f"{self.prog}: error: ", " (see --help)"
-        limit = max(MAX_MESSAGE_CHARS - len(head) - len(tail), MIN_REASON_CHARS)
-        self.exit(EXIT_BAD_INPUT, f"{head}{shortened(message, limit)}{tail}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pantomap", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="pantomap", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="learn a statistical dynamic model from motion capture")
     _add_training_options(p)
-    p.add_argument("--out", type=_output_file, required=True, help="model file to write (.npz)")
+    p.add_argument("--out", type=output_file, required=True, help="model file to write (.npz)")
     p.set_defaults(run=cmd_train)
 
     p = sub.add_parser("crossval", help="leave-one-subject-out reconstruction error by "
                        "order and control dimension (paper Fig. 2)")
     _add_training_options(p)
-    p.add_argument("--json", type=_output_file, required=True, help="results to write (.json)")
-    p.add_argument("--plot", type=_output_file, help="plot to write (.png)")
-    p.add_argument("--orders", type=_orders, default=[1, 2, 3, 4, 5],
+    p.add_argument("--json", type=output_file, required=True, help="results to write (.json)")
+    p.add_argument("--plot", type=output_file, help="plot to write (.png)")
+    p.add_argument("--orders", type=orders, default=[1, 2, 3, 4, 5],
                    help="orders to evaluate, e.g. 1-5 or 1,3 (default 1-5)")
     p.set_defaults(run=cmd_crossval)
 
@@ -309,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", type=Path, help="AMC file")
     p.add_argument("--asf", type=Path, help="ASF skeleton (default: the subject's .asf "
                    "beside the AMC)")
-    p.add_argument("--out", type=_output_file, required=True, help="BVH file to write")
+    p.add_argument("--out", type=output_file, required=True, help="BVH file to write")
     p.set_defaults(run=cmd_convert)
 
     p = sub.add_parser("solve", help="synthesise motion offline from a constraint file")
@@ -318,18 +104,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the output skeleton (.bvh or .asf) of a body model; the output BVH "
                    "uses its layout (a point model needs none)")
     p.add_argument("--constraints", type=Path, required=True, help="constraint file (.toml)")
-    p.add_argument("--out", type=_output_file, required=True, help="BVH file to write (C3D of every "
+    p.add_argument("--out", type=output_file, required=True, help="BVH file to write (C3D of every "
                    "point, mm, for a point model)")
     p.add_argument("--method", choices=("map", "interp", "ik", "pca-ik", "per-frame"),
                    default="map", help="map (default), or one of the paper's baselines "
                    "(per-frame: least squares in the PCA subspace, point models only)")
-    p.add_argument("--log", type=_output_file, help="objective per iteration (.json)")
-    p.add_argument("--uncertainty", type=_output_file, metavar="FILE.csv",
+    p.add_argument("--log", type=output_file, help="objective per iteration (.json)")
+    p.add_argument("--uncertainty", type=output_file, metavar="FILE.csv",
                    help="each frame's joints' posterior position scale: CSV "
                    "frame,joint,sigma_m (frames numbered as in the BVH, from 0)")
     p.add_argument("--head", type=Path, metavar="POINTS.c3d|.csv", help="point models: put "
                    "back the rigid head motion of this file (its frame i on solved frame i)")
-    p.add_argument("--spline", type=_positive_count, default=None, metavar="FRAMES",
+    p.add_argument("--spline", type=positive_count, default=None, metavar="FRAMES",
                    help="represent the unknowns as a cubic B-spline with a knot every FRAMES "
                    "frames (default: one set of unknowns per frame)")
     p.add_argument("--quiet", action="store_true")
@@ -350,11 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pace", choices=("none", "realtime"), default="none",
                    help="replay as fast as possible (default, deterministic) or in real time")
     p.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
-    p.add_argument("--record", type=_output_file, help="BVH of the emitted poses, one per input frame "
+    p.add_argument("--record", type=output_file,
+                   help="BVH of the emitted poses, one per input frame "
                    "(the same as --sink bvh://FILE)")
     p.add_argument("--viewer", action="store_true", help="show the live character in a window "
                    "(a separate process; without a display it warns and the loop goes on)")
-    p.add_argument("--loop", type=_positive_count, default=1, metavar="N",
+    p.add_argument("--loop", type=positive_count, default=1, metavar="N",
                    help="replay the recording N times (soak tests; default 1)")
     p.add_argument("--sink", action="append", default=[], metavar="URL",
                    help="an output, repeatable: vmc://HOST:PORT (default 127.0.0.1:39539), "
@@ -366,17 +153,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rest-pose", action="store_true",
                    help="with --calibrate-markers: the performer stands in the skeleton's "
                    "rest pose for those seconds; fit that pose, not the motion")
-    p.add_argument("--stats", type=_output_file, help="frame counts and timings (.json)")
-    p.add_argument("--uncertainty", type=_output_file, metavar="FILE.csv",
+    p.add_argument("--stats", type=output_file, help="frame counts and timings (.json)")
+    p.add_argument("--uncertainty", type=output_file, metavar="FILE.csv",
                    help="each output frame's joints' posterior position scale: CSV "
                    "frame,joint,sigma_m (frames numbered as in the recorded BVH, from 0)")
-    p.add_argument("--lag", type=_count, default=0, help="emit frame t-L (default 0)")
-    p.add_argument("--predict", type=_count, default=0,
+    p.add_argument("--lag", type=count, default=0, help="emit frame t-L (default 0)")
+    p.add_argument("--predict", type=count, default=0,
                    help="extrapolate K frames ahead (default 0)")
-    p.add_argument("--window", type=_positive_count,
+    p.add_argument("--window", type=positive_count,
                    help="free frames re-solved per new frame (default: the live solver's, "
                    "`HorizonSettings.window`, or lag + 1)")
-    p.add_argument("--iterations", type=_positive_count,
+    p.add_argument("--iterations", type=positive_count,
                    help="Gauss-Newton iterations per frame (default: the live solver's, "
                    "`HorizonSettings.iterations`)")
     p.add_argument("--quiet", action="store_true")
@@ -387,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bvh", type=Path, help="BVH motion file, or a C3D (or marker CSV) of "
                    "points (a solved face: drawn as points and a triangulated mesh, .png "
                    "only)")
-    p.add_argument("--out", type=_output_file, required=True, help=".png (one frame, or a contact "
+    p.add_argument("--out", type=output_file, required=True, help=".png (one frame, or a contact "
                    "sheet with --sheet) or .mp4 (a range of frames)")
     p.add_argument("--frame", type=int, help="the frame of a .png (default 0)")
     p.add_argument("--frames", metavar="START:STOP", help="the frames of an .mp4 or a sheet, "
@@ -419,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     q = calibrate.add_parser("board", help="write a printable ChArUco board (PNG; by default "
                              "7x5 squares of 35 mm on A4 landscape at 254 dpi)")
     _add_board_options(q)
-    q.add_argument("--out", type=_output_file, required=True, help="PNG to write")
+    q.add_argument("--out", type=output_file, required=True, help="PNG to write")
     q.add_argument("--dpi", type=float, default=BOARD_DPI,
                    help=f"print resolution (default {BOARD_DPI:g}: 10 pixels per mm)")
     q.set_defaults(run=cmd_calibrate)
@@ -428,14 +215,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_board_options(q)
     q.add_argument("--videos", type=Path, nargs="+", required=True, metavar="VIDEO",
                    help="one video per camera, recorded together; the first is camera 0")
-    q.add_argument("--out", type=_output_file, required=True, help="calibration file to write (.toml)")
+    q.add_argument("--out", type=output_file, required=True,
+                   help="calibration file to write (.toml)")
     q.add_argument("--floor", type=Path, metavar="VIDEO_OR_IMAGE", help="camera 0's view of "
                    "the board lying on the floor: sets the world (Y up, origin at the board's "
                    "centre); without it the world is camera 0's frame")
-    q.add_argument("--max-frames", type=_positive_count, default=BOARD_SCAN_FRAMES,
+    q.add_argument("--max-frames", type=positive_count, default=BOARD_SCAN_FRAMES,
                    help="frames searched per video, spread evenly over it (default "
                    f"{BOARD_SCAN_FRAMES})")
-    q.add_argument("--every", type=_positive_count, default=None, metavar="K",
+    q.add_argument("--every", type=positive_count, default=None, metavar="K",
                    help="search every K-th frame instead")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(run=cmd_calibrate)
@@ -450,8 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--recording", type=Path, metavar="DIR",
                    help="a raw recording (--record-raw, pantomap record) instead: its videos "
                    "and its cameras' calibration")
-    q.add_argument("--out", type=_output_file, required=True, help="calibration file to write (.toml)")
-    q.add_argument("--frames", type=_positive_count, default=L_FRAME_FRAMES,
+    q.add_argument("--out", type=output_file, required=True,
+                   help="calibration file to write (.toml)")
+    q.add_argument("--frames", type=positive_count, default=L_FRAME_FRAMES,
                    help="frame pairs read from the start of the videos (default "
                    f"{L_FRAME_FRAMES})")
     q.add_argument("--quiet", action="store_true")
@@ -465,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     q.add_argument("--skeleton", type=Path, required=True,
                    help="the performer's skeleton (.bvh or .asf)")
-    q.add_argument("--out", type=_output_file, required=True, help="marker set to write (.toml)")
+    q.add_argument("--out", type=output_file, required=True, help="marker set to write (.toml)")
     q.add_argument("--seconds", type=float, default=None,
                    help="how much of the source to fit, from its start (default: all of it "
                    f"up to {MARKER_CALIBRATION_MAX_SECONDS:g} s; with --rest-pose "
@@ -476,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--rest-pose", action="store_true",
                    help="the performer stands in the skeleton's rest pose for the first "
                    "--seconds: fit that pose, not the motion")
-    q.add_argument("--bones", type=_output_file, default=None, metavar="PERFORMER.bvh",
+    q.add_argument("--bones", type=output_file, default=None, metavar="PERFORMER.bvh",
                    help="fit the skeleton's bone lengths too (from a generic skeleton) and "
                    "write the performer's skeleton there, for live --skeleton")
     q.add_argument("--up", choices=("y", "z"), help="up axis of a C3D that does not say")
@@ -503,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=Path, required=True, help="marker set (.toml)")
     p.add_argument("--skeleton", type=Path, required=True, help="the performer's skeleton "
                    "(.bvh or .asf), for the rest-pose bootstrap of the labelling")
-    p.add_argument("--out", type=_output_file, required=True, help="C3D file to write")
+    p.add_argument("--out", type=output_file, required=True, help="C3D file to write")
     p.add_argument("--model", type=Path, help="the body model whose live solve the labelling "
                    "follows (default: the bundled one)")
     p.add_argument("--quiet", action="store_true")
