@@ -66,7 +66,8 @@ def run_live_demo(out_dir: Path, quiet: bool = False) -> int:
     s, vmc = report["solve_ms"], report.get("sinks", {}).get(DEMO_VMC, {})
     print(f"live: {report['frames_out']} of {report['frames_in']} frames solved "
           f"({report['dropped']} dropped, {report['dropped_late']} late), "
-          f"{vmc.get('frames_sent', 0)} VMC bundles sent\n"
+          f"{vmc.get('frames_sent', 0)} VMC bundles sent"
+          f"{' (no receiver was listening)' if vmc.get('outages') else ''}\n"
           f"      solve p50 {s['p50']:.1f} ms, p90 {s['p90']:.1f} ms, p99 {s['p99']:.1f} ms; "
           f"latency p50 {report['latency_ms']['p50']:.1f} ms\n"
           f"      against the ground truth: {cm:.2f} cm/joint, {deg:.1f} deg/joint over the "
