@@ -222,3 +222,13 @@ def test_a_short_clip_trains_with_fewer_components_said_in_one_line(tmp_path, ca
     model = load_model(tmp_path / "m.npz")
     assert model.initial_state_prior.num_components == 3
     assert "fewer_components" in model.training
+
+
+def test_an_asf_bone_id_that_is_not_a_whole_number_is_refused(mocap_dir, tmp_path):
+    from runtime.formats.asf_amc import read_asf
+
+    text = (mocap_dir / "body" / "cmu31" / "walk" / "cmu_05.asf").read_text()
+    assert "     id 1 " in text
+    (tmp_path / "nan.asf").write_text(text.replace("     id 1 ", "     id NAN ", 1))
+    with pytest.raises(InputError, match=r"nan.asf:line \d+: bone id: expected one whole number"):
+        read_asf(tmp_path / "nan.asf")
