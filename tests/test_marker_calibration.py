@@ -371,13 +371,14 @@ def test_a_head_marker_turns_with_the_head_and_is_reported_under_determined(walk
 def test_pose_spread_is_each_joints_rms_turn_about_its_mean():
     from solver.marker_calibration import pose_spread_rad
     still = np.broadcast_to(matrix_from_rotvec(np.full((4, 3), 0.3)), (6, 4, 3, 3))
-    assert pose_spread_rad(still, [1, 2, 3]) == pytest.approx(0.0, abs=1e-7)
+    joints = [1, 2, 3]
+    assert pose_spread_rad(still, joints) == pytest.approx(0.0, abs=1e-7)
     swing = np.zeros((6, 4, 3))
     swing[:, 1, 0] = 0.2 * np.array([1, -1, 1, -1, 1, -1])     # +-0.2 rad about x: RMS 0.2
     swing[:, 2, 2] = 0.4 * np.array([1, -1, 1, -1, 1, -1])
     swing[:, 3, 1] = 0.1 * np.array([1, -1, 1, -1, 1, -1])
     # 0.1, 0.2, 0.4: the 90th percentile
-    assert pose_spread_rad(matrix_from_rotvec(swing), [1, 2, 3]) == pytest.approx(0.36)
+    assert pose_spread_rad(matrix_from_rotvec(swing), joints) == pytest.approx(0.36)
 
 
 def test_a_still_stretch_is_warned_of_and_a_walk_is_not(walk_fit):
