@@ -79,7 +79,7 @@ from runtime.formats.bvh import load_bvh_motion
 from runtime.calibrate_markers import measure_marker_set
 from runtime.heap import keep_freed_memory
 from runtime.marker_set import load_marker_set
-from solver.horizon import HorizonSettings, RecedingHorizon
+from solver.horizon import RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
 from solver.model_file import load_model
 from solver.pose import motion_from_features
@@ -160,8 +160,8 @@ def measured_marker_set(take, marker_set, skeleton):
 
 def _horizons(model, skeleton, marker_set, fps) -> tuple[RecedingHorizon, RecedingHorizon]:
     """The live solver of the labelled markers, and the same solver of the truth's."""
-    return tuple(RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
-                                 HorizonSettings()) for _ in range(2))
+    return tuple(RecedingHorizon.for_marker_set(model, skeleton, marker_set, fps)
+                 for _ in range(2))
 
 
 def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False) -> dict:

@@ -151,10 +151,9 @@ def live_frames(source, model, skeleton, marker_set):
     """The source's frames labelled as ``pantomap live`` labels them: following the live
     solver's predicted markers (module docstring)."""
     from runtime.body_following import MarkerPredictor
-    from solver.horizon import HorizonSettings, RecedingHorizon
+    from solver.horizon import RecedingHorizon
 
-    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                              source.fps, HorizonSettings())
+    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set, source.fps)
     predictor = source.predictor = MarkerPredictor()
     for frame in source:
         horizon.step(frame.positions_world_m)

@@ -100,9 +100,8 @@ def step_times(model, truth, marker_set, markers, window: int, frames: int) -> d
     iterations are done. The process's heap is set as `pantomap live` sets it
     (`runtime.heap`)."""
     keep_freed_memory()
-    horizon = RecedingHorizon(model, truth.skeleton, marker_set.joints, marker_set.offsets_m,
-                              truth.fps, HorizonSettings(window=window,
-                                                         lag=0))
+    horizon = RecedingHorizon.for_marker_set(model, truth.skeleton, marker_set, truth.fps,
+                                             HorizonSettings(window=window, lag=0))
     prepare_ns, step_ns, steady = [], [], []
     started, resets = 0, horizon.resets
     for t in range(frames):

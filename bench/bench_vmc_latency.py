@@ -76,8 +76,9 @@ def one_run(lag: int) -> tuple[np.ndarray, int]:
     port = ours.recv()
     handed: list[int] = []
     with open_source(f"replay:{RECORDING}", marker_set, pace="realtime") as frames:
-        horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                                  frames.fps, HorizonSettings(window=max(2, lag + 1), lag=lag))
+        horizon = RecedingHorizon.for_marker_set(
+            model, skeleton, marker_set, frames.fps, HorizonSettings(window=max(2, lag + 1),
+                                                                     lag=lag))
 
         def timed():
             for frame in frames:

@@ -45,8 +45,7 @@ def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
     (`AlignedOutput`), each step's time (ns), one fresh solver, and each output frame's joints'
     posterior scales (T, J) as `pantomap live --uncertainty` writes them (`FramePoses`; not
     in the step times)."""
-    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m, fps,
-                              settings)
+    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set, fps, settings)
     return run_horizon(horizon, model, skeleton, markers, fps)
 
 

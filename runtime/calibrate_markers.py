@@ -92,10 +92,9 @@ def live_poses(model, skeleton: Skeleton, marker_set: MarkerSet, positions_m: np
     stderr), or None for none."""
     from tqdm import tqdm
 
-    from solver.horizon import HorizonSettings, RecedingHorizon
+    from solver.horizon import RecedingHorizon
 
-    horizon = RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                              model.fps, HorizonSettings())
+    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set)
     rotations, roots = [], []
     for frame in tqdm(positions_m, desc=progress, unit="frame", disable=progress is None,
                       leave=False):

@@ -88,15 +88,14 @@ def body_horizon(model, skeleton, marker_set, fps: float, source: str):
     the source runs at the model's rate or an integer multiple of it); None, said on stderr,
     at any other rate: the labeller then follows its own extrapolation alone."""
     from runtime.live import rate_step
-    from solver.horizon import HorizonSettings, RecedingHorizon
+    from solver.horizon import RecedingHorizon
 
     try:
         step = rate_step(fps, model.fps, source)
     except InputError as exc:
         print(f"triangulate: labelling without the body: {exc}", file=sys.stderr)
         return None
-    return RecedingHorizon(model, skeleton, marker_set.joints, marker_set.offsets_m,
-                           model.fps, HorizonSettings()), step
+    return RecedingHorizon.for_marker_set(model, skeleton, marker_set), step
 
 
 def _check_out(out: Path) -> None:

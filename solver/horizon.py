@@ -249,6 +249,18 @@ class RecedingHorizon:
     """The live solver's state: the window's frames and the history's, and the history's
     prior."""
 
+    @classmethod
+    def for_marker_set(cls, model: StatisticalModel, skeleton: Skeleton, marker_set,
+                       fps: float | None = None,
+                       settings: HorizonSettings | None = None) -> "RecedingHorizon":
+        """The live solver of a marker set (anything with ``joints`` and ``offsets_m``, as
+        `runtime.marker_set.MarkerSet`) on ``skeleton``: at ``fps`` (default the model's) with
+        ``settings`` (default `HorizonSettings`'s). The one way the commands and the
+        benchmarks make it."""
+        return cls(model, skeleton, marker_set.joints, marker_set.offsets_m,
+                   model.fps if fps is None else fps,
+                   HorizonSettings() if settings is None else settings)
+
     def __init__(self, model: StatisticalModel, skeleton: Skeleton, marker_joints: np.ndarray,
                  marker_offsets_m: np.ndarray, fps: float, settings: HorizonSettings):
         self.model, self.settings, self.fps = model, settings, float(fps)

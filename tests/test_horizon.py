@@ -344,3 +344,28 @@ def test_an_arm_that_moved_faster_than_predicted_is_re_initialised():
     late = slice(20 + REINIT_FRAMES + 5, readmitted)
     assert hand["WithoutReinit"][late].mean() > 0.3, hand
     assert hand["RecedingHorizon"][late].mean() < 0.02, hand
+
+
+def test_the_factory_makes_the_marker_sets_solver_at_the_models_rate_by_default():
+    from types import SimpleNamespace
+
+    from runtime.demo import DEFAULT_MODEL
+    from runtime.marker_set import load_marker_set
+    from runtime.skeleton_file import load_skeleton
+    from solver.horizon import HorizonSettings, RecedingHorizon
+    from solver.model_file import load_model
+
+    from conftest import REPO_ROOT
+
+    model = load_model(DEFAULT_MODEL)
+    skeleton = load_skeleton(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")[0]
+    six = load_marker_set(REPO_ROOT / "recordings" / "markersets" / "six_joint_centres.toml",
+                          skeleton)
+    horizon = RecedingHorizon.for_marker_set(model, skeleton, six)
+    assert horizon.fps == model.fps and horizon.settings == HorizonSettings()
+    np.testing.assert_array_equal(horizon.marker_joints, six.joints)
+    np.testing.assert_array_equal(horizon.marker_offsets_m, six.offsets_m)
+    other = RecedingHorizon.for_marker_set(
+        model, skeleton, SimpleNamespace(joints=six.joints[:2], offsets_m=six.offsets_m[:2]),
+        60.0, HorizonSettings(window=3))
+    assert other.fps == 60.0 and other.settings.window == 3 and len(other.marker_joints) == 2
