@@ -149,16 +149,12 @@ class RigPairs:
 
 def live_frames(source, model, skeleton, marker_set):
     """The source's frames labelled as ``pantomap live`` labels them: following the live
-    solver's predicted markers (module docstring)."""
-    from runtime.body_following import MarkerPredictor
+    solver's predicted markers, the solver made at the source's rate (module docstring)."""
+    from runtime.body_following import body_followed_frames
     from solver.horizon import RecedingHorizon
 
-    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set, source.fps)
-    predictor = source.predictor = MarkerPredictor()
-    for frame in source:
-        horizon.step(frame.positions_world_m)
-        predictor.update(horizon.newest_markers_world_m())
-        yield frame
+    return body_followed_frames(source, RecedingHorizon.for_marker_set(
+        model, skeleton, marker_set, source.fps))
 
 
 def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:

@@ -67,10 +67,10 @@ class FrameStats(NamedTuple):
     ghosts (points left unlabelled), whether the labeller was bootstrapping and whether it
     searched the rest pose's heading from scratch (`Labeller.searching`: the take's first
     frame, as a rule), the points (P, 3) themselves, the merges (`capture.merges`: (marker
-    whose label was withheld, the marker its blob hid) index pairs), nanoseconds (``time.perf_counter_ns``)
-    spent detecting, matching, labelling and in all, and the thread's processor time in all
-    (``time.thread_time_ns``: the wall time less what it spent waiting for a core that other
-    processes held)."""
+    whose label was withheld, the marker its blob hid) index pairs), nanoseconds
+    (``time.perf_counter_ns``) spent detecting, matching, labelling and in all, and the
+    thread's processor time in all (``time.thread_time_ns``: the wall time less what it spent
+    waiting for a core that other processes held)."""
 
     blobs0: int
     blobs1: int

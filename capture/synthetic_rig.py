@@ -63,7 +63,8 @@ class RigSettings:
     marker_radius_px : spot radius (2 sigma) at distance_m; marker_peak : spot brightness
     blur_sigma_px : Gaussian blur of the whole image (0: none); noise_std : sensor noise, grey
         levels; spot_jitter_px : each marker's spot drawn this far off its projection (a
-        Gaussian per image axis, drawn afresh per view and frame: a blob's centroid noise); ghosts_per_view : random bright spots per view and frame; static_ghosts :
+        Gaussian per image axis, drawn afresh per view and frame: a blob's centroid noise);
+        ghosts_per_view : random bright spots per view and frame; static_ghosts :
         fixed 3D reflections in the volume
     occlusion : hide markers behind the body; occlusion_radius_m : the bones' capsule radius
     rest_s, transition_s : the rest pose before the motion, and the blend into it

@@ -1,4 +1,5 @@
-"""Putting calibrated cameras into the world: Y up, metres, the floor at Y = 0 (`solver.conventions`).
+"""Putting calibrated cameras into the world: Y up, metres, the floor at Y = 0
+(`solver.conventions`).
 
 A calibration comes out in a reference frame ("ref": camera 0's frame). The world frame is
 found from something on the floor, as ``world2ref``, the (4, 4) transform of world points to

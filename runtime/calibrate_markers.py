@@ -161,9 +161,8 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     Returns the calibration, the measured marker set and the skeleton (the fitted one with
     ``bones_out``). InputError for bad input, before anything is written."""
     from capture.replay import open_source
-    from runtime.demo import DEFAULT_MODEL as DEFAULT_MODEL_PATH
+    from runtime.demo import load_model_or_default
     from runtime.live import at_model_rate, rate_step
-    from solver.model_file import load_model
 
     if seconds is None:
         seconds = MARKER_CALIBRATION_SECONDS if rest_pose else MARKER_CALIBRATION_MAX_SECONDS
@@ -178,8 +177,7 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
         bones_out = check_output_path(bones_out)
     skeleton, template, unit_m = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    model = None if rest_pose else load_model(DEFAULT_MODEL_PATH if model_path is None
-                                              else model_path)
+    model = None if rest_pose else load_model_or_default(model_path)
     with open_source(source_spec, marker_set, pace="none", up=up, skeleton=skeleton) as source:
         taken = source if rest_pose else at_model_rate(
             source, rate_step(source.fps, model.fps, source_spec))

@@ -27,6 +27,14 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 BUNDLED_TRAINING = REPO_ROOT / "recordings" / "mocap"
 BUNDLED_TAKES = REPO_ROOT / "recordings" / "takes"
 DEFAULT_MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
+
+
+def load_model_or_default(model_path: Path | None):
+    """The model file ``model_path``, or the bundled `DEFAULT_MODEL` for None (a command's
+    optional ``--model``)."""
+    from solver.model_file import load_model
+
+    return load_model(DEFAULT_MODEL if model_path is None else model_path)
 DEMO_TAKE = BUNDLED_TAKES / "cmu_05_01.bvh"
 DEMO_RECORDING = BUNDLED_TAKES / "cmu_05_01_six.npz"
 DEMO_MARKERS = REPO_ROOT / "recordings" / "markersets" / "six_joint_centres.toml"

@@ -1,4 +1,5 @@
-"""The marker set: which skeleton joint each marker rides on, and where (README, "Marker sets and recorded tracks").
+"""The marker set: which skeleton joint each marker rides on, and where (README, "Marker sets
+and recorded tracks").
 
 A TOML file with one table per marker (UTF-8)::
 

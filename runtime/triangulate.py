@@ -43,7 +43,9 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    model = _load_model(model_path)
+    from runtime.demo import load_model_or_default       # the bundled model's home, lazily
+
+    model = load_model_or_default(model_path)
     pairs = VideoPairSource([str(v) for v in videos])
     try:
         cameras = read_camera_pair(calibration, pairs.size)
@@ -65,7 +67,9 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    model = _load_model(model_path)
+    from runtime.demo import load_model_or_default       # the bundled model's home, lazily
+
+    model = load_model_or_default(model_path)
     frames = open_camera_source(source, marker_set, skeleton)
     try:
         body = body_horizon(model, skeleton, marker_set, frames.fps, source)
@@ -73,13 +77,6 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
         frames.close()
         raise
     return _triangulate(frames, body, marker_set, out, source, quiet)
-
-
-def _load_model(model_path: Path | None):
-    from runtime.demo import DEFAULT_MODEL
-    from solver.model_file import load_model
-
-    return load_model(DEFAULT_MODEL if model_path is None else model_path)
 
 
 def body_horizon(model, skeleton, marker_set, fps: float, source: str):

@@ -1,6 +1,6 @@
-"""The calibrated densities of a model (issue 17; BENCHMARKS.md, "The calibrated objective"): chosen by
-leave-subject-out cross-validation, so that the prior is as confident as a performer it never
-saw shows it may be, not as confident as its own training frames.
+"""The calibrated densities of a model (issue 17; BENCHMARKS.md, "The calibrated
+objective"): chosen by leave-subject-out cross-validation, so that the prior is as confident as
+a performer it never saw shows it may be, not as confident as its own training frames.
 
 A model fitted to a few subjects explains their frames far better than a new performer's; a
 density whose covariances come from the training residuals alone is over-confident, and MAP

@@ -90,7 +90,8 @@ def build_point_setup(model: StatisticalModel, constraints: ConstraintSet,
     Without key frames, ``start_states`` (T, dx) -- the per-frame least-squares solution
     (`synthesise_points` computes it) -- is the initial guess and its mean the anchor: the
     clip's own mean face estimated from its constraints, where the training mean would pull
-    every held-out face towards the training performances (as issue 17 found for bodies: BENCHMARKS.md)."""
+    every held-out face towards the training performances (as issue 17 found for bodies:
+    BENCHMARKS.md)."""
     layout = model.layout
     if not isinstance(layout, PointLayout):
         raise ValueError("not a point model")

@@ -1,4 +1,5 @@
-"""The pose representation: the one place that says what a pose vector holds (README, "The pose representation").
+"""The pose representation: the one place that says what a pose vector holds (README, "The
+pose representation").
 
 A frame's pose is split into a *global* part, which the prior never sees, and a *feature*
 vector ``y`` that the statistical model describes:

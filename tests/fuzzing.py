@@ -17,7 +17,6 @@ from __future__ import annotations
 import io
 import re
 import warnings
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -277,12 +276,3 @@ def run_cases(work: Path, cases: int, seed: int = 0,
         if progress is not None:
             progress(outcome)
     return out
-
-
-def zip_bytes(files: dict[str, bytes]) -> bytes:
-    """A zip (an ``.npz``'s container) of these members."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as z:
-        for name, data in files.items():
-            z.writestr(name, data)
-    return buffer.getvalue()

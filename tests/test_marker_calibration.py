@@ -292,7 +292,8 @@ def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
                            "recordings/markersets/cmu41.toml", "--source",
                            "replay:recordings/takes/cmu_05_01_six.npz", "--calibrate-markers",
                            "0"])
-    assert proc.returncode == 2 and "--calibrate-markers: must be a positive number of seconds" in proc.stderr
+    assert proc.returncode == 2
+    assert "--calibrate-markers: must be a positive number of seconds" in proc.stderr
 
 
 # --- over motion (`calibrate_offsets_over_motion`) ------------------------------------------

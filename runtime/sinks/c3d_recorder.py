@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.formats.c3d import write_c3d
+from runtime.formats.source import read_source_bytes
 from runtime.markers import MarkerTrack
 from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
@@ -152,8 +153,6 @@ def repair_c3d(path) -> int:
     its whole frames, a frame cut short dropped. Returns the frames written; InputError naming
     the journal when there is none or it is not one."""
     journal = journal_path(path)
-    from runtime.formats.source import read_source_bytes
-
     data = read_source_bytes(journal, "C3D recorder journal")
     head, sep, body = data.partition(b"\n")
     try:
