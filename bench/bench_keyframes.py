@@ -90,13 +90,29 @@ def foot_contacts(truth) -> tuple[Contact, ...]:
     return tuple(out)
 
 
-def errors(motion, truth, joints) -> dict:
+def foot_skate_cm_s(positions_m, contacts, fps: float) -> float:
+    """Mean horizontal speed (cm/s) of the contact joints over the ground truth's contact
+    frames: how far a solved foot slides where the performer's stood still."""
+    speeds = []
+    for c in contacts:
+        p = positions_m[c.start:c.end + 1, c.joint][:, [0, 2]]
+        speeds.append(np.linalg.norm(np.diff(p, axis=0), axis=1))
+    return float(100 * fps * np.concatenate(speeds).mean()) if speeds else float("nan")
+
+
+def errors(motion, truth, joints, contacts=()) -> dict:
+    """Angle (moving joints) and joint-position error over every frame; the root's position
+    error (``root_cm``, its drift between the keys); the foot skate over the truth's contacts
+    (``skate_cm_s``, the truth's own beside it as ``skate_truth_cm_s``); per body part."""
     angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))    # (T, J)
     parents = truth.skeleton.parents
     _, p0 = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)
     _, p1 = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
     out = {"deg": float(angle[:, joints].mean()),
-           "cm": float(100 * np.linalg.norm(p0 - p1, axis=-1).mean())}
+           "cm": float(100 * np.linalg.norm(p0 - p1, axis=-1).mean()),
+           "root_cm": float(100 * np.linalg.norm(p0[:, 0] - p1[:, 0], axis=-1).mean()),
+           "skate_cm_s": foot_skate_cm_s(p0, contacts, FPS),
+           "skate_truth_cm_s": foot_skate_cm_s(p1, contacts, FPS)}
     names = truth.skeleton.names
     for part in BODY_PARTS:
         sel = [j for j in joints if part_of(names[j]) == part]
@@ -138,11 +154,11 @@ def window_rows(model, truth, base: dict, methods=METHODS) -> list[dict]:
                          "seconds": time.perf_counter() - start,
                          "iterations": result.iterations,
                          "objective": result.objective[-1],
-                         **errors(result.motion, truth, joints)})
+                         **errors(result.motion, truth, joints, contacts)})
         if "interp" in methods:
             interp = interpolate_keys(layout, keys, length, FPS)
             rows.append({**base, "keys": count, "method": "interp",
-                         **errors(interp, truth, joints)})
+                         **errors(interp, truth, joints, contacts)})
     return rows
 
 
@@ -204,7 +220,7 @@ def main() -> None:
                                                args.shared if args.bandai_walks else None)
         else:
             rows, subjects = within_take(training, walks, settings)
-    metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm"))) + (
+    metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm", "root", "skate"))) + (
         "seconds", "iterations")
     summary = summarise(rows, {"subject": ["all"] + subjects, "keys": list(KEY_COUNTS),
                                "method": list(METHODS)}, metrics)

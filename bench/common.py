@@ -8,7 +8,7 @@ import numpy as np
 def summarise(rows: list[dict], by: dict[str, list], metrics: tuple[str, ...]) -> list[dict]:
     """Mean of each metric over the rows of every combination of the ``by`` values (a value
     ``"all"`` matches every row). Rows missing a metric (a baseline with no iterations)
-    leave it out."""
+    leave it out; a NaN (a window with nothing to measure it on) is left out of its mean."""
     out = []
     keys = list(by)
 
@@ -26,8 +26,13 @@ def summarise(rows: list[dict], by: dict[str, list], metrics: tuple[str, ...]) -
             continue
         present = [m for m in metrics if all(m in r for r in sel)]
         out.append({**combo, "count": len(sel),
-                    **{m: float(np.mean([r[m] for r in sel])) for m in present}})
+                    **{m: _mean_of_measured([r[m] for r in sel]) for m in present}})
     return out
+
+
+def _mean_of_measured(values) -> float:
+    values = np.asarray(values, dtype=float)
+    return float(values[~np.isnan(values)].mean()) if (~np.isnan(values)).any() else float("nan")
 
 
 def print_summary(summary: list[dict]) -> None:

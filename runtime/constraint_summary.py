@@ -5,13 +5,22 @@ from __future__ import annotations
 import numpy as np
 
 from runtime.toml_table import point_text, vector_text
-from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet
-from solver.skeleton import Skeleton
+from collections.abc import Sequence
+
+from solver.constraints import DEFAULT_WEIGHTS, SIGMA_UNITS, ConstraintSet
 
 
-def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
-    """A short human-readable line per constraint (what `pantomap solve` prints)."""
-    name = joint_namer(skeleton)
+def constraint_summary(cs: ConstraintSet, names: Sequence[str],
+                       default_weights: dict = DEFAULT_WEIGHTS) -> str:
+    """A short human-readable line per constraint (what `pantomap solve` prints): ``names``
+    the joints' (or a point model's points'), a scale said where it is not the default."""
+    name = joint_namer(names)
+
+    def weight_text(weight: float, kind: str) -> str:
+        if weight == default_weights[kind]:
+            return ""
+        return f" (sigma {weight ** -0.5:.3g} {SIGMA_UNITS[kind]})"
+
     lines = [f"motion: {cs.num_frames} frames at {cs.fps:g} fps "
              f"({cs.num_frames / cs.fps:.2f} s)"]
     if cs.keyframes is not None:
@@ -63,10 +72,10 @@ def constraint_summary(cs: ConstraintSet, skeleton: Skeleton) -> str:
     return "\n".join(lines)
 
 
-def joint_namer(skeleton: Skeleton):
+def joint_namer(names: Sequence[str]):
     def name(j) -> str:
         j = int(j)
-        return skeleton.names[j] if 0 <= j < skeleton.num_joints else f"joint {j}"
+        return names[j] if 0 <= j < len(names) else f"joint {j}"
     return name
 
 
@@ -80,6 +89,3 @@ def frames_text(frames) -> str:
         return "frames " + ", ".join(str(v) for v in f)
     return f"{len(f)} frames in {f.min()}..{f.max()}"
 
-
-def weight_text(weight: float, kind: str) -> str:
-    return "" if weight == DEFAULT_WEIGHTS[kind] else f" (weight {weight:g})"

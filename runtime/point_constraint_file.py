@@ -1,9 +1,11 @@
 """The constraint file for a point model (facial animation, paper §6.2): the same TOML as for a
-body (`runtime.constraint_file`: ``frames``, ``fps``, ``[weights]``, frame selection,
-``[cameras.NAME]``, messages, file paths), with points named where a body names joints.
+body, with points named where a body names joints. The top level, the likelihood scales
+(``[sigmas]``, ``sigma``), frame selection, ``[cameras.NAME]``, ``[[projection]]`` and
+``[[contact]]`` are common to both (`runtime.constraint_parser`), and so are the messages and
+the file paths (`runtime.constraint_file`).
 
-Default weights are `solver.constraints.DEFAULT_POINT_WEIGHTS` (a face moves millimetres);
-``[weights]`` overrides them as for a body.
+Default scales are `solver.constraints.DEFAULT_POINT_SIGMAS` (a face moves millimetres: 0.1 mm
+for points, 0.1 px for projections).
 
 Coordinates are the model's head frame (metres, Y up), the frame every training frame was
 rigidly aligned to (`solver.rigid`). Points read from a C3D or CSV file are first aligned the
@@ -16,7 +18,7 @@ motion in the file does not reach the constraints.
     frames = [0, 30, 60]         # motion frames (distinct)
     source_frames = [0, 45, 90]  # optional: the file frames (0-based, at the file's own rate);
                                  # default 0 .. len(frames)-1
-    weight = 1e4                 # optional
+    sigma = 1e-4                 # optional, metres (or weight = 1 / sigma^2)
 
 The file must hold every model point, seen at every source frame.
 
@@ -30,7 +32,7 @@ The file must hold every model point, seen at every source frame.
     marker = "Mouth_Lend"         #   optional: its label there (default: point)
     source_start = 0              #   optional: the file frame aligned with start
     robust = false                # optional
-    weight = 1e4                  # optional
+    sigma = 1e-4                  # optional, metres (or weight = 1 / sigma^2)
 
 ``[[distance]]`` -- the distance between two points::
 
@@ -56,30 +58,25 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
-from runtime.constraint_file import _FRAME_SELECT, _Parser
+from runtime.constraint_parser import FRAME_SELECT, SCALE_KEYS, ConstraintParser
 from runtime.constraint_sources import short_list
-from runtime.constraint_summary import constraint_summary
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
 from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PointKeyFrames
-from solver.errors import InputError
 from solver.point_layout import PointLayout
 from solver.rigid import head_from_world
 
 _FILE = ("c3d", "csv", "up", "source_start")
-_TOP_KEYS = ("frames", "fps", "weights", "cameras", "keyframes", "position", "distance",
-             "projection", "contact")
-_KEYFRAME_KEYS = ("c3d", "csv", "up", "frames", "source_frames", "weight")
-_POSITION_KEYS = _FRAME_SELECT + _FILE + ("point", "target", "targets", "marker", "robust",
-                                          "weight")
-_DISTANCE_KEYS = _FRAME_SELECT + _FILE + ("a", "b", "distance", "distances", "weight")
-_PROJECTION_KEYS = _FRAME_SELECT + ("point", "camera", "pixel", "pixels", "weight")
-_CONTACT_KEYS = ("point", "start", "end", "ground", "weight")
+_KEYFRAME_KEYS = ("c3d", "csv", "up", "frames", "source_frames") + SCALE_KEYS
+_POSITION_KEYS = FRAME_SELECT + _FILE + ("point", "target", "targets", "marker", "robust"
+                                         ) + SCALE_KEYS
+_DISTANCE_KEYS = FRAME_SELECT + _FILE + ("a", "b", "distance", "distances") + SCALE_KEYS
+_PROJECTION_KEYS = FRAME_SELECT + ("point", "camera", "pixel", "pixels") + SCALE_KEYS
+_CONTACT_KEYS = ("point", "start", "end", "ground") + SCALE_KEYS
 
 
 def load_point_constraints(path, layout: PointLayout) -> ConstraintSet:
@@ -92,67 +89,30 @@ def load_point_constraints(path, layout: PointLayout) -> ConstraintSet:
 def parse_point_constraints(text: str, layout: PointLayout, base_dir: Path, source: str
                             ) -> ConstraintSet:
     doc = decode_toml(text, str(source))
-    return _PointParser(doc, layout, Path(base_dir), str(source)).run()
+    return PointConstraintParser(doc, layout, Path(base_dir), str(source)).run()
 
 
-def point_constraint_summary(cs: ConstraintSet, layout: PointLayout) -> str:
-    return constraint_summary(cs, SimpleNamespace(names=layout.names,
-                                                  num_joints=layout.num_points))
+class PointConstraintParser(ConstraintParser):
+    """A constraint file on a point model: points by name (no offsets), key frames and tracks
+    from point files aligned to the head frame."""
 
-
-class _PointParser(_Parser):
-    """`runtime.constraint_file._Parser` with points for joints (zero offsets) and point files
-    aligned to the head frame."""
+    NAME_KEY = "point"
+    TABLES = {
+        "keyframes": ("keyframes", True, _KEYFRAME_KEYS, "_point_keyframes"),
+        "position": ("positions", False, _POSITION_KEYS, "_position"),
+        "distance": ("distances", False, _DISTANCE_KEYS, "_point_distance"),
+        "projection": ("projections", False, _PROJECTION_KEYS, "_projection"),
+        "contact": ("contacts", False, _CONTACT_KEYS, "_contact"),
+    }
 
     def __init__(self, doc: dict, layout: PointLayout, base_dir: Path, source: str):
-        super().__init__(doc, layout, base_dir, source)
-        self.weights = dict(DEFAULT_POINT_WEIGHTS)
+        super().__init__(doc, base_dir, source, DEFAULT_POINT_WEIGHTS)
         self.layout = layout
         self._aligned: dict[tuple, tuple] = {}
 
-    def run(self) -> ConstraintSet:
-        top = TomlTable(self.source, "", self.doc, _TOP_KEYS)
-        top.require("frames", "the length of the motion to synthesise, in frames")
-        # The body parser checks frames, fps, weights and cameras; it finds no body tables.
-        body_doc = {k: v for k, v in self.doc.items()
-                    if k in ("frames", "fps", "weights", "cameras")}
-        saved, self.doc = self.doc, body_doc
-        try:
-            base = super().run()
-        finally:
-            self.doc = saved
-        keyframes = None
-        if top.has("keyframes"):
-            keyframes = self._point_keyframes(self._single_table("keyframes", _KEYFRAME_KEYS))
-        try:
-            return ConstraintSet(
-                base.num_frames, base.fps, keyframes=keyframes,
-                positions=tuple(self._position(t)
-                                for t in self._tables("position", _POSITION_KEYS)),
-                distances=tuple(self._point_distance(t)
-                                for t in self._tables("distance", _DISTANCE_KEYS)),
-                projections=tuple(self._projection(t)
-                                  for t in self._tables("projection", _PROJECTION_KEYS)),
-                contacts=tuple(self._contact(t) for t in self._tables("contact", _CONTACT_KEYS)))
-        except InputError:
-            raise
-        except ValueError as exc:  # ConstraintSet's own checks; already checked above
-            raise InputError(self.source, str(exc)) from None
+    def index(self, name: str) -> int:
+        return self.layout.index(name)
 
-    # --- points for joints --------------------------------------------------------------------
-    def _joint(self, t: TomlTable, key: str = "joint", value=None) -> int:
-        key = "point" if key == "joint" else key
-        name = t.string(key, t.require(key, "a point name of the model") if value is None
-                        else value)
-        try:
-            return self.layout.index(name)
-        except KeyError as exc:
-            raise t.error(str(exc.args[0])) from None
-
-    def _offset(self, t: TomlTable) -> np.ndarray:
-        return np.zeros(3)
-
-    # --- point files --------------------------------------------------------------------------
     def _file_kind(self, t: TomlTable) -> str | None:
         kinds = [k for k in ("c3d", "csv") if t.has(k)]
         if len(kinds) > 1:

@@ -91,6 +91,7 @@ class TomlTable:
         self.source = source
         self.label = label
         self.values = values
+        self.allowed = tuple(allowed)
         for key in values:
             if key not in allowed:
                 close = difflib.get_close_matches(key, allowed, n=1)

@@ -5,7 +5,9 @@ Every constraint names its frames as indices into the motion being synthesised
 and rotations as 3x3 matrices. `runtime.constraint_file` builds these from the TOML file; the
 objective (`solver.objective`) turns each into residuals with analytic Jacobians.
 
-Weights are the ``beta`` of paper Eq. 9: each residual is multiplied by ``sqrt(weight)``.
+Each constraint is a Gaussian likelihood of its residual with scale sigma (`DEFAULT_SIGMAS`);
+its weight, the ``beta`` of paper Eq. 9, is ``1 / sigma^2``: each residual is multiplied by
+``sqrt(weight)``.
 """
 
 from __future__ import annotations
@@ -14,27 +16,42 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Default weights, per unit of each residual (1/m^2 for positions, 1/rad^2 for angles,
-#: 1/pixel^2 for projections): 1 / sigma^2 of each kind's Gaussian likelihood. Key frames are
-#: the user's poses and are met to well under a degree: sigma 1 mm for the root
-#: and 0.001 rad per feature; the rest 1 cm, 0.03 rad and 1 px.
-DEFAULT_WEIGHTS = {
-    "keyframe": 1e6,
-    "pose": 1e4,
-    "position": 1e4,
-    "orientation": 1e3,
-    "joint_angle": 1e3,
-    "distance": 1e4,
+#: Each constraint kind's default likelihood scale sigma, in the unit of its residual
+#: (`SIGMA_UNITS`). Key frames are the user's poses and are met to well under a degree: 1 mm
+#: for the root and 0.001 rad per pose feature; positions, distances and contacts 1 cm; joint
+#: rotations 0.01 rad (a partial pose) and 0.032 rad (an orientation or a joint angle); image
+#: points 1 px; retargeting (paper Eq. 16) 1 rad per feature, a gentle pull.
+DEFAULT_SIGMAS = {
+    "keyframe": 1e-3,
+    "pose": 1e-2,
+    "position": 1e-2,
+    "orientation": 1e-3 ** 0.5,
+    "joint_angle": 1e-3 ** 0.5,
+    "distance": 1e-2,
     "projection": 1.0,
-    "contact": 1e4,
+    "contact": 1e-2,
     "retarget": 1.0,
 }
 
-#: Default weights for point models (`solver.point_layout`, e.g. faces). A face's motion is
+#: The unit of each kind's sigma (and of its residual).
+SIGMA_UNITS = {"keyframe": "m / rad", "pose": "rad", "position": "m", "orientation": "rad",
+               "joint_angle": "rad", "distance": "m", "projection": "px", "contact": "m",
+               "retarget": "rad"}
+
+#: Default scales for point models (`solver.point_layout`, e.g. faces). A face's motion is
 #: millimetres where a body's is decimetres, and its dynamics' residual scale is ~0.1 mm, so
-#: point constraints weigh 1 / (0.1 mm)^2 per m^2 and projections 1 / (0.1 px)^2.
-DEFAULT_POINT_WEIGHTS = {**DEFAULT_WEIGHTS, "keyframe": 1e8, "position": 1e8, "distance": 1e8,
-                         "contact": 1e8, "projection": 1e2}
+#: point constraints have sigma 0.1 mm and projections 0.1 px.
+DEFAULT_POINT_SIGMAS = {**DEFAULT_SIGMAS, "keyframe": 1e-4, "position": 1e-4, "distance": 1e-4,
+                        "contact": 1e-4, "projection": 0.1}
+
+
+def weights_from_sigmas(sigmas: dict) -> dict:
+    """The weights ``1 / sigma^2`` of the objective (paper Eq. 9's beta) for scales."""
+    return {kind: 1.0 / sigma ** 2 for kind, sigma in sigmas.items()}
+
+
+DEFAULT_WEIGHTS = weights_from_sigmas(DEFAULT_SIGMAS)
+DEFAULT_POINT_WEIGHTS = weights_from_sigmas(DEFAULT_POINT_SIGMAS)
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,7 +32,7 @@ from solver.model import LinearDynamics, StatisticalModel
 from solver.objective import PriorWeights, SynthesisSetup, features, frame_states
 from solver.point_layout import PointLayout, points_from_features
 from solver.pose import NUM_GLOBAL
-from solver.synthesis import SolverSettings, minimise
+from solver.synthesis import SolverSettings, interpolate_rows, key_frame_start, minimise
 
 #: The per-frame baseline's ridge variance, as a multiple of the model's total retained PCA
 #: variance: large, so that it is least squares wherever the constraints see.
@@ -52,18 +52,10 @@ class PointSolveResult:
     converged: bool
 
 
-def _interpolate_rows(frames: np.ndarray, rows: np.ndarray, num_frames: int) -> np.ndarray:
-    """Per-column linear interpolation of rows (K, d) at frames (K,), held outside."""
-    order = np.argsort(frames)
-    f, r = frames[order], rows[order]
-    t = np.arange(num_frames)
-    return np.stack([np.interp(t, f, r[:, d]) for d in range(r.shape[1])], axis=1)
-
-
 def interpolate_point_keys(keys: PointKeyFrames, num_frames: int) -> np.ndarray:
     """Linear interpolation of the key frames' points -> (T, P, 3)."""
     k, p, _ = keys.points_head_m.shape
-    rows = _interpolate_rows(keys.frames, keys.points_head_m.reshape(k, 3 * p), num_frames)
+    rows = interpolate_rows(keys.frames, keys.points_head_m.reshape(k, 3 * p), num_frames)
     return rows.reshape(num_frames, p, 3)
 
 
@@ -96,7 +88,6 @@ def build_point_setup(model: StatisticalModel, constraints: ConstraintSet,
     if not isinstance(layout, PointLayout):
         raise ValueError("not a point model")
     _check_point_constraints(layout, constraints)
-    pca = model.pca
     t_count, dx, dy = constraints.num_frames, model.num_states, layout.num_features
     keys = constraints.keyframes
     v0 = np.zeros((t_count, NUM_GLOBAL + dx))
@@ -104,16 +95,12 @@ def build_point_setup(model: StatisticalModel, constraints: ConstraintSet,
     history = key_targets = None
     anchor = np.zeros(dx)
     if keys is not None and len(keys.frames):
-        key_y = keys.points_head_m.reshape(len(keys.frames), dy)
-        key_states = pca.states_from_features(key_y)
-        offsets = _interpolate_rows(keys.frames, key_y - pca.features_from_states(key_states),
-                                    t_count)
-        init_y = interpolate_point_keys(keys, t_count).reshape(t_count, dy)
-        v0[:, frame_states(dx)] = pca.states_from_features(init_y - offsets)
-        key_targets = (np.zeros((len(keys.frames), 3)), np.zeros(len(keys.frames)), key_states)
-        anchor = key_states.mean(axis=0)
-        first = key_states[np.argmin(keys.frames)]
-        history = np.repeat(first[None], model.dynamics.order, axis=0)
+        start = key_frame_start(model, keys.frames,
+                                interpolate_point_keys(keys, t_count).reshape(t_count, dy))
+        v0[:, frame_states(dx)] = start.states
+        key_targets = (np.zeros((len(keys.frames), 3)), np.zeros(len(keys.frames)),
+                       start.key_states)
+        offsets, anchor, history = start.offsets, start.anchor, start.history
     elif start_states is not None:
         v0[:, frame_states(dx)] = start_states
         anchor = start_states.mean(axis=0)
@@ -176,6 +163,6 @@ def solve_per_frame(model: StatisticalModel, constraints: ConstraintSet,
     if seen.any() and not seen.all():
         t_count = constraints.num_frames
         flat = points.reshape(t_count, -1)
-        filled = _interpolate_rows(np.flatnonzero(seen), flat[seen], t_count)
+        filled = interpolate_rows(np.flatnonzero(seen), flat[seen], t_count)
         points = filled.reshape(points.shape)
     return replace(result, points_head_m=points)

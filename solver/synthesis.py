@@ -91,12 +91,42 @@ def interpolate_keys(layout: PoseLayout, keys: KeyFrames, num_frames: int, fps: 
     return Motion(layout.skeleton, rot_t, pos, fps)
 
 
-def _interpolate_rows(frames: np.ndarray, rows: np.ndarray, num_frames: int) -> np.ndarray:
+def interpolate_rows(frames: np.ndarray, rows: np.ndarray, num_frames: int) -> np.ndarray:
     """Per-column linear interpolation of rows (K, d) given at frames (K,), held constant
     outside."""
     order = np.argsort(frames)
     return np.stack([np.interp(np.arange(num_frames), frames[order], rows[order, d])
                      for d in range(rows.shape[1])], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class KeyFrameStart:
+    """The start a problem with key frames gets, for bodies and point models alike: the
+    interpolated keys' states (T, dx) as the initial guess, the feature offsets (T, dy) that
+    meet the keys' out-of-subspace parts (interpolated between them), the keys' states
+    (K, dx), the dynamics' anchor (their mean) and the history before the first frame (the
+    first key's state, repeated for the model's order)."""
+
+    states: np.ndarray
+    offsets: np.ndarray
+    key_states: np.ndarray
+    anchor: np.ndarray
+    history: np.ndarray
+
+
+def key_frame_start(model: StatisticalModel, key_frames: np.ndarray, init_y: np.ndarray
+                    ) -> KeyFrameStart:
+    """`KeyFrameStart` from the features ``init_y`` (T, dy) of an initial motion that passes
+    through the key frames at ``key_frames`` (K,)."""
+    pca = model.pca
+    key_y = init_y[key_frames]
+    key_states = pca.states_from_features(key_y)
+    offsets = interpolate_rows(key_frames, key_y - pca.features_from_states(key_states),
+                               len(init_y))
+    first = key_states[np.argmin(key_frames)]
+    return KeyFrameStart(pca.states_from_features(init_y - offsets), offsets, key_states,
+                         key_states.mean(axis=0),
+                         np.repeat(first[None], model.dynamics.order, axis=0))
 
 
 def heading_from_points(layout: PoseLayout, model: StatisticalModel,
@@ -148,18 +178,13 @@ def build_setup(model: StatisticalModel, skeleton: Skeleton, constraints: Constr
         # (heading unwrapped, rotation vectors past pi).
         init = features_from_motion(layout, interpolate_keys(layout, keys, t_count,
                                                              constraints.fps))
-        key_y = init.y[keys.frames]
-        key_states = pca.states_from_features(key_y)
+        start = key_frame_start(model, keys.frames, init.y)
         key_targets = (init.root_pos_world_m[keys.frames], init.heading_rad[keys.frames],
-                       key_states)
-        offsets = _interpolate_rows(keys.frames, key_y - pca.features_from_states(key_states),
-                                    t_count)
+                       start.key_states)
+        offsets, anchor, history = start.offsets, start.anchor, start.history
         v0[:, FRAME_POS] = init.root_pos_world_m
         v0[:, FRAME_HEADING] = init.heading_rad
-        v0[:, frame_states(dx)] = pca.states_from_features(init.y - offsets)
-        anchor = key_states.mean(axis=0)
-        first = key_states[np.argmin(keys.frames)]
-        history = np.repeat(first[None], model.dynamics.order, axis=0)
+        v0[:, frame_states(dx)] = start.states
     else:
         anchor = np.zeros(dx)
         root_tracks = [c for c in constraints.positions
@@ -167,8 +192,8 @@ def build_setup(model: StatisticalModel, skeleton: Skeleton, constraints: Constr
         for c in root_tracks:
             seen = ~np.any(np.isnan(c.targets_world_m), axis=1)
             if seen.sum():
-                v0[:, FRAME_POS] = _interpolate_rows(c.frames[seen], c.targets_world_m[seen],
-                                                     t_count)
+                v0[:, FRAME_POS] = interpolate_rows(c.frames[seen], c.targets_world_m[seen],
+                                                    t_count)
         v0[:, FRAME_HEADING] = heading_from_points(layout, model, constraints,
                                                    v0[:, FRAME_POS])
     retarget_states = None

@@ -148,10 +148,10 @@ def test_example_everything_uses_every_kind_once(skeleton):
     for kind in ("poses", "positions", "orientations", "joint_angles", "distances",
                  "projections", "contacts"):
         np.testing.assert_equal(len(getattr(cs, kind)), 1, err_msg=kind)
-    np.testing.assert_equal(cs.retarget.weight, 0.5)                 # [weights]
-    np.testing.assert_equal(cs.orientations[0].weight, 2000.0)       # per constraint
+    np.testing.assert_allclose(cs.retarget.weight, 1 / 2.0 ** 2)      # [sigmas]
+    np.testing.assert_allclose(cs.orientations[0].weight, 1 / 0.02 ** 2)  # per constraint
     np.testing.assert_equal(cs.retarget.rot_local.shape, (120, skeleton.num_joints, 3, 3))
-    summary = constraint_summary(cs, skeleton)
+    summary = constraint_summary(cs, skeleton.names)
     np.testing.assert_equal(len(summary.splitlines()), 1 + 9)
     for word in ("keyframes", "pose", "position", "orientation", "joint_angle", "distance",
                  "projection", "contact", "retarget", "LeftHand", "Head"):
@@ -159,6 +159,34 @@ def test_example_everything_uses_every_kind_once(skeleton):
 
 
 # --- each kind, values by hand ----------------------------------------------------------------
+
+def test_a_sigma_is_the_weight_one_over_its_square(tmp_path, skeleton):
+    head = HEAD + "[sigmas]\ncontact = 0.05\n"
+    contact = '[[contact]]\njoint = "LeftFoot"\nstart = 0\nend = 3\n'
+    cs = _parse(head + contact + contact + "sigma = 0.002\n" + contact + "weight = 8\n",
+                skeleton, tmp_path)
+    np.testing.assert_allclose([c.weight for c in cs.contacts], [400.0, 250000.0, 8.0])
+    lines = constraint_summary(cs, skeleton.names).splitlines()
+    assert "(sigma 0.05 m)" in lines[1] and "(sigma 0.002 m)" in lines[2], lines
+    default = _parse(HEAD + contact, skeleton, tmp_path)
+    np.testing.assert_equal(default.contacts[0].weight, DEFAULT_WEIGHTS["contact"])
+    assert "sigma" not in constraint_summary(default, skeleton.names)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[[contact]]\njoint = "LeftFoot"\nstart = 0\nend = 3\nsigma = 0.01\nweight = 4\n',
+     "give sigma or weight"),
+    ('[[contact]]\njoint = "LeftFoot"\nstart = 0\nend = 3\nsigma = 0\n',
+     "sigma must be positive"),
+    ('[[contact]]\njoint = "LeftFoot"\nstart = 0\nend = 3\nsigma = 1e-200\n',
+     "too small to be a likelihood's scale"),
+    ('[sigmas]\ncontact = 0.01\n[weights]\ncontact = 4.0\n', "in both [weights] and [sigmas]"),
+    ('[sigmas]\nkeyframes = 0.01\n', "unknown key 'keyframes'"),
+])
+def test_bad_sigmas_are_refused(tmp_path, skeleton, text, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        _parse(HEAD + text, skeleton, tmp_path)
+
 
 def test_keyframes_source_frames_and_weight(tmp_path, take, skeleton):
     _cut_bvh(tmp_path / "keys.bvh", range(10))
@@ -424,7 +452,7 @@ def test_absolute_paths_are_kept(tmp_path, take, skeleton):
 def test_summary_one_line_per_constraint(tmp_path, skeleton):
     _cut_bvh(tmp_path / "keys.bvh", KEY_SOURCE_FRAMES)
     cs = _parse(ISSUE_EXAMPLE, skeleton, tmp_path)
-    lines = constraint_summary(cs, skeleton).splitlines()
+    lines = constraint_summary(cs, skeleton.names).splitlines()
     np.testing.assert_equal(len(lines), 3)
     assert "120 frames" in lines[0] and "30 fps" in lines[0]
     assert "6 key poses" in lines[1]
@@ -826,4 +854,4 @@ def test_fuzz_mutations_give_a_constraint_set_or_one_input_error(fuzz_dir, skele
         assert str(exc).startswith("fuzz.toml")
         return
     assert isinstance(cs, ConstraintSet)
-    constraint_summary(cs, skeleton)
+    constraint_summary(cs, skeleton.names)

@@ -6,10 +6,11 @@ import pytest
 
 from runtime.cli import main
 from runtime.formats.c3d import read_c3d
+from runtime.constraint_summary import constraint_summary
 from runtime.point_constraint_file import parse_point_constraints
 from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
                                     train_point_model, with_max_spectral_radius)
-from solver.constraints import ConstraintSet, Distance, PinholeCamera, Projection
+from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera, Projection
 from solver.errors import InputError
 from solver.model import TrainingSettings, spectral_radius
 from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model
@@ -241,6 +242,23 @@ distance = 0.03
         parse_point_constraints('frames = 3\nfps = 30\n[[position]]\njoint = "NoseTop"\n'
                                 'frame = 0\ntarget = [0, 0, 0]\n', face_model.layout,
                                 tmp_path, "c.toml")
+
+
+def test_point_constraints_take_the_point_models_scales(face_model, tmp_path):
+    """A point model's defaults are 0.1 mm (`DEFAULT_POINT_SIGMAS`), overridden by
+    ``[sigmas]`` and ``sigma`` as for a body; the summary names points and says a scale only
+    where it is not the point model's default."""
+    position = '[[position]]\npoint = "Mouth_Lend"\nframe = 0\ntarget = [0, 0, 0]\n'
+    cs = parse_point_constraints('frames = 3\nfps = 30\n[sigmas]\nposition = 0.001\n'
+                                 + position + position + 'sigma = 0.0002\n'
+                                 '[[distance]]\na = "Mouth_Up"\nb = "Mouth_Down"\nframe = 1\n'
+                                 'distance = 0.03\n', face_model.layout, tmp_path, "c.toml")
+    np.testing.assert_allclose([c.weight for c in cs.positions], [1e6, 2.5e7])
+    np.testing.assert_allclose(cs.distances[0].weight, DEFAULT_POINT_WEIGHTS["distance"])
+    np.testing.assert_allclose(DEFAULT_POINT_WEIGHTS["distance"], 1 / 1e-4 ** 2)
+    lines = constraint_summary(cs, face_model.layout.names, DEFAULT_POINT_WEIGHTS).splitlines()
+    assert "Mouth_Lend" in lines[1] and "(sigma 0.001 m)" in lines[1], lines
+    assert "Mouth_Up" in lines[3] and "sigma" not in lines[3], lines
 
 
 def test_solve_meets_key_frames_and_distances_and_writes_c3d(face_files, tmp_path):
