@@ -21,7 +21,6 @@ can be changed (``--data``, ``--control-energy``, ``--components``, ``--ridge``)
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,8 +28,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.bandai_walks import train_fold
-from bench.common import (add_bandai_argument, add_training_arguments, bench_arguments,
-                          print_summary, summarise, training_settings, write_report)
+from bench.common import (COVERAGE_SIGMAS, add_bandai_argument, add_training_arguments,
+                          bench_arguments, print_summary, summarise, training_settings,
+                          write_report)
 from runtime.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, Contact, KeyFrames
@@ -121,6 +121,20 @@ def errors(motion, truth, joints, contacts=()) -> dict:
     return out
 
 
+def coverage(result, truth) -> dict:
+    """The share of joint-frames whose position error is within `COVERAGE_SIGMAS` of the
+    solve's posterior scale (`pantomap solve --uncertainty`), and the mean scale (cm); none
+    for a method without them."""
+    if result.joint_sigma_m is None:
+        return {}
+    parents = truth.skeleton.parents
+    _, p0 = forward_kinematics(parents, result.motion.rot_local, result.motion.pos_local_m)
+    _, p1 = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
+    error = np.linalg.norm(p0 - p1, axis=-1)
+    return {"coverage": float(np.mean(error <= COVERAGE_SIGMAS * result.joint_sigma_m)),
+            "sigma_cm": float(100 * result.joint_sigma_m.mean())}
+
+
 def held_out_windows(walks, subject: str) -> list:
     """The 4-second windows (stride 2 s) of one held-out subject's walks; shorter takes whole
     (module docstring)."""
@@ -146,15 +160,15 @@ def window_rows(model, truth, base: dict, methods=METHODS) -> list[dict]:
                 ("ik", ik, ()), ("pca-ik", pca_ik, ())):
             if method not in methods:
                 continue
-            start = time.perf_counter()
             result = synthesise(solver_model, truth.skeleton,
                                 ConstraintSet(length, FPS, keyframes=keys, contacts=cons),
-                                SolverSettings())
+                                SolverSettings(), uncertainty=method.startswith("map"))
             rows.append({**base, "keys": count, "method": method,
-                         "seconds": time.perf_counter() - start,
+                         "seconds": result.seconds,
                          "iterations": result.iterations,
                          "objective": result.objective[-1],
-                         **errors(result.motion, truth, joints, contacts)})
+                         **errors(result.motion, truth, joints, contacts),
+                         **coverage(result, truth)})
         if "interp" in methods:
             interp = interpolate_keys(layout, keys, length, FPS)
             rows.append({**base, "keys": count, "method": "interp",
@@ -221,6 +235,7 @@ def main() -> None:
         else:
             rows, subjects = within_take(training, walks, settings)
     metrics = tuple(k for k in rows[0] if k.startswith(("deg", "cm", "root", "skate"))) + (
+        "coverage", "sigma_cm",
         "seconds", "iterations")
     summary = summarise(rows, {"subject": ["all"] + subjects, "keys": list(KEY_COUNTS),
                                "method": list(METHODS)}, metrics)

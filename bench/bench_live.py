@@ -130,7 +130,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +151,7 @@ from capture.replay import open_source
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
+from solver.calibration import tempered
 from solver.horizon import HorizonSettings
 from solver.model_file import load_model
 from solver.synthesis import output_layout
@@ -318,8 +319,25 @@ def extra_arguments(parser) -> None:
     parser.add_argument("--horizon", default="",
                         help="live solver settings other than the defaults, e.g. "
                              "window=3,iterations=2,pose_prior=0.1 (`HorizonSettings` fields)")
+    parser.add_argument("--prior-temperature", type=float, default=1.0,
+                        help="multiply the covariances of both calibrated densities (the "
+                             "innovation's and the state's) of every fold's model by this, "
+                             "after training (an experiment: 1 is the model as trained)")
     add_training_arguments(parser)
     add_bandai_argument(parser)
+
+
+def tempered_model(model, temperature: float):
+    """The model with both calibrated densities' covariances times ``temperature``
+    (`--prior-temperature`)."""
+    if temperature == 1.0:
+        return model
+    cal = model.calibration
+    return replace(model, calibration=replace(
+        cal, innovation_prior=tempered(cal.innovation_prior, temperature),
+        state_prior=tempered(cal.state_prior, temperature),
+        innovation_temperature=cal.innovation_temperature * temperature,
+        state_temperature=cal.state_temperature * temperature))
 
 
 def horizon_settings(text: str) -> HorizonSettings:
@@ -373,8 +391,10 @@ def main() -> None:
               f"({r['from_bone_3_8cm']} within 3-8 cm)")
     with threadpool_limits(limits=1):
         for subject in held_out:
-            model = train_fold([c for c in clips if c.subject != subject],
-                               training_settings(args), args.shared if args.bandai_walks else None)
+            model = tempered_model(train_fold([c for c in clips if c.subject != subject],
+                                              training_settings(args),
+                                              args.shared if args.bandai_walks else None),
+                                   args.prior_temperature)
             yardstick = None
             if "yardstick" in methods:
                 yardstick = fit_yardstick_pca([c.motion for c in clips if c.subject != subject
@@ -411,7 +431,7 @@ def main() -> None:
                     live)
     report = {"seconds": elapsed, "held_out": held_out,
               "max_frames": max_frames, "marker_sets": marker_sets,
-              "horizon_settings": asdict(live),
+              "horizon_settings": asdict(live), "prior_temperature": args.prior_temperature,
               "training_settings": asdict(training_settings(args)),
               "bandai_walks": args.bandai_walks, "sha256": digest,
               "yardstick_pca": yardsticks,

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+#: |e| of a 3-D Gaussian error with per-axis scale sigma is within this many sigma 95 % of
+#: the time (sqrt of the chi-square(3) 95 % quantile): issue 17's test of calibration.
+COVERAGE_SIGMAS = 2.795
+
 
 def summarise(rows: list[dict], by: dict[str, list], metrics: tuple[str, ...]) -> list[dict]:
     """Mean of each metric over the rows of every combination of the ``by`` values (a value

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from bench.bench_keyframes import foot_contacts
+from bench.common import COVERAGE_SIGMAS
 from bench.live_markers import blackout_frames
 from runtime.marker_set import MarkerSet
 from solver.conventions import UP_AXIS_INDEX
@@ -80,11 +81,6 @@ def score(motion, truth, marker_set, inputs, clean, hand, moving, observable,
         out.update(uncertainty_scores(np.linalg.norm(pos_w - pos_t, axis=-1), sigma_m,
                                       np.unique(marker_set.joints)))
     return out
-
-
-#: |e| of a 3-D Gaussian error with per-axis scale sigma is within this many sigma 95 % of
-#: the time (sqrt of the chi-square(3) 95 % quantile).
-COVERAGE_SIGMAS = 2.795
 
 
 def uncertainty_scores(error_m: np.ndarray, sigma_m: np.ndarray, marked: np.ndarray) -> dict:

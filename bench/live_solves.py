@@ -9,6 +9,7 @@ below means that one.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -45,7 +46,8 @@ def solve_live(model, skeleton, marker_set, markers, fps: float = FPS,
     (`AlignedOutput`), each step's time (ns), one fresh solver, and each output frame's joints'
     posterior scales (T, J) as `pantomap live --uncertainty` writes them (`FramePoses`; not
     in the step times)."""
-    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set, fps, settings)
+    horizon = RecedingHorizon.for_marker_set(model, skeleton, marker_set, fps,
+                                             replace(settings, uncertainty=True))
     return run_horizon(horizon, model, skeleton, markers, fps)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import json
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     outputs = [make_sink(spec, context) for spec in specs] + list(extra_sinks)
     if uncertainty is not None:
         outputs.append(UncertaintyRecorder(uncertainty))
+        settings = replace(settings, uncertainty=True)
     with open_source(source, marker_set, pace=pace, up=up, loop=loop, skeleton=skeleton,
                      record_raw=record_raw) as frames:
         step = rate_step(frames.fps, model.fps, source)

@@ -99,6 +99,10 @@ def calibration_summary(model: StatisticalModel) -> str:
         s = cal.root_acceleration_sigma
         text += (f"\n  root acceleration sigma {1000 * s[0]:.2f} {1000 * s[1]:.2f} "
                  f"{1000 * s[2]:.2f} mm/frame^2, heading {np.degrees(s[3]):.2f} deg/frame^2")
+    if cal.style_covariance is not None:
+        share = np.trace(cal.style_covariance) / np.sum(model.pca.variances[:model.num_states])
+        text += (f"\n  a take's own mean pose: its spread over the training clips is "
+                 f"{100 * share:.0f} % of the states' variance (in the posterior uncertainty)")
     return text
 
 

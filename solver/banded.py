@@ -74,6 +74,17 @@ class NormalEquations:
                 block, columns = _normal_block(groups, jac_t, ok, a, b)
                 _scatter_add(self.blocks, (frames[ok, b], lag[ok]), block, columns)
 
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``J^T J x`` for columns x (T, n, c) -> (T, n, c), from the lower blocks and their
+        transposes (the matrix is symmetric)."""
+        t = self.num_frames
+        out = np.einsum("tab,tbc->tac", self.blocks[:, 0], x)
+        for k in range(1, min(self.bandwidth, t - 1) + 1):
+            lower = self.blocks[:t - k, k]                     # block (s + k, s)
+            out[k:] += np.einsum("tab,tbc->tac", lower, x[:t - k])
+            out[:t - k] += np.einsum("tba,tbc->tac", lower, x[k:])
+        return out
+
     def solve(self, damping: float) -> np.ndarray:
         """Solve ``(J^T J + damping * diag(J^T J) + eps I) delta = -J^T r`` (Marquardt's
         scaling). Returns delta (T, n)."""

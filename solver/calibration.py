@@ -35,6 +35,13 @@ report says so.
 Root acceleration (body models): the root's world position (m) and heading (rad) have no
 learned dynamics; their second differences per frame in the training clips give a Gaussian
 scale per coordinate (`root_acceleration_sigma`, m/frame^2 and rad/frame^2).
+
+Style (`take_style_covariance`): a performer, or a take, holds its own mean pose for the whole
+take, which the per-frame densities treat as independent draws. The covariance of the
+training clips' mean states (frame-weighted, PCA units) is how far a take's mean strays from
+the training mean. The solvers do not move their estimate by it (an estimate of it from the
+take's own frames only confirms the solver's errors: BENCHMARKS.md, issue 17, session 11); the
+posterior uncertainty adds the bias it leaves in the estimate (`solver.posterior`).
 """
 
 from __future__ import annotations
@@ -64,6 +71,7 @@ class Calibration:
     root_acceleration_sigma : (4,) per-frame second-difference scale of the root's world
         position (m/frame^2, x y z) and heading (rad/frame^2), or None (point models)
     report : how they were chosen (JSON-able): ridge, temperatures, folds, held-out scores
+    style_covariance : module docstring
     """
 
     innovation_prior: GaussianMixture
@@ -73,6 +81,9 @@ class Calibration:
     state_temperature: float
     root_acceleration_sigma: np.ndarray | None
     report: dict = field(default_factory=dict)
+    #: (dx, dx) the covariance of a take's mean state about the training mean
+    #: (`take_style_covariance`), or None (a model stored before it was learned)
+    style_covariance: np.ndarray | None = None
 
 
 def tempered(gmm: GaussianMixture, temperature: float, shrinkage: float = 0.0
@@ -161,6 +172,16 @@ def root_acceleration_sigma(clip_roots: list[np.ndarray]) -> np.ndarray:
     world position (m) and unwrapped heading (rad)."""
     acc = np.concatenate([r[2:] - 2 * r[1:-1] + r[:-2] for r in clip_roots if len(r) >= 3])
     return np.sqrt(np.mean(acc * acc, axis=0))
+
+
+def take_style_covariance(clip_states: list[np.ndarray]) -> np.ndarray:
+    """(dx, dx) the frame-weighted covariance of the clips' mean states (each clip (T_c, dx))
+    about their frame-weighted mean: the spread of a take's own mean pose (module docstring).
+    Zero with one clip (no spread to measure)."""
+    frames = np.array([len(x) for x in clip_states], dtype=float)
+    means = np.array([x.mean(axis=0) for x in clip_states])
+    centred = means - np.average(means, axis=0, weights=frames)
+    return np.einsum("c,ca,cb->ab", frames, centred, centred) / frames.sum()
 
 
 def innovation_prior_from_controls(control_prior: GaussianMixture, basis: np.ndarray,

@@ -67,6 +67,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from solver.constraints import ConstraintSet, PointPosition
@@ -80,7 +81,8 @@ from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_stat
                               mixture_whitening, root_acceleration_sqrt_precision)
 from solver.pose import (NUM_GLOBAL, NUM_TILT, PoseFeatures, local_rotations, local_translations,
                          pose_point_jacobian)
-from solver.posterior import dense_frame_covariance, joint_position_sigma_m
+from solver.posterior import (dense_frame_covariance, joint_position_sigma_m, state_offset_map,
+                              style_bias, with_style)
 from solver.skeleton import Skeleton
 from solver.synthesis import heading_from_points, output_layout
 
@@ -151,6 +153,11 @@ class HorizonSettings:
         (`solver.marker_noise`); a marker rejected as an outlier for that long is taken in
         again
     prior : dynamics and root weights (`PriorWeights`; root_velocity is not used live)
+    uncertainty : track, frame by frame, the bias a take's style leaves in the history
+        (`RecedingHorizon._style_bias`, about 1 ms a frame in `prepare`), so that
+        `RecedingHorizon.joint_sigma_m` includes it; without it, the scales are the
+        posterior's of the objective alone (over-confident where only the prior sees the
+        pose). `pantomap live --uncertainty` sets it.
     """
 
     window: int = DEFAULT_WINDOW
@@ -161,6 +168,7 @@ class HorizonSettings:
     anchor_s: float = 1.0
     noise_s: float = 1.0
     prior: PriorWeights = field(default_factory=lambda: PriorWeights(root_velocity=0.0))
+    uncertainty: bool = False
 
     def __post_init__(self):
         if self.window < 1 or self.iterations < 1 or self.lag < 0 or self.predict < 0:
@@ -279,6 +287,9 @@ class RecedingHorizon:
         #: about them (marginalised: `_commit`); None before the first frame
         self.history: np.ndarray | None = None
         self.history_prior: GaussianPrior | None = None
+        #: (H n, dx) the history's bias per unit of a style offset (`_style_bias`), None
+        #: while the history is the padding before a take's first frame
+        self._history_style_bias: np.ndarray | None = None
         self._recent = np.zeros((0, model.num_states))            # states for the anchor
         self._anchor_frames = max(1, int(round(settings.anchor_s * self.fps)))
         cal = model.calibration
@@ -372,6 +383,7 @@ class RecedingHorizon:
         self.variables = self._solve(first_lin, FIRST_FRAME_ITERATIONS)
         self.history = np.repeat(self.variables[:1], self.model.dynamics.order, axis=0)
         self.history_prior = self._padding_prior(self.variables[0])
+        self._history_style_bias = None              # the padding: as biased as the prior
         self._padding = self.model.dynamics.order
         self._recent = self.variables[:1, self._states].copy()
 
@@ -582,6 +594,9 @@ class RecedingHorizon:
             at = len(self.history) * self.frame_size
             normal[at:at + NUM_GLOBAL, at:at + NUM_GLOBAL] += np.eye(NUM_GLOBAL) / \
                 VAGUE_ROOT_SIGMA ** 2
+        if self._tracks_style:
+            bias, _ = self._style_bias(normal, normal - lin.prior_normal, len(self.history))
+            self._history_style_bias = bias[self.frame_size:]
         self.history_prior = marginalised(normal, gradient, u, self.frame_size)
         self.history = u[1:]
         self._padding = max(0, self._padding - 1)
@@ -759,18 +774,55 @@ class RecedingHorizon:
     def joint_sigma_m(self, back: int = 0) -> np.ndarray:
         """(J,) the posterior scale (m) of each joint's world position in the window's frame
         ``back`` frames before the newest (`solver.posterior`), from the Gauss-Newton
-        Hessian of the last solve, the history's uncertainty included (`history_prior`). The
-        frame ``emitted_lag`` back is the one `step` gave out; `trailing` gives the ones after
-        it."""
+        Hessian of the last solve, the history's uncertainty included (`history_prior`), and
+        the bias a take's style leaves where only the prior sees the pose. The frame
+        ``emitted_lag`` back is the one `step` gave out; `trailing` gives the ones after it."""
         f_count, n = self.variables.shape
         k = f_count - 1 - back
         if not 0 <= k < f_count:
             raise ValueError(f"no frame {back} back in a window of {f_count}")
         lin, terms = self._posterior
         _, normal, _ = self._normal_equations(lin, terms)
-        cov_v = dense_frame_covariance(normal, lin.num_history + k, n)
+        bias, solve = self._style_bias(normal, normal - lin.prior_normal, lin.num_history)
+        rows = slice((lin.num_history + k) * n, (lin.num_history + k + 1) * n)
+        select = np.zeros((len(normal), n))
+        select[rows] = np.eye(n)
+        cov_v = solve(select)[rows]
+        if bias is not None:
+            cov_v = with_style(cov_v, bias[rows], self.model.calibration.style_covariance)
         return joint_position_sigma_m(self.layout, self.model.pca, self.variables[k:k + 1],
                                       cov_v[None])[0]
+
+    @property
+    def _tracks_style(self) -> bool:
+        """The style's bias is tracked: asked for (`HorizonSettings.uncertainty`), and the
+        model has a style covariance (`Calibration.style_covariance`)."""
+        return (self.settings.uncertainty
+                and self.model.calibration.style_covariance is not None)
+
+    def _style_bias(self, normal: np.ndarray, data_normal: np.ndarray, num_history: int
+                    ) -> tuple[np.ndarray | None, object]:
+        """The bias map G (rows of ``normal``, dx) of a style offset (`solver.posterior`):
+        ``data_normal`` the markers' part of ``normal``, the first ``num_history`` frames the
+        history's, with its prior (`history_prior`) and its own bias map; and the solve by
+        ``normal`` it used. G is None unless the style is tracked (`_tracks_style`)."""
+        factor = cho_factor(normal + 1e-12 * np.eye(len(normal)), check_finite=False)
+
+        def solve(rhs):
+            return cho_solve(factor, rhs, check_finite=False)
+
+        if not self._tracks_style:
+            return None, solve
+        style = self.model.calibration.style_covariance
+        n = self.frame_size
+        offset = state_offset_map(len(normal) // n, n, len(style))
+        rhs = data_normal @ offset
+        h = num_history * n
+        if h:
+            history_bias = (-offset[:h] if self._history_style_bias is None
+                            else self._history_style_bias)
+            rhs[:h] += self.history_prior.information @ (offset[:h] + history_bias)
+        return style_bias(solve, rhs, offset), solve
 
     def _marker_weights(self, count: int | None = None) -> dict:
         """The markers' observations (m) and weights (per m^2) of the window's first

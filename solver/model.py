@@ -19,7 +19,7 @@ import numpy as np
 
 from solver.calibration import (Calibration, calibrate, clip_innovations,
                                 innovation_prior_from_controls, root_acceleration_sigma,
-                                tempered, uncalibrated)
+                                take_style_covariance, tempered, uncalibrated)
 from solver.gmm import GaussianMixture, fit_gaussian_mixture, supported_components
 from solver.point_layout import PointLayout
 from solver.pose import PoseLayout
@@ -349,7 +349,8 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
     basis = w[:, :du].copy()
     dynamics = LinearDynamics(transition, basis, s, perpendicular_variance(residuals, basis))
     done(TRAINING_STAGES[1])
-    states = np.concatenate([pca.states_from_features(y) for y in clip_features])
+    clip_states = [pca.states_from_features(y) for y in clip_features]
+    states = np.concatenate(clip_states)
     # too few frames for K full Gaussians: fewer, said in the training record
     k_control = supported_components(len(residuals), basis.shape[1], settings.num_components)
     k_initial = supported_components(len(states), states.shape[1], settings.num_components)
@@ -370,7 +371,8 @@ def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray
                  report["innovation_shrinkage"]),
         tempered(state_prior, report["state_temperature"], report["state_shrinkage"]),
         report["ridge"],
-        report["innovation_temperature"], report["state_temperature"], root_sigma, report)
+        report["innovation_temperature"], report["state_temperature"], root_sigma, report,
+        take_style_covariance(clip_states))
     info = {**(training_info or {}), "learned_spectral_radius": learned_radius}
     if min(k_control, k_initial) < settings.num_components:
         info["fewer_components"] = (

@@ -24,6 +24,8 @@ or unicode array, so ``numpy.load(path, allow_pickle=False)`` reads it.
     calibration_innovation_prior_{weights,means,covariances}  (K,), (K, dx), (K, dx, dx)
     calibration_state_prior_{weights,means,covariances}       (K,), (K, dx), (K, dx, dx)
     calibration_root_acceleration_sigma (4,)   body models: m/frame^2 (x, y, z), rad/frame^2
+    calibration_style_covariance (dx, dx)      a take's mean state's covariance (optional:
+                                               files written before it have none)
 
 Version 1 files (no ``kind``) are body models and still load; version 1 and 2 files have no
 calibration and get the paper's innovation density at temperature 1 (`StatisticalModel`).
@@ -110,6 +112,8 @@ def _common_arrays(model: StatisticalModel, metadata: dict) -> dict[str, np.ndar
     if cal.root_acceleration_sigma is not None:
         arrays["calibration_root_acceleration_sigma"] = np.asarray(cal.root_acceleration_sigma,
                                                                    float)
+    if cal.style_covariance is not None:
+        arrays["calibration_style_covariance"] = np.asarray(cal.style_covariance, float)
     return arrays
 
 
@@ -132,8 +136,15 @@ def _calibration(arrays: dict[str, np.ndarray], meta: dict, dx: int) -> Calibrat
     temps = (float(report["innovation_temperature"]), float(report["state_temperature"]))
     if not all(t > 0 for t in temps) or float(report["ridge"]) < 0:
         raise ValueError("calibration temperatures must be positive and the ridge >= 0")
+    style = arrays.get("calibration_style_covariance")
+    if style is not None:
+        style = style.astype(float)
+        if (style.shape != (dx, dx) or not np.allclose(style, style.T, atol=1e-12)
+                or np.linalg.eigvalsh(style).min() < -1e-9 * max(1.0, np.abs(style).max())):
+            raise ValueError(f"calibration_style_covariance must be a symmetric positive "
+                             f"semi-definite ({dx}, {dx}) matrix")
     return Calibration(innovation, state, float(report["ridge"]), *temps,
-                       None if root is None else root.astype(float), report)
+                       None if root is None else root.astype(float), report, style)
 
 
 def model_arrays(model: StatisticalModel) -> dict[str, np.ndarray]:

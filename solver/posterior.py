@@ -6,7 +6,24 @@ block carried through the joint's Jacobian; its scale ``sigma_m`` is the square 
 mean of the covariance's three diagonal entries (m).
 
 Used by the live solver (`solver.horizon.RecedingHorizon.joint_sigma_m`, on its window's dense
-normal matrix) and the offline one (`offline_joint_sigma_m`, on the block-banded one).
+normal matrix) and the offline one (`solver.synthesis.joint_sigma_m`, on the block-banded one).
+
+**A take's style.** The densities treat frames as independent draws about the training mean,
+but a performer holds an own mean pose for the whole take: an offset ``s ~ N(0, S)`` of every
+frame's state (S, `Calibration.style_covariance`, learned from the training clips' means).
+The estimate is not moved by it, but it is biased by it where the prior decides the pose: the
+linearised estimate solves ``N x = H_data d + H_hist m + H_prior mu``, so its bias is ``G s``
+with (`style_bias`)::
+
+    G = N^-1 (H_data E + H_hist (E + B_hist)) - E
+
+E puts s on every frame's states, H_data is the markers' (or the constraints') part of the
+normal matrix N, H_hist the history's prior (live) and B_hist its own bias per unit of s: the
+rows of G of the frames that joined the history (a take's padding frames before the first:
+``-E``, as biased as the prior). The posterior covariance of a frame's variables is then
+``P + G S G^T`` (`with_style`): where markers fix the pose, G is zero; where only the prior
+sees it, the style's spread is added. Coverage on held-out performers: BENCHMARKS.md, issue 17,
+session 14.
 """
 
 from __future__ import annotations
@@ -38,6 +55,30 @@ def joint_position_sigma_m(layout: PoseLayout, pca: Pca, v: np.ndarray, cov_v: n
     return np.sqrt(np.trace(cov_p, axis1=-2, axis2=-1) / 3.0)
 
 
+def state_offset_map(num_frames: int, frame_size: int, num_states: int) -> np.ndarray:
+    """(F n, dx) E: one state offset on every frame's states (the last ``num_states`` of each
+    frame's ``frame_size`` variables), nothing on the roots."""
+    out = np.zeros((num_frames, frame_size, num_states))
+    out[:, NUM_GLOBAL:] = np.eye(num_states)
+    return out.reshape(num_frames * frame_size, num_states)
+
+
+def style_bias(solve, data_times_offset: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """(F n, dx) G = N^-1 (data_times_offset) - E (module docstring), ``solve`` applying
+    N^-1 to columns, ``data_times_offset`` the right-hand side (H_data E, plus the history's
+    term live), ``offset`` E (`state_offset_map`)."""
+    return solve(data_times_offset) - offset
+
+
+def with_style(cov_v: np.ndarray, bias: np.ndarray, style_covariance: np.ndarray | None
+               ) -> np.ndarray:
+    """(..., n, n) the frames' covariances plus the style's ``G S G^T`` (bias (..., n, dx));
+    unchanged when the model has no style covariance."""
+    if style_covariance is None:
+        return cov_v
+    return cov_v + bias @ style_covariance @ np.swapaxes(bias, -1, -2)
+
+
 def dense_frame_covariance(normal: np.ndarray, frame: int, frame_size: int) -> np.ndarray:
     """(n, n) frame ``frame``'s block of the inverse of a dense normal matrix (F n, F n)."""
     size = len(normal)
@@ -51,8 +92,24 @@ def dense_frame_covariance(normal: np.ndarray, frame: int, frame_size: int) -> n
 def banded_frame_covariances(eq: NormalEquations) -> np.ndarray:
     """(T, n, n) every frame's block of the inverse of block-banded normal equations, by
     solving for the frames' unit columns, `CHUNK_FRAMES` frames at a time."""
+    factor = cholesky_banded(eq._band(0.0), lower=True)
+    return _banded_blocks(factor, eq.num_frames, eq.frame_size)
+
+
+def banded_style_bias(eq: NormalEquations, data: NormalEquations, num_states: int
+                      ) -> np.ndarray:
+    """(T, n, dx) every frame's bias per unit of a style offset (`style_bias`; offline there
+    is no history), ``data`` the constraints' part of ``eq``."""
     t, n = eq.num_frames, eq.frame_size
     factor = cholesky_banded(eq._band(0.0), lower=True)
+    offset = state_offset_map(t, n, num_states)
+    bias = style_bias(lambda rhs: cho_solve_banded((factor, True), rhs),
+                      data.times(offset.reshape(t, n, -1)).reshape(t * n, -1), offset)
+    return bias.reshape(t, n, num_states)
+
+
+def _banded_blocks(factor: np.ndarray, t: int, n: int) -> np.ndarray:
+    """(T, n, n) the diagonal blocks of the inverse of the factorised banded matrix."""
     out = np.empty((t, n, n))
     for start in range(0, t, CHUNK_FRAMES):
         stop = min(start + CHUNK_FRAMES, t)

@@ -21,7 +21,8 @@ from solver.objective import (FRAME_HEADING, FRAME_POS, Majoriser, PriorWeights,
                               root_pose_residuals, root_residuals, state_residuals)
 from solver.pose import (NUM_GLOBAL, PoseFeatures, PoseLayout, features_from_motion,
                          motion_from_features)
-from solver.posterior import banded_frame_covariances, joint_position_sigma_m
+from solver.posterior import (banded_frame_covariances, banded_style_bias,
+                              joint_position_sigma_m, with_style)
 from solver.rotations import relative_rotvec, slerp
 from solver.skeleton import Motion, Skeleton
 from solver.spline import SplineBasis, spline_basis
@@ -354,16 +355,28 @@ def motion_from_variables(setup: SynthesisSetup, v: np.ndarray) -> Motion:
     return motion_from_features(setup.layout, feats, setup.constraints.fps)
 
 
+#: The objective's prior terms (`residual_groups`' names); the rest are the constraints.
+PRIOR_TERMS = ("dynamics", "initial_state", "root")
+
+
 def joint_sigma_m(setup: SynthesisSetup, v: np.ndarray) -> np.ndarray:
     """(T, J) each frame's joints' posterior world-position scale (m) at the solution v
     (`solver.posterior`: the block-banded Gauss-Newton Hessian of the objective, frame
-    unknowns, the mixtures' responsibilities and robust weights taken at v)."""
+    unknowns, the mixtures' responsibilities and robust weights taken at v; and the bias a
+    take's style leaves where only the prior sees the pose)."""
     groups = residual_groups(setup, v, majoriser_at(setup, v), True, _robust_scales(setup, v))
     eq = NormalEquations(setup.num_frames, setup.frame_size, setup.bandwidth)
-    for _, g in groups:
+    data = NormalEquations(setup.num_frames, setup.frame_size, setup.bandwidth)
+    for name, g in groups:
         eq.add(g)
-    return joint_position_sigma_m(setup.layout, setup.model.pca, v,
-                                  banded_frame_covariances(eq), features(setup, v))
+        if name not in PRIOR_TERMS:
+            data.add(g)
+    covariances = banded_frame_covariances(eq)
+    style = setup.model.calibration.style_covariance
+    if style is not None:
+        covariances = with_style(covariances, banded_style_bias(eq, data, len(style)), style)
+    return joint_position_sigma_m(setup.layout, setup.model.pca, v, covariances,
+                                  features(setup, v))
 
 
 def synthesise(model: StatisticalModel, skeleton: Skeleton, constraints: ConstraintSet,
