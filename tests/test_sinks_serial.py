@@ -20,7 +20,6 @@ from runtime.sinks.servo_protocols import maestro_command, ssc32_command
 from solver.errors import InputError
 from solver.rotations import matrix_about_axis, matrix_from_rotvec
 
-from conftest import REPO_ROOT
 from sink_frames import frame_at, session, take
 
 EXAMPLE = REPO_ROOT / "recordings" / "servos" / "example_arm.toml"

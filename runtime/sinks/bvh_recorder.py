@@ -34,7 +34,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from runtime.formats.bvh import BvhFile, _format_rows, bvh_from_motion, format_bvh, parse_bvh
+from runtime.formats.bvh import BvhFile, bvh_from_motion, format_bvh, parse_bvh
+from runtime.formats.bvh_file import format_rows
 from runtime.formats.source import decode_text, read_source_bytes
 from runtime.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
@@ -205,7 +206,7 @@ class BvhRecorder:
             return
         rows = self._rows()
         self._rot, self._pos = [], []
-        data = ("\n".join(_format_rows(rows)) + "\n").encode("ascii")
+        data = ("\n".join(format_rows(rows)) + "\n").encode("ascii")
         count = self._count + len(rows)
         try:
             os.lseek(self._fd, self._end, os.SEEK_SET)
