@@ -49,7 +49,8 @@ from bench.live_solves import solve_live
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
-from solver.marker_calibration import ROTATION_SIGMA_RAD, calibrate_marker_offsets
+from solver.marker_calibration import calibrate_marker_offsets
+from solver.motion_calibration import ROTATION_SIGMA_RAD
 from solver.model_file import load_model
 
 CASES = ("nominal", "rest", "motion")

@@ -45,7 +45,7 @@ from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
 from runtime.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
-from solver.marker_calibration import ROTATION_SIGMA_RAD
+from solver.motion_calibration import ROTATION_SIGMA_RAD
 from solver.synthesis import output_layout
 
 SHIFT_M = (0.02, 0.04)

@@ -22,5 +22,5 @@ L_FRAME_FRAMES = 30
 #: source's start.
 MARKER_CALIBRATION_SECONDS = 1.0
 #: ``calibrate markers`` over motion: the longest stretch of a source it reads by default (s);
-#: its fit spreads `solver.marker_calibration.MAX_MOTION_FRAMES` frames over what it read.
+#: its fit spreads `solver.motion_calibration.MAX_MOTION_FRAMES` frames over what it read.
 MARKER_CALIBRATION_MAX_SECONDS = 120.0

@@ -3,7 +3,7 @@
 By default from any motion: the source's frames (its whole length, up to
 `MARKER_CALIBRATION_MAX_SECONDS`, or its first ``--seconds``) are solved by the live solver
 with the marker set's offsets, and
-`solver.marker_calibration.calibrate_offsets_over_motion` fits the offsets jointly with those
+`solver.motion_calibration.calibrate_offsets_over_motion` fits the offsets jointly with those
 frames' poses (`fit_marker_set_over_motion`). ``--rest-pose`` instead takes the source's
 first ``--seconds`` (default `MARKER_CALIBRATION_SECONDS`) as the performer standing in the
 skeleton's rest pose (`measure_marker_set`; a camera source's
@@ -34,8 +34,8 @@ from runtime.skeleton_file import load_skeleton, skeleton_bvh
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 from solver.files import atomic_write_text, check_output_path
-from solver.marker_calibration import (ROTATION_SIGMA_RAD, STILL_SPREAD_RAD, MarkerCalibration,
-                                       MotionCalibration, calibrate_marker_offsets,
+from solver.marker_calibration import MarkerCalibration, calibrate_marker_offsets
+from solver.motion_calibration import (ROTATION_SIGMA_RAD, STILL_SPREAD_RAD, MotionCalibration,
                                        calibrate_offsets_over_motion, pose_prior_from_model)
 from solver.rotations import geodesic_angle
 from solver.skeleton import Skeleton

@@ -299,7 +299,7 @@ def test_live_calibrate_markers_needs_positive_seconds(tmp_path):
 # --- over motion (`calibrate_offsets_over_motion`) ------------------------------------------
 
 from runtime.formats.bvh import load_bvh_motion  # noqa: E402
-from solver.marker_calibration import (calibrate_offsets_over_motion,  # noqa: E402
+from solver.motion_calibration import (calibrate_offsets_over_motion,  # noqa: E402
                                        motion_frames)
 
 #: No hold on the poses' turns about their start (the default holds them near the live
@@ -370,7 +370,7 @@ def test_a_head_marker_turns_with_the_head_and_is_reported_under_determined(walk
 
 
 def test_pose_spread_is_each_joints_rms_turn_about_its_mean():
-    from solver.marker_calibration import pose_spread_rad
+    from solver.motion_calibration import pose_spread_rad
     still = np.broadcast_to(matrix_from_rotvec(np.full((4, 3), 0.3)), (6, 4, 3, 3))
     joints = [1, 2, 3]
     assert pose_spread_rad(still, joints) == pytest.approx(0.0, abs=1e-7)
@@ -518,7 +518,7 @@ def test_skeleton_bvh_reads_back_as_the_skeleton():
 def test_the_pose_priors_gradient_is_its_cost_derivative():
     """`_pose_prior_terms` against central differences of its own cost, per frame and joint
     axis (local perturbations ``R_j exp(d)``)."""
-    from solver.marker_calibration import _pose_prior_terms, pose_prior_from_model
+    from solver.motion_calibration import _pose_prior_terms, pose_prior_from_model
     from solver.model_file import load_model
 
     prior = pose_prior_from_model(load_model(REPO / "runtime" / "data" / "default_model.npz"))
