@@ -34,7 +34,7 @@ from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_scores import toe_skate
 from bench.live_solves import solve_live
 from runtime.calibrate_markers import fit_offsets_over_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from solver.kinematics import forward_kinematics
 from solver.model_file import load_model

@@ -93,7 +93,7 @@ def main() -> None:
     args = bench_arguments(__doc__, "c3d_guard", extra)
     from tests.fuzzing import mutate_bytes
     from runtime.formats.c3d import read_c3d, write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
 
     work = Path(tempfile.mkdtemp(prefix="c3d_guard_"))
     seeds = {}

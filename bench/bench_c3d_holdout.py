@@ -46,7 +46,7 @@ from bench.bench_live import BUNDLED_SKELETON, DEFAULT_MODEL, c3d_markers
 from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import solve_live
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
 from solver.marker_calibration import calibrate_marker_offsets

@@ -78,7 +78,7 @@ from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.calibrate_markers import measure_marker_set
 from runtime.heap import keep_freed_memory
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.horizon import RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
 from solver.model_file import load_model

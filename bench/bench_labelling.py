@@ -74,7 +74,7 @@ from capture.pair_source import MarkerFrameSource
 from capture.raw_recording import ImagePair
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.model import TrainingSettings
 

@@ -17,9 +17,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("solver", "runtime", "capture", "viewer", "bench")
-#: ``runtime`` modules of the bottom layer (issue 21's "runtime/types" and "runtime/formats").
-TYPES = ("runtime.frames", "runtime.pose_frame", "runtime.markers", "runtime.marker_set",
-         "runtime.toml_table")
+#: The packages of ``runtime``'s bottom layer: its frame types and its file formats.
+TYPES = ("runtime.types",)
 MAX_LINES = 500
 
 

@@ -148,7 +148,7 @@ from bench.live_scores import METRICS, WEIGHTS, observable_joints, score
 from bench.live_solves import FPS, METHODS, solve, solve_live
 from bench.yardstick import YardstickPca, fit_yardstick_pca
 from capture.replay import open_source
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
 from solver.calibration import tempered

@@ -29,7 +29,7 @@ from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.track import write_track
 from runtime.heap import keep_freed_memory
 from runtime.live import run_live
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.conventions import NS_PER_S
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world

@@ -46,7 +46,7 @@ from bench.bench_live import leave_subject_out, walking_subjects
 from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, run_horizon
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics

@@ -35,7 +35,7 @@ from bench.common import bench_arguments, write_report
 from bench.live_markers import BLACKOUT_JOINT, damage, marker_tracks, markers_below
 from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, run_horizon
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.training import load_clips
 from solver.gmm import GaussianMixture
 from solver.horizon import HorizonSettings, RecedingHorizon

@@ -48,7 +48,7 @@ from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, solve_live
 from capture.synthetic_rig import with_rest_pose
 from runtime.calibrate_markers import calibration_summary, fit_offsets_over_motion
-from runtime.marker_set import MarkerSet, load_marker_set
+from runtime.types.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
 from solver.marker_calibration import calibrate_marker_offsets

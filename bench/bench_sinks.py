@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
 from runtime.formats.bvh import load_bvh_motion
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.bvh_recorder import FLUSH_INTERVAL_S, BvhRecorder
 from runtime.sinks.humanoid import humanoid_map, humanoid_pose
 from runtime.sinks.serial_sink import SerialServoSink

@@ -30,8 +30,8 @@ from capture.replay import open_source
 from runtime.heap import keep_freed_memory
 from runtime.live import FramePoses
 from runtime.loop import LiveLoop
-from runtime.marker_set import load_marker_set
-from runtime.pose_frame import SessionInfo
+from runtime.types.marker_set import load_marker_set
+from runtime.types.pose_frame import SessionInfo
 from runtime.sinks.vmc import VmcSink
 from runtime.skeleton_file import load_skeleton
 from solver.horizon import HorizonSettings, RecedingHorizon

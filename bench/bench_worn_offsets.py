@@ -42,7 +42,7 @@ from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, solve_live
 from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from runtime.training import load_clips
 from solver.motion_calibration import ROTATION_SIGMA_RAD

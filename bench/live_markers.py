@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.marker_set import MarkerSet
+from runtime.types.marker_set import MarkerSet
 from solver.kinematics import ancestor_mask, forward_kinematics, points_world
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,7 +12,7 @@ import numpy as np
 from bench.bench_keyframes import foot_contacts
 from bench.common import COVERAGE_SIGMAS
 from bench.live_markers import blackout_frames
-from runtime.marker_set import MarkerSet
+from runtime.types.marker_set import MarkerSet
 from solver.conventions import UP_AXIS_INDEX
 from solver.kinematics import ancestor_mask, forward_kinematics, points_world
 from solver.rotations import geodesic_angle

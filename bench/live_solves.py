@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from bench.yardstick import YardstickPca, solve_yardstick
-from runtime.marker_set import MarkerSet
+from runtime.types.marker_set import MarkerSet
 from solver.baselines import smoothness_model
 from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet, PointPosition
 from solver.horizon import AlignedOutput, HorizonSettings, RecedingHorizon

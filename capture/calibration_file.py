@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from capture.camera_model import CameraCalibration
-from runtime.toml_table import (TomlTable, decode_toml, describe, read_toml_text, toml_key,
+from runtime.types.toml_table import (TomlTable, decode_toml, describe, read_toml_text, toml_key,
                                 toml_value)
 from solver.errors import InputError
 from solver.limits import MAX_CAMERA_DISTANCE_M, beyond

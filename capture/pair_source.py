@@ -34,7 +34,7 @@ def marker_frames(pairs: Iterable[ImagePair], process: Callable[..., object],
                   predict: Callable[[], np.ndarray | None] | None = None) -> Iterator:
     """``process(left, right, timestamp_ns, index, predicted_world_m)`` of each pair: the hook
     for the stereo pipeline (`StereoMarkerPipeline.process`), which returns a
-    `runtime.frames.MarkerFrame`. ``predict()``, asked before each pair, gives the markers
+    `runtime.types.frames.MarkerFrame`. ``predict()``, asked before each pair, gives the markers
     (M, 3) expected in it, or None (then, and without ``predict``, ``predicted_world_m`` is
     None)."""
     for pair in pairs:
@@ -44,7 +44,7 @@ def marker_frames(pairs: Iterable[ImagePair], process: Callable[..., object],
 
 class MarkerFrameSource:
     """The live-source protocol of `capture.replay.ReplaySource` (a context manager with
-    ``fps`` and ``labels``, iterating `runtime.frames.MarkerFrame`) over a pair source, with a
+    ``fps`` and ``labels``, iterating `runtime.types.frames.MarkerFrame`) over a pair source, with a
     camera source's own: ``predictor`` (the live loop's predicted markers, for the labeller),
     ``use_marker_set`` (offsets measured on the performer) and ``stats`` (the last pair's
     `capture.stereo_pipeline.FrameStats`). Iterating settles the garbage collector before the

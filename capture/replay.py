@@ -2,7 +2,7 @@
 
 ``pantomap live --source replay:FILE`` reads a C3D file (`runtime.formats.c3d`) or the
 project's track format (``.npz``, `runtime.formats.track`) and yields
-`runtime.frames.MarkerFrame` objects in the marker set's order. The whole file is read once, at
+`runtime.types.frames.MarkerFrame` objects in the marker set's order. The whole file is read once, at
 open; iteration only slices it.
 """
 
@@ -18,8 +18,8 @@ import numpy as np
 from capture.camera_sources import CAMERA_SCHEMES, RECORDING_SCHEMES, open_camera_source
 from runtime.formats.c3d import read_c3d
 from runtime.formats.track import read_track_file
-from runtime.frames import MarkerFrame
-from runtime.marker_set import MarkerSet
+from runtime.types.frames import MarkerFrame
+from runtime.types.marker_set import MarkerSet
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
 

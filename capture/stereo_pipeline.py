@@ -1,4 +1,4 @@
-"""The stereo marker path: two cameras' images -> labelled `runtime.frames.MarkerFrame`.
+"""The stereo marker path: two cameras' images -> labelled `runtime.types.frames.MarkerFrame`.
 
 Per frame pair (`StereoMarkerPipeline.process`): bright blobs in each view
 (`capture.blobs.detect_blobs`), undistortion (`CameraCalibration.undistort`), epipolar
@@ -28,7 +28,7 @@ from capture.labelling import Labeller, LabellerSettings
 from capture.rest_pose_fit import rest_pose_markers
 from capture.merges import blob_radii_px, merged_pairs
 from capture.triangulation import StereoGeometry, match_and_triangulate, reproject
-from runtime.frames import MarkerFrame
+from runtime.types.frames import MarkerFrame
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
            "stereo_points"]

@@ -50,7 +50,7 @@ SIX_MARKERS = HERE / "markersets" / "six_joint_centres.toml"
 def write_marker_track(take: Path) -> Path:
     """The six joint-centre markers of a take, as a track file beside it."""
     from runtime.formats.track import write_track
-    from runtime.marker_set import load_marker_set
+    from runtime.types.marker_set import load_marker_set
     from solver.conventions import NS_PER_S
     from solver.kinematics import forward_kinematics, points_world
 

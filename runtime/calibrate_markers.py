@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from capture.defaults import MARKER_CALIBRATION_MAX_SECONDS, MARKER_CALIBRATION_SECONDS
-from runtime.frames import MarkerFrame
-from runtime.marker_set import MarkerSet, load_marker_set, marker_set_text
+from runtime.types.frames import MarkerFrame
+from runtime.types.marker_set import MarkerSet, load_marker_set, marker_set_text
 from runtime.formats.bvh import write_bvh
 from runtime.skeleton_file import load_skeleton, skeleton_bvh
 from solver.conventions import NS_PER_S

@@ -28,8 +28,8 @@ import numpy as np
 from runtime.constraint_file import load_constraints
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
-from runtime.marker_set import load_marker_set
-from runtime.markers import MarkerTrack
+from runtime.types.marker_set import load_marker_set
+from runtime.types.markers import MarkerTrack
 from solver.constraints import ConstraintSet
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world

@@ -121,7 +121,7 @@ import numpy as np
 from runtime.constraint_parser import (FRAME_SELECT, MAX_FPS, MAX_FRAMES, SCALE_KEYS,
                                        ConstraintParser)
 from runtime.constraint_sources import names_text
-from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text
+from runtime.types.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Distance,
                                 JointAngle, KeyFrames, PartialPose, Retarget)
 from solver.rotations import matrix_from_euler, matrix_from_quat, matrix_from_rotvec

@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.constraint_sources import ReferencedFiles, names_text
-from runtime.toml_table import TomlTable, describe, plural
+from runtime.types.toml_table import TomlTable, describe, plural
 from solver.constraints import ConstraintSet, Contact, PinholeCamera, PointPosition, Projection
 from solver.errors import InputError
 from solver.rotations import matrix_from_rotvec

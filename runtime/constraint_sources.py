@@ -18,7 +18,7 @@ import numpy as np
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
-from runtime.toml_table import TomlTable, describe, plural
+from runtime.types.toml_table import TomlTable, describe, plural
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
 from solver.resample import resample_motion, resample_points

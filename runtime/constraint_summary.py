@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.toml_table import point_text, vector_text
+from runtime.types.toml_table import point_text, vector_text
 from collections.abc import Sequence
 
 from solver.constraints import DEFAULT_WEIGHTS, SIGMA_UNITS, ConstraintSet

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.face_mesh import face_mesh, first_complete_frame, mesh_edges
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from runtime.point_training import read_point_file
 from solver.errors import InputError
 from viewer.camera import OrbitCamera, frame_box

@@ -25,8 +25,8 @@ from runtime.heap import keep_freed_memory
 from runtime.labelling_report import LabellingTally
 from runtime.loop import LiveLoop, handle_signals
 from runtime.marker_residuals import MarkerResiduals
-from runtime.marker_set import load_marker_set
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.marker_set import load_marker_set
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import opened_sinks
 from runtime.sinks.uncertainty_recorder import UncertaintyRecorder
 from runtime.sinks.url import SinkContext, make_sink, parse_sink_url

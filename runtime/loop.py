@@ -42,8 +42,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from runtime.frames import MarkerFrame
-from runtime.pose_frame import PoseFrame
+from runtime.types.frames import MarkerFrame
+from runtime.types.pose_frame import PoseFrame
 
 #: Frames the source may queue ahead of the solver.
 FRAME_QUEUE = 4

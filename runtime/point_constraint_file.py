@@ -65,7 +65,7 @@ from runtime.constraint_parser import FRAME_SELECT, SCALE_KEYS, ConstraintParser
 from runtime.constraint_sources import short_list
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
-from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text
+from runtime.types.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PointKeyFrames
 from solver.point_layout import PointLayout
 from solver.rigid import head_from_world

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.formats.c3d import write_c3d
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from runtime.point_constraint_file import load_point_constraints
 from runtime.point_training import read_point_file
 from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, PointKeyFrames

@@ -33,7 +33,7 @@ import numpy as np
 from runtime.dataset import MIN_SPAN_FRAMES, training_digest
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 from solver.model import (LinearDynamics, StatisticalModel, TrainingSettings,
                           stabilised_transition, train_model)

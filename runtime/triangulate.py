@@ -25,8 +25,8 @@ from capture.video_pairs import VideoPairSource
 from runtime.body_following import body_followed_frames
 from runtime.formats.c3d import write_c3d
 from runtime.labelling_report import LabellingTally
-from runtime.marker_set import load_marker_set
-from runtime.markers import MarkerTrack
+from runtime.types.marker_set import load_marker_set
+from runtime.types.markers import MarkerTrack
 from runtime.skeleton_file import load_skeleton
 from solver.errors import InputError
 

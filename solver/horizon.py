@@ -129,7 +129,7 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
                        fps: float | None = None,
                        settings: HorizonSettings | None = None) -> "RecedingHorizon":
         """The live solver of a marker set (anything with ``joints`` and ``offsets_m``, as
-        `runtime.marker_set.MarkerSet`) on ``skeleton``: at ``fps`` (default the model's) with
+        `runtime.types.marker_set.MarkerSet`) on ``skeleton``: at ``fps`` (default the model's) with
         ``settings`` (default `HorizonSettings`'s). The one way the commands and the
         benchmarks make it."""
         return cls(model, skeleton, marker_set.joints, marker_set.offsets_m,

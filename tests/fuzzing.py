@@ -184,8 +184,8 @@ def readers(work: Path) -> list[Reader]:
     from runtime.formats.bvh import load_bvh_motion, read_bvh, write_bvh
     from runtime.formats.c3d import read_c3d, write_c3d
     from runtime.formats.track import read_track
-    from runtime.marker_set import load_marker_set
-    from runtime.markers import MarkerTrack
+    from runtime.types.marker_set import load_marker_set
+    from runtime.types.markers import MarkerTrack
     from runtime.sinks.servo_map import load_servo_map
     from runtime.skeleton_file import load_skeleton
     from solver.model_file import load_model

@@ -7,7 +7,7 @@ import functools
 import numpy as np
 
 from runtime.formats.bvh import load_bvh_motion
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from solver.conventions import NS_PER_S
 
 from conftest import REPO_ROOT

@@ -6,7 +6,7 @@ from pathlib import Path
 import ezc3d
 import numpy as np
 
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.rotations import matrix_from_rotvec, yaw_matrix
 from solver.skeleton import Motion, Skeleton
 

@@ -553,7 +553,7 @@ def test_fuzz_amc(tmp_path_factory, edits):
 def test_an_asf_skeletons_bone_names_name_its_joints_in_a_marker_set(tiny):
     """A marker set used with an ASF skeleton may name the ASF's bones (``lfoot``) as well as
     the joints' BVH names (``LeftFoot``); a name that is neither is refused, listing both."""
-    from runtime.marker_set import parse_marker_set
+    from runtime.types.marker_set import parse_marker_set
 
     skeleton = skeleton_from_asf(read_asf(tiny[0]))
     marker_set = parse_marker_set('[markers.HEEL]\njoint = "lfoot"\n'

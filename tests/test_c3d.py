@@ -1,4 +1,4 @@
-"""runtime.formats.c3d and runtime.markers: real CMU C3Ds, round trips, axes, bad files, fuzz."""
+"""runtime.formats.c3d and runtime.types.markers: real CMU C3Ds, round trips, axes, bad files, fuzz."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from runtime.formats.c3d import (METRES_PER_C3D_UNIT, WORLD_FROM_FILE, WORLD_FROM_YUP_FILE,
                                  WORLD_FROM_ZUP_FILE, C3dInfo, read_c3d, write_c3d)
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 from synthetic import raw_c3d_file
 

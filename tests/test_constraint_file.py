@@ -14,7 +14,7 @@ from runtime.constraint_file import MAX_FRAMES, load_constraints, parse_constrai
 from runtime.constraint_summary import constraint_summary
 from runtime.formats.bvh import BvhFile, load_bvh_motion, read_bvh, write_bvh
 from runtime.formats.c3d import write_c3d
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
                                 Distance, JointAngle, KeyFrames, PartialPose, PointPosition,
                                 Projection, Retarget)

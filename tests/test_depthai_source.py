@@ -23,7 +23,7 @@ from capture.depthai_source import (  # noqa: E402
 )
 from capture.pair_source import MarkerFrameSource, marker_frames  # noqa: E402
 from capture.raw_recording import RawRecorder, read_raw_recording  # noqa: E402
-from runtime.frames import MarkerFrame  # noqa: E402
+from runtime.types.frames import MarkerFrame  # noqa: E402
 from solver.errors import InputError  # noqa: E402
 
 B, C = dai.CameraBoardSocket.CAM_B, dai.CameraBoardSocket.CAM_C

@@ -316,7 +316,7 @@ def test_render_draws_a_point_c3d_as_points_and_mesh(tmp_path):
 
     from runtime.face_mesh import face_mesh
     from runtime.formats.c3d import write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
     _, head = face_motion(20, seed=7, rigid=False)
     triangles = face_mesh(head[0, :, :2])
     assert len(triangles) >= len(NAMES) - 2 - 4 and triangles.max() < len(NAMES)
@@ -356,7 +356,7 @@ source_frames = [0, 78]
 
 def test_point_training_reads_c3d_in_millimetres(face_files, tmp_path):
     from runtime.formats.c3d import write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
     world, _ = face_motion(240, seed=1)
     c3d = tmp_path / "take_1.c3d"
     write_c3d(c3d, MarkerTrack(NAMES[::-1], world[:, ::-1], FPS, "test"), units="mm")

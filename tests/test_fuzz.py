@@ -54,7 +54,7 @@ def _replaced(path, old: str, new: str, tmp_path, name: str):
 
 
 def test_a_marker_offset_beyond_any_body_is_refused(tmp_path):
-    from runtime.marker_set import load_marker_set
+    from runtime.types.marker_set import load_marker_set
     from runtime.skeleton_file import load_skeleton
 
     skeleton = load_skeleton(REPO / "recordings" / "takes" / "cmu_05_01.bvh")[0]
@@ -67,7 +67,7 @@ def test_a_marker_offset_beyond_any_body_is_refused(tmp_path):
 
 def test_markers_beyond_any_capture_are_refused(tmp_path):
     from runtime.formats.c3d import read_c3d, write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
 
     track = MarkerTrack(("A", "B"), np.full((3, 2, 3), 1e35), 30.0, "x")
     write_c3d(tmp_path / "far.c3d", track, units="m")
@@ -162,7 +162,7 @@ def test_a_c3d_whose_data_start_points_into_its_header_is_refused(tmp_path):
     import struct
 
     from runtime.formats.c3d import read_c3d, write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
 
     names = tuple(f"P{i}" for i in range(10))
     track = MarkerTrack(names, np.random.default_rng(0).normal(0, 0.05, (20, 10, 3)), 30.0, "x")

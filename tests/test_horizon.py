@@ -350,7 +350,7 @@ def test_the_factory_makes_the_marker_sets_solver_at_the_models_rate_by_default(
     from types import SimpleNamespace
 
     from runtime.demo import DEFAULT_MODEL
-    from runtime.marker_set import load_marker_set
+    from runtime.types.marker_set import load_marker_set
     from runtime.skeleton_file import load_skeleton
     from solver.horizon import HorizonSettings, RecedingHorizon
     from solver.model_file import load_model

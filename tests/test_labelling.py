@@ -7,7 +7,7 @@ from capture.assignment import assign, repair_rigid_groups
 from capture.labelling import Labeller
 from capture.rest_pose_fit import align_rest_pose, rest_pose_markers
 from runtime.formats.bvh import load_bvh_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.rotations import yaw_matrix
 from conftest import REPO_ROOT
 
@@ -26,7 +26,7 @@ def cmu():
 
 def test_rest_pose_markers_are_summed_offsets(cmu):
     skeleton, _ = cmu
-    from runtime.marker_set import parse_marker_set
+    from runtime.types.marker_set import parse_marker_set
     six = parse_marker_set('[markers.F]\njoint = "LeftFoot"\noffset = [0.0, 0.1, 0.0]\n',
                            skeleton)
     chain = [skeleton.index(n) for n in ("Hips", "LHipJoint", "LeftUpLeg", "LeftLeg",

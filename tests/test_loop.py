@@ -15,9 +15,9 @@ import pytest
 
 from runtime.formats.bvh import read_bvh
 from runtime.formats.track import write_track
-from runtime.frames import MarkerFrame
+from runtime.types.frames import MarkerFrame
 from runtime.loop import LatencyHistogram, LiveLoop, LogHistogram
-from runtime.pose_frame import PoseFrame
+from runtime.types.pose_frame import PoseFrame
 from solver.conventions import NS_PER_S
 from solver.kinematics import forward_kinematics
 from runtime.formats.bvh import load_bvh_motion

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from solver.kinematics import forward_kinematics, points_world
 from solver.marker_calibration import CalibrationSettings, calibrate_marker_offsets
@@ -212,7 +212,7 @@ def test_cli_too_few_markers_seen_is_an_error(tmp_path):
 
 
 def test_marker_set_text_reads_back():
-    from runtime.marker_set import marker_set_text, parse_marker_set
+    from runtime.types.marker_set import marker_set_text, parse_marker_set
 
     text = marker_set_text(MARKERS, SKELETON, "a comment\nsecond line")
     back = parse_marker_set(text, SKELETON)

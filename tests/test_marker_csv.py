@@ -17,7 +17,7 @@ from runtime.formats.marker_csv import (ANIMFACE, BLENDERFACE, GLUE_DOT_DIAMETER
                                         blender_unit_from_scaling, read_animface_csv,
                                         read_blender_scaling, read_blenderface_csv,
                                         read_blenderface_stimuli, read_marker_csv)
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 
 #: The blenderFace files do not store a frame rate; 30 fps is the upstream vignette's example

@@ -21,7 +21,7 @@ from capture.world_alignment import align_cameras, world_is_the_camera
 from runtime.cli import main
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from runtime.record import record_for
 from solver.kinematics import forward_kinematics
 

@@ -1,4 +1,4 @@
-"""capture.replay (the replay source) and runtime.frames.MarkerFrame (what it yields)."""
+"""capture.replay (the replay source) and runtime.types.frames.MarkerFrame (what it yields)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from capture.replay import ReplaySource, open_source
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d, write_c3d
 from runtime.formats.track import write_track
-from runtime.frames import MarkerFrame
-from runtime.marker_set import load_marker_set
-from runtime.markers import MarkerTrack
+from runtime.types.frames import MarkerFrame
+from runtime.types.marker_set import load_marker_set
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics
 

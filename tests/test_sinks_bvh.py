@@ -15,7 +15,7 @@ import pytest
 
 from runtime.formats.bvh import bvh_from_motion, format_bvh, read_bvh
 from runtime.formats.c3d import read_c3d
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import opened_sinks
 from runtime.sinks.bvh_recorder import FLUSH_INTERVAL_S, BvhRecorder, repair_bvh
 from runtime.sinks.c3d_recorder import C3dRecorder
@@ -78,7 +78,7 @@ CHILD = textwrap.dedent("""
     import sys
     import numpy as np
     from runtime.formats.bvh import load_bvh_motion
-    from runtime.pose_frame import PoseFrame, SessionInfo
+    from runtime.types.pose_frame import PoseFrame, SessionInfo
     from runtime.sinks.bvh_recorder import BvhRecorder
 
     motion, template, unit = load_bvh_motion(sys.argv[1])
@@ -240,7 +240,7 @@ def test_c3d_without_frames_writes_nothing(tmp_path, capsys):
 C3D_CHILD = textwrap.dedent("""
     import resource, signal, sys
     import numpy as np
-    from runtime.pose_frame import PoseFrame, SessionInfo
+    from runtime.types.pose_frame import PoseFrame, SessionInfo
     from runtime.formats.bvh import load_bvh_motion
     from runtime.sinks.c3d_recorder import C3dRecorder
 

@@ -16,7 +16,7 @@ from runtime.sinks.humanoid import (CMU31_T_POSE, CMU31_TO_HUMAN_BODY_BONES,
                                     humanoid_map, humanoid_pose, unity_position,
                                     unity_quat_xyzw)
 from runtime.sinks.vmc import OK_ARGS, VmcBundle, VmcSink
-from runtime.pose_frame import SessionInfo
+from runtime.types.pose_frame import SessionInfo
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics
 from solver.rotations import matrix_from_rotvec, quat_from_matrix

@@ -21,7 +21,7 @@ from capture.synthetic_rig import (RigSettings, occluded, render_views, take_fro
                                    with_rest_pose)
 from runtime.calibrate_markers import measure_marker_set
 from runtime.formats.bvh import load_bvh_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.errors import InputError
 from conftest import REPO_ROOT
 

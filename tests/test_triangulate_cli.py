@@ -13,7 +13,7 @@ from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.cli import main
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.kinematics import forward_kinematics
 
 from conftest import REPO_ROOT

@@ -19,7 +19,7 @@ import pytest
 from conftest import REPO_ROOT
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import write_c3d
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from runtime.clip import auto_camera, markers_at_times, skeleton_points
 from runtime.render import parse_frames, run_render, write_mp4
 from scene_pixels import colours_near, image_colours, pixel_colour, scene_projector

@@ -13,7 +13,7 @@ from conftest import REPO_ROOT
 from runtime.face_clip import FaceClip, load_face_clip
 from runtime.face_mesh import face_mesh, mesh_edges
 from runtime.formats.c3d import write_c3d
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from runtime.view import load_view_clip
 from scene_pixels import colours_near, image_colours, pixel_colour, scene_projector
 from solver.errors import InputError

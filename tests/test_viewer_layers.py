@@ -304,7 +304,7 @@ SIX = REPO_ROOT / "recordings" / "markersets" / "six_joint_centres.toml"
 
 def test_c3d_markers_pair_with_the_marker_set_by_label(ctx, tmp_path):
     from runtime.formats.c3d import write_c3d
-    from runtime.markers import MarkerTrack
+    from runtime.types.markers import MarkerTrack
 
     motion, _, _ = load_bvh_motion(TAKE)
     points, _ = skeleton_points(motion)

@@ -19,7 +19,7 @@ from runtime.clip import load_clip
 from runtime.face_clip import load_face_clip
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import write_c3d
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.view import run_view
 from solver.errors import InputError
 from synthetic import square_face_track

@@ -8,7 +8,7 @@ import pytest
 
 from bench import yardstick as ys
 from runtime.formats.bvh import load_bvh_motion
-from runtime.marker_set import load_marker_set
+from runtime.types.marker_set import load_marker_set
 from solver.kinematics import forward_kinematics, points_world
 from solver.rotations import matrix_from_rotvec, rotvec_from_matrix, yaw_matrix
 from solver.skeleton import Motion

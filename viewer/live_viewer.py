@@ -32,7 +32,7 @@ from collections import deque
 
 import numpy as np
 
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from viewer.context import has_display
 from viewer.mailbox import FrameMailbox, MailItem
 

@@ -27,7 +27,7 @@ class MailItem:
     """A frame taken from the mailbox (arrays are the reader's own copies).
 
     seq : how many frames had been put when this one was; index, solve_ns : the
-    `runtime.pose_frame.PoseFrame`'s; sent_ns : ``time.monotonic_ns()`` when it was put;
+    `runtime.types.pose_frame.PoseFrame`'s; sent_ns : ``time.monotonic_ns()`` when it was put;
     dropped : source frames the live loop had skipped so far (gaps in ``index``)
     """
 

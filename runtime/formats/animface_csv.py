@@ -26,7 +26,7 @@ from runtime.formats.c3d import WORLD_FROM_YUP_FILE
 from runtime.formats.csv_table import (CsvLines, check_frame_numbers, csv_fields, csv_lines,
                                        csv_source, guarded, marker_columns, numeric_table,
                                        read_csv_text, scaled_to_metres)
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.conventions import METRES_PER_CM, METRES_PER_MM
 from solver.errors import InputError
 

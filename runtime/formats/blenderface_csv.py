@@ -52,7 +52,7 @@ from runtime.formats.csv_table import (NUMBER_RE, CsvLines, check_frame_numbers,
                                        csv_lines, csv_source, guarded, marker_columns,
                                        numeric_table, positive_argument, read_csv_text,
                                        scaled_to_metres)
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 
 __all__ = ["read_blenderface_csv", "read_blenderface_stimuli", "read_blender_scaling",

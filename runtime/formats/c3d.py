@@ -37,7 +37,7 @@ from pathlib import Path
 import ezc3d
 import numpy as np
 
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from runtime.formats.c3d_guard import check_c3d_bytes
 from runtime.formats.source import read_source_bytes
 from solver.conventions import METRES_PER_CM, METRES_PER_MM

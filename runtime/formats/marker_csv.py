@@ -30,7 +30,7 @@ from runtime.formats.blenderface_csv import (BLENDERFACE, GLUE_DOT_DIAMETER_M,
                                              read_blenderface_csv, read_blenderface_stimuli)
 from runtime.formats.csv_table import (CsvLines, csv_fields, csv_lines, csv_source, guarded,
                                        positive_argument, read_csv_text)
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 
 __all__ = ["read_marker_csv", "read_animface_csv", "read_blenderface_csv",

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.formats.source import read_source_bytes
-from runtime.markers import MarkerTrack
+from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
 from solver.limits import MAX_FPS, MAX_POSITION_M
 from solver.files import atomic_write

@@ -2,7 +2,7 @@
 sinks so that they are all closed again whatever happens.
 
 A sink is made from a URL (`runtime.sinks.url.make_sink`) without touching any device or file,
-then gets a `runtime.pose_frame.SessionInfo` once in `open`, a `runtime.pose_frame.PoseFrame`
+then gets a `runtime.types.pose_frame.SessionInfo` once in `open`, a `runtime.types.pose_frame.PoseFrame`
 per solved frame in `send`, and `close` at the end. `open` may raise
 `solver.errors.InputError` (the skeleton cannot be mapped, the device or file cannot be
 opened): that is the last moment a sink may stop the session. From then on a sink never raises
@@ -19,7 +19,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
 from typing import Protocol, runtime_checkable
 
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 
 
 @dataclass

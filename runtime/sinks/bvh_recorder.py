@@ -37,7 +37,7 @@ import numpy as np
 from runtime.formats.bvh import BvhFile, bvh_from_motion, format_bvh, parse_bvh
 from runtime.formats.bvh_file import format_rows
 from runtime.formats.source import decode_text, read_source_bytes
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from solver.errors import InputError
 from solver.files import atomic_write_text

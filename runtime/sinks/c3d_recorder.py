@@ -1,5 +1,5 @@
 """``c3d://FILE``: the solved marker positions (where the marker set's markers lie on the solved
-body, `runtime.pose_frame.PoseFrame.markers_solved_m`) as a C3D file, for tools that compare
+body, `runtime.types.pose_frame.PoseFrame.markers_solved_m`) as a C3D file, for tools that compare
 them with the observed markers.
 
 The file: millimetres, Y up stated in ``POINT:X_SCREEN``/``POINT:Y_SCREEN`` (``+X``/``+Y``, so
@@ -36,8 +36,8 @@ import numpy as np
 
 from runtime.formats.c3d import write_c3d
 from runtime.formats.source import read_source_bytes
-from runtime.markers import MarkerTrack
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.markers import MarkerTrack
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from solver.errors import InputError
 

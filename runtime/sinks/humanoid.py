@@ -251,7 +251,7 @@ def humanoid_pose(hmap: HumanoidMap, skeleton: Skeleton, rot_local: np.ndarray,
                   ) -> HumanoidPose:
     """The Unity bones' local transforms of one skeleton pose (module docstring).
 
-    rot_local : (J, 3, 3), pos_local_m : (J, 3), as in `runtime.pose_frame.PoseFrame`;
+    rot_local : (J, 3, 3), pos_local_m : (J, 3), as in `runtime.types.pose_frame.PoseFrame`;
     world : their world transforms (rot_world, pos_world_m) if already known.
     """
     rot_world, pos_world = world if world is not None else forward_kinematics(

@@ -26,7 +26,7 @@ import time
 import numpy as np
 import serial
 
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from runtime.sinks.servo_map import (AXES, ServoMap, pulse_from_angle, rate_limited,
                                      resolve_joints, twist_angle_rad)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime.sinks.servo_protocols import PROTOCOLS
-from runtime.toml_table import TomlTable, decode_toml, describe, read_toml_text
+from runtime.types.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.errors import InputError
 from solver.rotations import quat_from_matrix
 

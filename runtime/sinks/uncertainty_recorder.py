@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from solver.errors import InputError
 

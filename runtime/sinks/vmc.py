@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from pythonosc import osc_bundle_builder, osc_message_builder
 
-from runtime.pose_frame import PoseFrame, SessionInfo
+from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import OutageReport, SinkStatus
 from runtime.sinks.humanoid import humanoid_map, humanoid_pose, unity_position, unity_quat_xyzw
 from solver.conventions import NS_PER_S

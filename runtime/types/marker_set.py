@@ -9,7 +9,7 @@ A TOML file with one table per marker (UTF-8)::
 
 The marker's name is the table's name; it is matched by name to the labels of a recording
 (C3D labels with their subject prefix stripped) and of a live source. The order of the tables is
-the marker set's order: the order of `MarkerSet.names` and of every `runtime.frames.MarkerFrame`
+the marker set's order: the order of `MarkerSet.names` and of every `runtime.types.frames.MarkerFrame`
 made for it. Unknown keys and tables are refused (typo protection); every problem is one
 `solver.errors.InputError` naming the file and the table, with the line for TOML syntax errors.
 
@@ -25,7 +25,7 @@ import numpy as np
 
 # The constraint file's TOML edge helpers: syntax errors with their line, unknown keys with a
 # suggestion, typed getters whose errors name the file and the table.
-from runtime.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
+from runtime.types.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
                                 toml_key, toml_value)
 from solver.errors import InputError
 from solver.limits import MAX_MARKER_OFFSET_M, beyond
