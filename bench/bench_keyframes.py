@@ -100,10 +100,13 @@ def foot_skate_cm_s(positions_m, contacts, fps: float) -> float:
     return float(100 * fps * np.concatenate(speeds).mean()) if speeds else float("nan")
 
 
-def errors(motion, truth, joints, contacts=()) -> dict:
+def errors(motion, truth, joints, contacts=(), joint_sigma_m=None) -> dict:
     """Angle (moving joints) and joint-position error over every frame; the root's position
     error (``root_cm``, its drift between the keys); the foot skate over the truth's contacts
-    (``skate_cm_s``, the truth's own beside it as ``skate_truth_cm_s``); per body part."""
+    (``skate_cm_s``, the truth's own beside it as ``skate_truth_cm_s``); per body part; with
+    the solve's posterior scales (T, J), the share of joint-frames whose error is within
+    `COVERAGE_SIGMAS` of them (``coverage``, `pantomap solve --uncertainty`) and their mean
+    (``sigma_cm``)."""
     angle = np.degrees(geodesic_angle(motion.rot_local, truth.rot_local))    # (T, J)
     parents = truth.skeleton.parents
     _, p0 = forward_kinematics(parents, motion.rot_local, motion.pos_local_m)
@@ -113,26 +116,16 @@ def errors(motion, truth, joints, contacts=()) -> dict:
            "root_cm": float(100 * np.linalg.norm(p0[:, 0] - p1[:, 0], axis=-1).mean()),
            "skate_cm_s": foot_skate_cm_s(p0, contacts, FPS),
            "skate_truth_cm_s": foot_skate_cm_s(p1, contacts, FPS)}
+    if joint_sigma_m is not None:
+        error = np.linalg.norm(p0 - p1, axis=-1)
+        out["coverage"] = float(np.mean(error <= COVERAGE_SIGMAS * joint_sigma_m))
+        out["sigma_cm"] = float(100 * joint_sigma_m.mean())
     names = truth.skeleton.names
     for part in BODY_PARTS:
         sel = [j for j in joints if part_of(names[j]) == part]
         if sel:
             out[f"deg_{part}"] = float(angle[:, sel].mean())
     return out
-
-
-def coverage(result, truth) -> dict:
-    """The share of joint-frames whose position error is within `COVERAGE_SIGMAS` of the
-    solve's posterior scale (`pantomap solve --uncertainty`), and the mean scale (cm); none
-    for a method without them."""
-    if result.joint_sigma_m is None:
-        return {}
-    parents = truth.skeleton.parents
-    _, p0 = forward_kinematics(parents, result.motion.rot_local, result.motion.pos_local_m)
-    _, p1 = forward_kinematics(parents, truth.rot_local, truth.pos_local_m)
-    error = np.linalg.norm(p0 - p1, axis=-1)
-    return {"coverage": float(np.mean(error <= COVERAGE_SIGMAS * result.joint_sigma_m)),
-            "sigma_cm": float(100 * result.joint_sigma_m.mean())}
 
 
 def held_out_windows(walks, subject: str) -> list:
@@ -167,8 +160,8 @@ def window_rows(model, truth, base: dict, methods=METHODS) -> list[dict]:
                          "seconds": result.seconds,
                          "iterations": result.iterations,
                          "objective": result.objective[-1],
-                         **errors(result.motion, truth, joints, contacts),
-                         **coverage(result, truth)})
+                         **errors(result.motion, truth, joints, contacts,
+                                  result.joint_sigma_m)})
         if "interp" in methods:
             interp = interpolate_keys(layout, keys, length, FPS)
             rows.append({**base, "keys": count, "method": "interp",

@@ -57,6 +57,8 @@ class PointSolve:
         self.layout = model.layout
         self.names = self.layout.names
         self.head = head
+        #: the head's transforms per frame (`head_motion`), read with the constraints
+        self.transforms = None
 
     def load_constraints(self, path: Path) -> ConstraintSet:
         cs = load_point_constraints(path, self.layout)

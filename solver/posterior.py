@@ -89,19 +89,28 @@ def dense_frame_covariance(normal: np.ndarray, frame: int, frame_size: int) -> n
     return cho_solve(factor, select, check_finite=False)[rows]
 
 
-def banded_frame_covariances(eq: NormalEquations) -> np.ndarray:
+def banded_factor(eq: NormalEquations) -> np.ndarray:
+    """The banded Cholesky factor of the normal equations, for `banded_frame_covariances`
+    and `banded_style_bias`."""
+    return cholesky_banded(eq._band(0.0), lower=True)
+
+
+def banded_frame_covariances(eq: NormalEquations, factor: np.ndarray | None = None
+                             ) -> np.ndarray:
     """(T, n, n) every frame's block of the inverse of block-banded normal equations, by
-    solving for the frames' unit columns, `CHUNK_FRAMES` frames at a time."""
-    factor = cholesky_banded(eq._band(0.0), lower=True)
+    solving for the frames' unit columns, `CHUNK_FRAMES` frames at a time (``factor``:
+    `banded_factor`'s, when it is at hand)."""
+    factor = banded_factor(eq) if factor is None else factor
     return _banded_blocks(factor, eq.num_frames, eq.frame_size)
 
 
-def banded_style_bias(eq: NormalEquations, data: NormalEquations, num_states: int
-                      ) -> np.ndarray:
+def banded_style_bias(eq: NormalEquations, data: NormalEquations, num_states: int,
+                      factor: np.ndarray | None = None) -> np.ndarray:
     """(T, n, dx) every frame's bias per unit of a style offset (`style_bias`; offline there
-    is no history), ``data`` the constraints' part of ``eq``."""
+    is no history), ``data`` the constraints' part of ``eq`` (``factor`` as in
+    `banded_frame_covariances`)."""
     t, n = eq.num_frames, eq.frame_size
-    factor = cholesky_banded(eq._band(0.0), lower=True)
+    factor = banded_factor(eq) if factor is None else factor
     offset = state_offset_map(t, n, num_states)
     bias = style_bias(lambda rhs: cho_solve_banded((factor, True), rhs),
                       data.times(offset.reshape(t, n, -1)).reshape(t * n, -1), offset)

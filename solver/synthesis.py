@@ -21,7 +21,7 @@ from solver.objective import (FRAME_HEADING, FRAME_POS, Majoriser, PriorWeights,
                               root_pose_residuals, root_residuals, state_residuals)
 from solver.pose import (NUM_GLOBAL, PoseFeatures, PoseLayout, features_from_motion,
                          motion_from_features)
-from solver.posterior import (banded_frame_covariances, banded_style_bias,
+from solver.posterior import (banded_factor, banded_frame_covariances, banded_style_bias,
                               joint_position_sigma_m, with_style)
 from solver.rotations import relative_rotvec, slerp
 from solver.skeleton import Motion, Skeleton
@@ -371,10 +371,12 @@ def joint_sigma_m(setup: SynthesisSetup, v: np.ndarray) -> np.ndarray:
         eq.add(g)
         if name not in PRIOR_TERMS:
             data.add(g)
-    covariances = banded_frame_covariances(eq)
+    factor = banded_factor(eq)
+    covariances = banded_frame_covariances(eq, factor)
     style = setup.model.calibration.style_covariance
     if style is not None:
-        covariances = with_style(covariances, banded_style_bias(eq, data, len(style)), style)
+        covariances = with_style(covariances, banded_style_bias(eq, data, len(style), factor),
+                                 style)
     return joint_position_sigma_m(setup.layout, setup.model.pca, v, covariances,
                                   features(setup, v))
 
