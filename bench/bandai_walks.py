@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from capture.rest_pose_fit import rest_pose
-from runtime.dataset import Clip
+from runtime.offline.dataset import Clip
 from runtime.formats.bvh import load_bvh_motion
 from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics
@@ -220,7 +220,7 @@ def _fold_key(clips: list[Clip], settings, shared: Path | None) -> str:
     digest = hashlib.sha256(repr((sorted((str(c.path), tuple(c.span)) for c in clips),
                                   repr(settings), str(shared))).encode())
     for source in ("solver/model.py", "solver/calibration.py", "solver/gmm.py",
-                   "solver/pose.py", "runtime/training.py", "bench/bandai_walks.py"):
+                   "solver/pose.py", "runtime/offline/training.py", "bench/bandai_walks.py"):
         digest.update((repo / source).read_bytes())
     return digest.hexdigest()[:24]
 
@@ -245,7 +245,7 @@ def train_fold(clips: list[Clip], settings, shared: Path | None = None) -> Stati
 
 
 def _train_fold(clips: list[Clip], settings, shared: Path | None) -> StatisticalModel:
-    from runtime.training import train_from_clips
+    from runtime.offline.training import train_from_clips
 
     model = train_from_clips(clips, settings, quiet=True)
     if shared is None:

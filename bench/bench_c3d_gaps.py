@@ -4,7 +4,7 @@
 
 The real CMU Vicon takes of ``../shared/mocap/c3d`` (as `bench.bench_c3d_holdout`: the live
 solver's defaults, the default model, the bundled skeleton, `cmu41.toml` with its offsets
-fitted over the take's motion, `runtime.calibrate_markers.fit_offsets_over_motion`) are
+fitted over the take's motion, `runtime.cameras.calibrate_markers.fit_offsets_over_motion`) are
 solved live as recorded and with issue 18's damage: `DROPOUT` of the marker-frames missing at
 random and every wrist and finger marker of the left hand (`GAP_MARKERS`) missing for
 `GAP_S` seconds in the middle of the take (seeded, `SEED`).
@@ -33,7 +33,7 @@ from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_scores import toe_skate
 from bench.live_solves import solve_live
-from runtime.calibrate_markers import fit_offsets_over_motion
+from runtime.cameras.calibrate_markers import fit_offsets_over_motion
 from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
 from solver.kinematics import forward_kinematics

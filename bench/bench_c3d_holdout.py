@@ -15,7 +15,7 @@ rest
     as a rest pose (`solver.marker_calibration.calibrate_marker_offsets`);
 motion
     fitted jointly with the poses over the whole take, started from the live solve's poses,
-    ``--rounds`` times (`runtime.calibrate_markers.fit_offsets_over_motion`, as ``pantomap
+    ``--rounds`` times (`runtime.cameras.calibrate_markers.fit_offsets_over_motion`, as ``pantomap
     calibrate markers``).
 
 Calibrations use every marker of the take, on all its frames, or with ``--split`` on its
@@ -48,7 +48,7 @@ from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import solve_live
 from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
-from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
+from runtime.cameras.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
 from solver.marker_calibration import calibrate_marker_offsets
 from solver.motion_calibration import ROTATION_SIGMA_RAD
 from solver.model_file import load_model

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from bench.common import bench_arguments, write_report
-from runtime.calibrate import run_calibrate_cameras
+from runtime.cameras.calibrate import run_calibrate_cameras
 from capture.board_rig import RIG_BOARD, write_rig_videos
 
 

@@ -34,7 +34,7 @@ ms_per_pair
     detect + match + triangulate + label, per frame pair (``time.perf_counter_ns`` around
     `StereoMarkerPipeline.process`, one BLAS thread, the garbage collector as the live path
     sets it: `capture.pair_source.settle_garbage_collector`, the heap as `pantomap live` keeps
-    it: `runtime.heap`) over every frame of every
+    it: `runtime.live.heap`) over every frame of every
     segment, the rest pose's included: median, p99 and max; rendering and the solver are not
     timed. ``ms_heading_search`` (median, max): the frames on which the labeller fitted the
     rest pose from scratch over every heading (`FrameStats.heading_search`, once per take),
@@ -76,8 +76,8 @@ from capture.pair_source import settle_garbage_collector
 from capture.stereo_pipeline import StereoMarkerPipeline, StereoSettings
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
-from runtime.calibrate_markers import measure_marker_set
-from runtime.heap import keep_freed_memory
+from runtime.cameras.calibrate_markers import measure_marker_set
+from runtime.live.heap import keep_freed_memory
 from runtime.types.marker_set import load_marker_set
 from solver.horizon import RecedingHorizon
 from solver.kinematics import forward_kinematics, points_world
@@ -146,7 +146,7 @@ def _pipeline(take, marker_set, skeleton, bootstrap_s: float | None = None
 
 def measured_marker_set(take, marker_set, skeleton):
     """The marker set with its offsets measured on the segment's rest-pose frames, labelled by
-    the pipeline (`runtime.calibrate_markers.measure_marker_set`, as ``pantomap calibrate
+    the pipeline (`runtime.cameras.calibrate_markers.measure_marker_set`, as ``pantomap calibrate
     markers --source stereo:...`` does); the frames render as `run_take` renders them."""
     pipeline = _pipeline(take, marker_set, skeleton)
     rng = np.random.default_rng(take.settings.seed + 1)

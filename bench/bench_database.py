@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.bench_keyframes import errors, foot_contacts
 from bench.common import bench_arguments, print_summary, summarise, write_report
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames, PointPosition, Retarget
 from solver.kinematics import forward_kinematics
 from solver.model import TrainingSettings

@@ -5,7 +5,7 @@ takes, MAP against the baselines, and the Figure 2 curve for faces.
         [--scenarios a_keys3_track1,...]
 
 For each of the three takes in turn, a point model is trained on the other two
-(`runtime.point_training`: rigid head motion removed, order 2, one control dimension, as the
+(`runtime.offline.point_training`: rigid head motion removed, order 2, one control dimension, as the
 paper) and windows of the held-out take (4 s, stride 4 s, at 30 fps), aligned to the model's
 neutral frame the same way, are reconstructed from
 
@@ -25,7 +25,7 @@ curve is `solver.crossval.crossvalidate_points` (one-step reconstruction error, 
 same folds, plotted to ``face_fig2.png`` beside the JSON.
 
 Model selection: the learned dynamics are scaled to a spectral radius, and each radius's model
-is trained at it (`runtime.point_training.train_point_model(..., max_spectral_radius=r)`), so
+is trained at it (`runtime.offline.point_training.train_point_model(..., max_spectral_radius=r)`), so
 its calibrated densities describe the dynamics it runs (before session 10 the benchmark scaled
 one model after training, and the densities described other dynamics than the solved ones).
 Within each fold the radius is chosen
@@ -48,9 +48,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, print_summary, summarise, write_report
-from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
+from runtime.offline.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
                                     read_point_file, train_point_model)
-from runtime.training import plot_crossval
+from runtime.offline.training import plot_crossval
 from solver.constraints import (DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera,
                                 PointKeyFrames, PointPosition, Projection)
 from solver.crossval import crossvalidate_points

@@ -15,7 +15,7 @@ import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.kinematics import forward_kinematics
 from solver.model import TrainingSettings
 from solver.pose import features_from_motion, layout_from_motions, pose_point_jacobian

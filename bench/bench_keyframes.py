@@ -31,7 +31,7 @@ from bench.bandai_walks import train_fold
 from bench.common import (COVERAGE_SIGMAS, add_bandai_argument, add_training_arguments,
                           bench_arguments, print_summary, summarise, training_settings,
                           write_report)
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.kinematics import forward_kinematics

@@ -27,7 +27,7 @@ from threadpoolctl import threadpool_limits
 from bench.bench_keyframes import FPS, KEY_COUNTS, MIN_CLIP, held_out_windows, window_rows
 from bench.common import (add_training_arguments, bench_arguments, print_summary, summarise,
                           training_settings, write_report)
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 
 
 def slowed_clips(shared, slowdown: float) -> list:

@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 from bench.bench_keyframes import FPS, MIN_CLIP, held_out_windows, window_rows
 from bench.common import (add_training_arguments, bench_arguments, print_summary, summarise,
                           training_settings, write_report)
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 
 METHODS = ("map", "interp")
 

@@ -22,14 +22,14 @@ image axis, afresh per view and frame: a blob's centroid noise).
 
 Modes:
 ``triangulate``
-    what ``pantomap triangulate`` does (`runtime.triangulate.triangulated_frames` of a
+    what ``pantomap triangulate`` does (`runtime.cameras.triangulate.triangulated_frames` of a
     `capture.pair_source.MarkerFrameSource` over the rig's image pairs, following the body
     of the fold's model as the command follows the bundled one's).
 ``live``
     what ``pantomap live --source stereo:...`` does: the pipeline follows the live solver's
-    predicted markers (`runtime.body_following.MarkerPredictor` over a
+    predicted markers (`runtime.live.body_following.MarkerPredictor` over a
     `solver.horizon.RecedingHorizon` of the fold's model, default settings, updated after
-    each frame as `runtime.live.run_live` does).
+    each frame as `runtime.live.session.run_live` does).
 
 Metrics, over the frames after the labeller's bootstrap:
 labels_right
@@ -75,7 +75,7 @@ from capture.raw_recording import ImagePair
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.types.marker_set import load_marker_set
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.model import TrainingSettings
 
 FPS = 30.0
@@ -150,7 +150,7 @@ class RigPairs:
 def live_frames(source, model, skeleton, marker_set):
     """The source's frames labelled as ``pantomap live`` labels them: following the live
     solver's predicted markers, the solver made at the source's rate (module docstring)."""
-    from runtime.body_following import body_followed_frames
+    from runtime.live.body_following import body_followed_frames
     from solver.horizon import RecedingHorizon
 
     return body_followed_frames(source, RecedingHorizon.for_marker_set(
@@ -159,7 +159,7 @@ def live_frames(source, model, skeleton, marker_set):
 
 def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:
     """One take through the pipeline in ``mode``; a row per frame after the bootstrap."""
-    from runtime.triangulate import body_horizon, triangulated_frames
+    from runtime.cameras.triangulate import body_horizon, triangulated_frames
 
     within_m = CORRECT_WITHIN_M + 3.0 * depth_noise_m(take.settings)
 

@@ -150,7 +150,7 @@ from bench.yardstick import YardstickPca, fit_yardstick_pca
 from capture.replay import open_source
 from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.calibration import tempered
 from solver.horizon import HorizonSettings
 from solver.model_file import load_model

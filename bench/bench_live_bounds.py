@@ -65,7 +65,7 @@ from bench.live_solves import FPS, OFFLINE_SETTINGS, marker_constraints, solve
 from bench.common import (add_training_arguments, bench_arguments, command_line,
                           print_summary, summarise_weighted, training_settings, write_report)
 from runtime.types.marker_set import load_marker_set
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.constraints import BoneOrientation
 from solver.rotations import (chordal_mean, geodesic_angle, heading_tilt_from_matrix,
                               matrix_from_rotvec)

@@ -9,7 +9,7 @@ long replay.
   six joint-centre markers, for each window size in ``WINDOWS`` (the default first). Median,
   p90, p99 over the frames after the first second, and over those a second or more after any
   (re)start (`step_times`).
-* **Sustained**: `pantomap live --pace none` through the whole loop (`runtime.live.run_live`,
+* **Sustained**: `pantomap live --pace none` through the whole loop (`runtime.live.session.run_live`,
   source, solver and a BVH recorder each on its thread): frames out per wall second.
 * **Memory**: the same loop over the take replayed for ``--soak-minutes`` of recording time;
   resident set size (``/proc/self/status`` VmRSS) sampled every minute of recording, and the
@@ -27,8 +27,8 @@ from threadpoolctl import threadpool_limits
 from bench.common import bench_arguments, write_report
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.track import write_track
-from runtime.heap import keep_freed_memory
-from runtime.live import run_live
+from runtime.live.heap import keep_freed_memory
+from runtime.live.session import run_live
 from runtime.types.marker_set import load_marker_set
 from solver.conventions import NS_PER_S
 from solver.horizon import HorizonSettings, RecedingHorizon
@@ -98,7 +98,7 @@ def step_times(model, truth, marker_set, markers, window: int, frames: int) -> d
     loses the body and the solver starts afresh. Percentiles over the frames after the first
     second, and (``steady``) over those a second or more after any start, where a fresh start's
     iterations are done. The process's heap is set as `pantomap live` sets it
-    (`runtime.heap`)."""
+    (`runtime.live.heap`)."""
     keep_freed_memory()
     horizon = RecedingHorizon.for_marker_set(model, truth.skeleton, marker_set, truth.fps,
                                              HorizonSettings(window=window, lag=0))

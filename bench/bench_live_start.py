@@ -47,7 +47,7 @@ from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, run_horizon
 from runtime.types.marker_set import load_marker_set
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.kinematics import forward_kinematics
 from solver.objective import FRAME_HEADING, frame_variables

@@ -36,7 +36,7 @@ from bench.live_markers import BLACKOUT_JOINT, damage, marker_tracks, markers_be
 from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, run_horizon
 from runtime.types.marker_set import load_marker_set
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.gmm import GaussianMixture
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.objective import mixture_whitening

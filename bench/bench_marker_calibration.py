@@ -16,7 +16,7 @@ draws its own errors (seeded by `SEED` and the clip's name).
 The offsets are measured as ``pantomap live --calibrate-markers`` does: on the standing second
 as the rest pose (``--rest-pose``, `solver.marker_calibration.calibrate_marker_offsets`), and
 over the motion of the first second (standing only) and of the first two (standing, then
-blending into the walk; `runtime.calibrate_markers.fit_offsets_over_motion`), with how much
+blending into the walk; `runtime.cameras.calibrate_markers.fit_offsets_over_motion`), with how much
 the fitted poses move (`solver.marker_calibration.pose_spread_rad`, which the still-stretch
 warning reads). Then the whole
 take goes through the live solver (`bench.live_solves.solve_live`) with each: the marker set's
@@ -47,10 +47,10 @@ from bench.common import bench_arguments, print_summary, summarise, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_solves import FPS, solve_live
 from capture.synthetic_rig import with_rest_pose
-from runtime.calibrate_markers import calibration_summary, fit_offsets_over_motion
+from runtime.cameras.calibrate_markers import calibration_summary, fit_offsets_over_motion
 from runtime.types.marker_set import MarkerSet, load_marker_set
 from runtime.skeleton_file import load_skeleton
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.marker_calibration import calibrate_marker_offsets
 from solver.model import TrainingSettings
 from solver.model_file import load_model

@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
 from runtime.formats.bvh import load_bvh_motion
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.constraints import ConstraintSet, Contact, KeyFrames
 from solver.model import TrainingSettings
 from solver.objective import majoriser_at

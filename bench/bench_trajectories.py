@@ -20,7 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, print_summary, summarise, write_report
-from runtime.training import load_clips, train_from_clips
+from runtime.offline.training import load_clips, train_from_clips
 from solver.baselines import smoothness_model
 from solver.constraints import ConstraintSet, PointPosition
 from solver.kinematics import forward_kinematics

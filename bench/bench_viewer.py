@@ -34,10 +34,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from runtime.clip import auto_camera, skeleton_points
+from runtime.display.clip import auto_camera, skeleton_points
 from runtime.formats.bvh import load_bvh_motion
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.render import parse_size
+from runtime.display.render import parse_size
 from solver.kinematics import forward_kinematics, points_world
 from viewer.context import create_context
 from viewer.hud import hud_lines

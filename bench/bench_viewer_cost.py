@@ -2,7 +2,7 @@
 
     .venv/bin/python -m bench.bench_viewer_cost [--runs 4] [--out OUT.json]
 
-The bundled six-marker recording is replayed through `runtime.live.run_live` in real time
+The bundled six-marker recording is replayed through `runtime.live.session.run_live` in real time
 (the default `RecedingHorizon` on the default model, one BLAS thread), alternately with and
 without the live viewer (`viewer.live_viewer.ViewerSink`, a window on a private Xvfb, drawn
 by its own process), ``--runs`` times each, interleaved so that the machine's load hits both
@@ -19,7 +19,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
-from runtime.live import run_live
+from runtime.live.session import run_live
 from viewer.live_viewer import ViewerSink
 from viewer.xvfb import virtual_display
 

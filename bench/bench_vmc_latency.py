@@ -3,9 +3,9 @@
     .venv/bin/python -m bench.bench_vmc_latency [--repeats 4] [--lag 0] [--out OUT.json]
 
 The bundled six-marker recording of the held-out take is replayed in real time through the
-live loop (`runtime.loop.LiveLoop`: source, solver and sink threads, the default
+live loop (`runtime.live.loop.LiveLoop`: source, solver and sink threads, the default
 `RecedingHorizon` on the default model, one BLAS thread, the heap kept as `pantomap live`
-keeps it: `runtime.heap`) into a `VmcSink` aimed at a real UDP
+keeps it: `runtime.live.heap`) into a `VmcSink` aimed at a real UDP
 socket on 127.0.0.1 read by another process, as a game engine would. A frame's latency is the
 monotonic time its datagram is received minus the time the source handed the frame to the loop
 (both `time.monotonic_ns`: one clock for every process of the machine); the n-th datagram belongs to the n-th frame (nothing is
@@ -27,9 +27,9 @@ from threadpoolctl import threadpool_limits
 
 from bench.common import bench_arguments, write_report
 from capture.replay import open_source
-from runtime.heap import keep_freed_memory
-from runtime.live import FramePoses
-from runtime.loop import LiveLoop
+from runtime.live.heap import keep_freed_memory
+from runtime.live.session import FramePoses
+from runtime.live.loop import LiveLoop
 from runtime.types.marker_set import load_marker_set
 from runtime.types.pose_frame import SessionInfo
 from runtime.sinks.vmc import VmcSink

@@ -13,7 +13,7 @@ nominal
     the marker set's;
 calibrated
     fitted over the walk itself, with no rest pose, as ``pantomap calibrate markers`` does
-    (`runtime.calibrate_markers.fit_offsets_over_motion`; ``--rounds`` and
+    (`runtime.cameras.calibrate_markers.fit_offsets_over_motion`; ``--rounds`` and
     ``--rotation-sigma`` override its defaults; ``--pose-prior`` adds the model's pose
     density to the fit).
 
@@ -41,10 +41,10 @@ from bench.common import bench_arguments, write_report
 from bench.live_markers import MARKER_SETS, marker_tracks
 from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, solve_live
-from runtime.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
+from runtime.cameras.calibrate_markers import MOTION_ROUNDS, fit_offsets_over_motion
 from runtime.types.marker_set import load_marker_set
 from runtime.skeleton_file import load_skeleton
-from runtime.training import load_clips
+from runtime.offline.training import load_clips
 from solver.motion_calibration import ROTATION_SIGMA_RAD
 from solver.synthesis import output_layout
 

@@ -152,7 +152,7 @@ class Labeller:
                        distance_bounds_m: np.ndarray | None = None) -> None:
         """Label to these rest-pose markers and distance bounds from now on, in the middle of
         a take: the same markers, their offsets measured on the performer
-        (`runtime.calibrate_markers`). The rigid groups' shapes and the predictions while
+        (`runtime.cameras.calibrate_markers`). The rigid groups' shapes and the predictions while
         bootstrapping follow them; a bootstrap already over measures the new bounds on its
         rest-pose frames again (`calibrated_bounds`)."""
         self._set_marker_set(rest_world_m, distance_bounds_m)

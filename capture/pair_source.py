@@ -63,7 +63,7 @@ class MarkerFrameSource:
         self.pairs, self.pipeline, self.recorder = pairs, pipeline, recorder
         self.labels, self.fps = pipeline.labels, float(pipeline.fps)
         #: callable() -> (M, 3) predicted markers for the next pair (NaN: none), or None; the
-        #: live loop sets it to follow the solver (`runtime.body_following.MarkerPredictor`)
+        #: live loop sets it to follow the solver (`runtime.live.body_following.MarkerPredictor`)
         self.predictor: Callable[[], np.ndarray | None] | None = None
 
     @property

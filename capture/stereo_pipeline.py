@@ -135,7 +135,7 @@ class StereoMarkerPipeline:
 
     def use_marker_set(self, marker_set, skeleton) -> None:
         """Label to ``marker_set`` from the next frame on: the pipeline's markers, their offsets
-        measured on the performer (`runtime.calibrate_markers`), as `for_marker_set` would
+        measured on the performer (`runtime.cameras.calibrate_markers`), as `for_marker_set` would
         (`Labeller.use_marker_set`). A `ValueError` for other markers."""
         if tuple(marker_set.names) != self.labels:
             raise ValueError("use_marker_set needs the pipeline's own markers, in its order")

@@ -62,7 +62,7 @@ def _add_board_options(q) -> None:
 
 
 def _add_clip_options(p) -> None:
-    """What `render` and `view` draw besides the motion (`runtime.clip.load_clip`)."""
+    """What `render` and `view` draw besides the motion (`runtime.display.clip.load_clip`)."""
     p.add_argument("--markers", type=Path, metavar="C3D", help="C3D file whose markers are "
                    "drawn as observed markers, paired with the frames by time")
     p.add_argument("--markerset", type=Path, metavar="SET.toml", help="marker set whose "

@@ -20,33 +20,33 @@ def training_settings(args) -> TrainingSettings:
 
 
 def cmd_train(args) -> int:
-    from runtime.training import run_train
+    from runtime.offline.training import run_train
     run_train(args.data, args.out, training_settings(args), args.asf, args.quiet)
     return 0
 
 
 def cmd_crossval(args) -> int:
-    from runtime.training import run_crossval
+    from runtime.offline.training import run_crossval
     run_crossval(args.data, training_settings(args), args.orders, args.json, args.plot, args.asf,
                  args.quiet)
     return 0
 
 
 def cmd_convert(args) -> int:
-    from runtime.convert import convert_to_bvh
+    from runtime.offline.convert import convert_to_bvh
     convert_to_bvh(args.input, args.out, args.asf)
     return 0
 
 
 def cmd_solve(args) -> int:
-    from runtime.solve import run_solve
+    from runtime.offline.solve import run_solve
     run_solve(args.model, args.skeleton, args.constraints, args.out, args.method, args.log,
               args.quiet, args.spline, args.head, args.uncertainty)
     return 0
 
 
 def cmd_live(args) -> int:
-    from runtime.live import run_live
+    from runtime.live.session import run_live
     from solver.horizon import HorizonSettings
     try:
         window = args.window if args.window is not None else max(
@@ -69,7 +69,7 @@ def cmd_live(args) -> int:
 
 
 def cmd_record(args) -> int:
-    from runtime.record import run_record
+    from runtime.cameras.record import run_record
     run_record(args.source, args.out, args.seconds, args.quiet)
     return 0
 
@@ -90,15 +90,15 @@ def cmd_repair_c3d(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from runtime.face_clip import is_point_motion
+    from runtime.display.face_clip import is_point_motion
     if is_point_motion(args.bvh):                  # a point motion (pantomap solve, face)
-        from runtime.face_render import run_face_render
-        from runtime.render import parse_size
+        from runtime.display.face_render import run_face_render
+        from runtime.display.render import parse_size
         run_face_render(args.bvh, args.out, frame=args.frame, frames=args.frames,
                         sheet=args.sheet, size=parse_size(args.size), quiet=args.quiet,
                         up=args.up)
         return 0
-    from runtime.render import run_render
+    from runtime.display.render import run_render
     from viewer.context import ContextUnavailable
     try:
         run_render(args.bvh, args.out, frame=args.frame, frames=args.frames, size=args.size,
@@ -111,7 +111,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from runtime.view import run_view
+    from runtime.display.view import run_view
     from viewer.context import ContextUnavailable
     try:
         run_view(args.bvh, markers=args.markers, markerset=args.markerset,
@@ -124,12 +124,12 @@ def cmd_view(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from runtime.demo import run_demo
+    from runtime.live.demo import run_demo
     return run_demo(args.out_dir, quiet=args.quiet, train=args.train)
 
 
 def cmd_calibrate(args) -> int:
-    from runtime.calibrate import board_spec, run_calibrate_board, run_calibrate_cameras
+    from runtime.cameras.calibrate import board_spec, run_calibrate_board, run_calibrate_cameras
     spec = board_spec(args.squares, args.square_mm, args.marker_mm, args.dictionary)
     if args.calibrate_command == "board":
         run_calibrate_board(args.out, spec, args.dpi)
@@ -140,7 +140,7 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_calibrate_markers(args) -> int:
-    from runtime.calibrate_markers import calibration_summary, run_calibrate_markers
+    from runtime.cameras.calibrate_markers import calibration_summary, run_calibrate_markers
     calibration, measured, skeleton = run_calibrate_markers(
         args.source, args.markers, args.skeleton, args.out, args.seconds, args.up,
         args.model, args.rest_pose, args.bones)
@@ -150,7 +150,7 @@ def cmd_calibrate_markers(args) -> int:
 
 
 def cmd_calibrate_l_frame(args) -> int:
-    from runtime.l_frame import run_calibrate_l_frame, run_calibrate_l_frame_of_recording
+    from runtime.cameras.l_frame import run_calibrate_l_frame, run_calibrate_l_frame_of_recording
     if args.recording is not None:
         if args.calibration is not None or args.videos is not None:
             raise InputError("--recording", "takes the videos and the calibration from the "
@@ -166,7 +166,7 @@ def cmd_calibrate_l_frame(args) -> int:
 
 
 def cmd_triangulate(args) -> int:
-    from runtime.triangulate import run_triangulate, run_triangulate_source
+    from runtime.cameras.triangulate import run_triangulate, run_triangulate_source
     if args.source is not None:
         if args.videos is not None or args.calibration is not None:
             raise InputError("--source", "takes the cameras from the source: give it without "

@@ -2,7 +2,7 @@
 
 Every constraint names its frames as indices into the motion being synthesised
 (0 .. num_frames-1), joints by index into the skeleton, lengths in metres, angles in radians
-and rotations as 3x3 matrices. `runtime.constraint_file` builds these from the TOML file; the
+and rotations as 3x3 matrices. `runtime.offline.constraint_file` builds these from the TOML file; the
 objective (`solver.objective`) turns each into residuals with analytic Jacobians.
 
 Each constraint is a Gaussian likelihood of its residual with scale sigma (`DEFAULT_SIGMAS`);

@@ -180,7 +180,7 @@ def readers(work: Path) -> list[Reader]:
     ``work``)."""
     from capture.calibration_file import read_calibration, write_calibration
     from capture.synthetic_rig import RigSettings, rig_cameras
-    from runtime.constraint_file import load_constraints
+    from runtime.offline.constraint_file import load_constraints
     from runtime.formats.bvh import load_bvh_motion, read_bvh, write_bvh
     from runtime.formats.c3d import read_c3d, write_c3d
     from runtime.formats.track import read_track
@@ -244,7 +244,7 @@ def _shared_readers(work: Path) -> list[Reader]:
                   lambda p: load_asf_amc_motion(p, seed_asf))]
     face = REPO.parent / "shared" / "mocap" / "face"
     if (face / "animface_nose.csv").is_file():
-        from runtime.face_clip import read_point_motion
+        from runtime.display.face_clip import read_point_motion
         from runtime.formats.marker_csv import read_marker_csv
 
         def head(path, rows):

@@ -11,7 +11,7 @@ import pytest
 
 from capture.charuco import (DEFAULT_BOARD, BoardSpec, board_image, detect_board,
                              make_detector)
-from runtime.calibrate import board_spec, run_calibrate_board
+from runtime.cameras.calibrate import board_spec, run_calibrate_board
 from solver.errors import InputError
 
 

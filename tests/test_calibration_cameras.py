@@ -13,7 +13,7 @@ from capture.board_rig import RIG_BOARD, Renderer, held_poses, true_cameras, wri
 from capture.calibration import calibrate_intrinsics, flag_bad_views
 from capture.calibration_file import read_calibration
 from capture.charuco import BoardView, detect_board, make_detector
-from runtime.calibrate import run_calibrate_cameras
+from runtime.cameras.calibrate import run_calibrate_cameras
 from solver.errors import InputError
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from runtime.cli import main
-from runtime.dataset import collect_motion_files, subject_of, training_digest
+from runtime.offline.dataset import collect_motion_files, subject_of, training_digest
 from runtime.formats.bvh import load_bvh_motion, read_bvh
 from solver.kinematics import forward_kinematics
 from solver.model_file import load_model

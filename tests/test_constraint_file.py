@@ -1,4 +1,4 @@
-"""runtime.constraint_file: the TOML constraint file -> solver.constraints.ConstraintSet."""
+"""runtime.offline.constraint_file: the TOML constraint file -> solver.constraints.ConstraintSet."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from runtime.constraint_file import MAX_FRAMES, load_constraints, parse_constraints
-from runtime.constraint_summary import constraint_summary
+from runtime.offline.constraint_file import MAX_FRAMES, load_constraints, parse_constraints
+from runtime.offline.constraint_summary import constraint_summary
 from runtime.formats.bvh import BvhFile, load_bvh_motion, read_bvh, write_bvh
 from runtime.formats.c3d import write_c3d
 from runtime.types.markers import MarkerTrack

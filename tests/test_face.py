@@ -6,9 +6,9 @@ import pytest
 
 from runtime.cli import main
 from runtime.formats.c3d import read_c3d
-from runtime.constraint_summary import constraint_summary
-from runtime.point_constraint_file import parse_point_constraints
-from runtime.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
+from runtime.offline.constraint_summary import constraint_summary
+from runtime.offline.point_constraint_file import parse_point_constraints
+from runtime.offline.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
                                     train_point_model, with_max_spectral_radius)
 from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera, Projection
 from solver.errors import InputError
@@ -314,7 +314,7 @@ def test_body_model_files_of_version_1_still_load(tmp_path):
 def test_render_draws_a_point_c3d_as_points_and_mesh(tmp_path):
     import cv2
 
-    from runtime.face_mesh import face_mesh
+    from runtime.display.face_mesh import face_mesh
     from runtime.formats.c3d import write_c3d
     from runtime.types.markers import MarkerTrack
     _, head = face_motion(20, seed=7, rigid=False)

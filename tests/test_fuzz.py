@@ -125,7 +125,7 @@ def test_a_corrupt_model_container_is_refused(tmp_path):
 
 
 def test_a_device_is_not_read_as_a_file(tmp_path):
-    from runtime.constraint_file import load_constraints
+    from runtime.offline.constraint_file import load_constraints
     from runtime.formats.bvh import read_bvh
     from runtime.skeleton_file import load_skeleton
 

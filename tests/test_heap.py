@@ -1,4 +1,4 @@
-"""`runtime.heap.keep_freed_memory`: a frame's freed arrays are reused, not faulted in again.
+"""`runtime.live.heap.keep_freed_memory`: a frame's freed arrays are reused, not faulted in again.
 
 Each case runs in its own interpreter, as the setting is process-wide."""
 
@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 FRAMES = """
 import resource, sys
 import numpy as np
-from runtime.heap import keep_freed_memory
+from runtime.live.heap import keep_freed_memory
 if sys.argv[1] == "keep":
     assert keep_freed_memory()
 def frame():          # what a live frame does: a few arrays of ~300 KB, written, freed

@@ -349,7 +349,7 @@ def test_an_arm_that_moved_faster_than_predicted_is_re_initialised():
 def test_the_factory_makes_the_marker_sets_solver_at_the_models_rate_by_default():
     from types import SimpleNamespace
 
-    from runtime.demo import DEFAULT_MODEL
+    from runtime.live.demo import DEFAULT_MODEL
     from runtime.types.marker_set import load_marker_set
     from runtime.skeleton_file import load_skeleton
     from solver.horizon import HorizonSettings, RecedingHorizon

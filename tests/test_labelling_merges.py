@@ -11,10 +11,10 @@ from capture.pair_source import MarkerFrameSource
 from capture.raw_recording import ImagePair
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
-from runtime.demo import DEFAULT_MODEL
+from runtime.live.demo import DEFAULT_MODEL
 from runtime.formats.bvh import load_bvh_motion
 from runtime.types.marker_set import load_marker_set
-from runtime.triangulate import body_horizon, triangulated_frames
+from runtime.cameras.triangulate import body_horizon, triangulated_frames
 from solver.model_file import load_model
 
 from conftest import REPO_ROOT

@@ -1,4 +1,4 @@
-"""The live loop's threading contract (`runtime.loop`): nothing dropped with --pace none, the
+"""The live loop's threading contract (`runtime.live.loop`): nothing dropped with --pace none, the
 oldest frames dropped and counted behind a real-time source, a failing sink isolated, a clean
 stop, bounded statistics; and `pantomap live` stopped by SIGTERM keeps its recording."""
 
@@ -16,7 +16,7 @@ import pytest
 from runtime.formats.bvh import read_bvh
 from runtime.formats.track import write_track
 from runtime.types.frames import MarkerFrame
-from runtime.loop import LatencyHistogram, LiveLoop, LogHistogram
+from runtime.live.loop import LatencyHistogram, LiveLoop, LogHistogram
 from runtime.types.pose_frame import PoseFrame
 from solver.conventions import NS_PER_S
 from solver.kinematics import forward_kinematics

@@ -223,7 +223,7 @@ def test_marker_set_text_reads_back():
 
 
 def test_summary_warns_when_the_performer_was_not_in_the_rest_pose():
-    from runtime.calibrate_markers import calibration_summary
+    from runtime.cameras.calibrate_markers import calibration_summary
 
     rotvecs = np.zeros((SKELETON.num_joints, 3))
     for arm, sign in (("LeftArm", -1), ("RightArm", 1)):     # arms down: an A-pose, not a T
@@ -384,7 +384,7 @@ def test_pose_spread_is_each_joints_rms_turn_about_its_mean():
 
 def test_a_still_stretch_is_warned_of_and_a_walk_is_not(walk_fit):
     """Standing frames give the fit over motion nothing to tell offsets from poses by."""
-    from runtime.calibrate_markers import calibration_summary
+    from runtime.cameras.calibrate_markers import calibration_summary
     truth = worn(0.02)
     markers = standing_frames(truth, 3.0, frames=30)
     start_rot = np.broadcast_to(np.eye(3), (30, SKELETON.num_joints, 3, 3))

@@ -127,7 +127,7 @@ def test_baselines_meet_their_keys_with_a_full_control_model(space):
     (with 1 / sigma_perp^2 they drowned: 16 degrees off at any number of keys)."""
     from conftest import REPO_ROOT
     from runtime.formats.bvh import load_bvh_motion
-    from runtime.training import load_clips, train_from_clips
+    from runtime.offline.training import load_clips, train_from_clips
     from solver.baselines import smoothness_model, smoothness_variance
     clips = load_clips([REPO_ROOT / "recordings" / "mocap" / "walk"], 30.0, quiet=True)
     model = train_from_clips(clips, TrainingSettings(control_energy=1.0, num_components=1,

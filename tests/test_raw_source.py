@@ -22,7 +22,7 @@ from runtime.cli import main
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
 from runtime.types.marker_set import load_marker_set
-from runtime.record import record_for
+from runtime.cameras.record import record_for
 from solver.kinematics import forward_kinematics
 
 from conftest import REPO_ROOT

@@ -19,7 +19,7 @@ from capture.video_pairs import (PairingCounts, VideoPairSource, pair_by_timesta
                                  parse_stereo_spec)
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
                                    with_rest_pose)
-from runtime.calibrate_markers import measure_marker_set
+from runtime.cameras.calibrate_markers import measure_marker_set
 from runtime.formats.bvh import load_bvh_motion
 from runtime.types.marker_set import load_marker_set
 from solver.errors import InputError

@@ -20,8 +20,8 @@ from conftest import REPO_ROOT
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import write_c3d
 from runtime.types.markers import MarkerTrack
-from runtime.clip import auto_camera, markers_at_times, skeleton_points
-from runtime.render import parse_frames, run_render, write_mp4
+from runtime.display.clip import auto_camera, markers_at_times, skeleton_points
+from runtime.display.render import parse_frames, run_render, write_mp4
 from scene_pixels import colours_near, image_colours, pixel_colour, scene_projector
 from solver.errors import InputError
 from viewer import context as viewer_context
@@ -37,7 +37,7 @@ TAKE = REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh"
 #: regenerate it and look at it before committing:
 #:   .venv/bin/pantomap render recordings/takes/cmu_05_01.bvh --frame 0 --size 320x240 \
 #:       --out tests/data/renders/cmu_05_01_f0.png
-#: (or, without the CLI: .venv/bin/python -c "from runtime.render import run_render;
+#: (or, without the CLI: .venv/bin/python -c "from runtime.display.render import run_render;
 #:  run_render('recordings/takes/cmu_05_01.bvh', 'tests/data/renders/cmu_05_01_f0.png',
 #:  frame=0, size=(320, 240))")
 REFERENCE_F0 = REPO_ROOT / "tests" / "data" / "renders" / "cmu_05_01_f0.png"

@@ -1,5 +1,5 @@
-"""The face view: a point motion (`runtime.face_clip`) drawn as markers over its triangulated
-marker mesh (`runtime.face_mesh`), by hand on a five-point face (`synthetic.square_face_track`),
+"""The face view: a point motion (`runtime.display.face_clip`) drawn as markers over its triangulated
+marker mesh (`runtime.display.face_mesh`), by hand on a five-point face (`synthetic.square_face_track`),
 its pixels against where the camera says things project (`scene_pixels`), and bad input.
 The window test of the same frames is in test_viewer_window.py.
 """
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
-from runtime.face_clip import FaceClip, load_face_clip
-from runtime.face_mesh import face_mesh, mesh_edges
+from runtime.display.face_clip import FaceClip, load_face_clip
+from runtime.display.face_mesh import face_mesh, mesh_edges
 from runtime.formats.c3d import write_c3d
 from runtime.types.markers import MarkerTrack
-from runtime.view import load_view_clip
+from runtime.display.view import load_view_clip
 from scene_pixels import colours_near, image_colours, pixel_colour, scene_projector
 from solver.errors import InputError
 from synthetic import square_face_track

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
-from runtime.clip import load_clip, skeleton_points
+from runtime.display.clip import load_clip, skeleton_points
 from runtime.formats.bvh import load_bvh_motion
-from runtime.render import run_render
+from runtime.display.render import run_render
 from scene_pixels import colours_near, image_colours, pixel_colour
 from solver.errors import InputError
 from viewer.camera import OrbitCamera, project

@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
-from runtime.clip import load_clip
-from runtime.face_clip import load_face_clip
+from runtime.display.clip import load_clip
+from runtime.display.face_clip import load_face_clip
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import write_c3d
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.view import run_view
+from runtime.display.view import run_view
 from solver.errors import InputError
 from synthetic import square_face_track
 from viewer.context import ContextUnavailable, create_context, open_window

@@ -1,5 +1,5 @@
-"""`pantomap view`: play a BVH motion in a window, looping, with what `runtime.clip` draws
-over it; or a point motion (a face) as its points and triangulated mesh (`runtime.face_clip`).
+"""`pantomap view`: play a BVH motion in a window, looping, with what `runtime.display.clip` draws
+over it; or a point motion (a face) as its points and triangulated mesh (`runtime.display.face_clip`).
 
     pantomap view TAKE.bvh [--markers M.c3d] [--markerset SET.toml] [--constraints C.toml]
                            [--size WxH] [--up y|z] [--paused] [--follow]
@@ -17,9 +17,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from runtime.clip import BodyClip, load_clip
-from runtime.face_clip import FaceClip, is_point_motion, load_face_clip
-from runtime.render import DEFAULT_SIZE, parse_size
+from runtime.display.clip import BodyClip, load_clip
+from runtime.display.face_clip import FaceClip, is_point_motion, load_face_clip
+from runtime.display.render import DEFAULT_SIZE, parse_size
 from solver.errors import InputError
 from viewer.app import run_window
 from viewer.context import open_window
@@ -31,7 +31,7 @@ from viewer.scene import Scene
 def load_view_clip(path, markers=None, markerset=None, constraints=None,
                    up: str | None = None) -> BodyClip | FaceClip:
     """What ``path`` shows: a `FaceClip` for a point motion (by file type,
-    `runtime.face_clip.is_point_motion`), else a `runtime.clip.BodyClip` with what is drawn over it.
+    `runtime.display.face_clip.is_point_motion`), else a `runtime.display.clip.BodyClip` with what is drawn over it.
     InputError for bad input, including overlays given with a point motion."""
     if not is_point_motion(path):
         return load_clip(path, markers, markerset, constraints, up)

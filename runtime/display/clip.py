@@ -8,7 +8,7 @@ the edge (every problem one `solver.errors.InputError` naming the file):
 - ``markerset``: a marker set (TOML) on the motion's skeleton, whose markers, carried by the
   motion, are drawn as solved markers; with a C3D too, the C3D's markers are matched to the
   set's by label and a residual line joins each observed marker to its solved one;
-- ``constraints``: a constraint file (`runtime.constraint_file`) for a motion of the BVH's
+- ``constraints``: a constraint file (`runtime.offline.constraint_file`) for a motion of the BVH's
   skeleton, frame count and rate (the output of ``pantomap solve``, say): its key frames are
   drawn as ghosts, its multi-frame position targets as trajectory paths, and each contact as a
   disc on the floor while it holds. A contact's disc lies under the mean position, over the
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.constraint_file import load_constraints
+from runtime.offline.constraint_file import load_constraints
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
 from runtime.types.marker_set import load_marker_set

@@ -1,6 +1,6 @@
 """The constraint file: what the user asks of a synthesised motion, in TOML (paper §5.1).
 
-`load_constraints` reads a file, `parse_constraints` its text (`runtime.constraint_summary`
+`load_constraints` reads a file, `parse_constraints` its text (`runtime.offline.constraint_summary`
 says what came out, a line per constraint). The TOML is validated once, here at the edge, and
 comes out as a typed `solver.constraints.ConstraintSet`: joints as indices into
 the skeleton, frames as indices 0 .. frames-1 of the motion to synthesise, lengths in metres,
@@ -18,7 +18,7 @@ Keys
 ----
 The top level (``frames``, ``fps``), the likelihood scales (``[sigmas]``, ``sigma`` in every
 table; or ``[weights]``, ``weight`` as ``1 / sigma^2``), frame selection, ``[cameras.NAME]``,
-``[[projection]]`` and ``[[contact]]`` are common to every model kind: `runtime.constraint_parser`.
+``[[projection]]`` and ``[[contact]]`` are common to every model kind: `runtime.offline.constraint_parser`.
 A skeleton's default scales are `solver.constraints.DEFAULT_SIGMAS`.
 
 Rotations (``[[orientation]]``, ``[[joint_angle]]``, the inline form of ``[[pose]]``): exactly
@@ -118,9 +118,9 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.constraint_parser import (FRAME_SELECT, MAX_FPS, MAX_FRAMES, SCALE_KEYS,
+from runtime.offline.constraint_parser import (FRAME_SELECT, MAX_FPS, MAX_FRAMES, SCALE_KEYS,
                                        ConstraintParser)
-from runtime.constraint_sources import names_text
+from runtime.offline.constraint_sources import names_text
 from runtime.types.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Distance,
                                 JointAngle, KeyFrames, PartialPose, Retarget)

@@ -1,12 +1,12 @@
-"""What `pantomap solve` (`runtime.solve`) does differently for a body model: the user's
-skeleton, joint constraints (`runtime.constraint_file`), slerp key frames, the MAP motion and a
+"""What `pantomap solve` (`runtime.offline.solve`) does differently for a body model: the user's
+skeleton, joint constraints (`runtime.offline.constraint_file`), slerp key frames, the MAP motion and a
 BVH out."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from runtime.constraint_file import load_constraints
+from runtime.offline.constraint_file import load_constraints
 from runtime.formats.bvh import bvh_from_motion, write_bvh
 from runtime.skeleton_file import load_skeleton
 from solver.constraints import DEFAULT_WEIGHTS, ConstraintSet

@@ -161,8 +161,8 @@ def run_calibrate_markers(source_spec: str, markers: Path, skeleton_path: Path, 
     Returns the calibration, the measured marker set and the skeleton (the fitted one with
     ``bones_out``). InputError for bad input, before anything is written."""
     from capture.replay import open_source
-    from runtime.demo import load_model_or_default
-    from runtime.live import at_model_rate, rate_step
+    from runtime.live.demo import load_model_or_default
+    from runtime.live.session import at_model_rate, rate_step
 
     if seconds is None:
         seconds = MARKER_CALIBRATION_SECONDS if rest_pose else MARKER_CALIBRATION_MAX_SECONDS

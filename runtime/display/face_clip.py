@@ -4,10 +4,10 @@ A point motion is a C3D (``POINT:UNITS`` honoured, the up axis from the file or 
 marker CSV (`runtime.formats.marker_csv`) of labelled points: the output of ``pantomap solve
 --model face.npz``, or a capture such as an AnimFace take. `read_point_motion` reads and checks
 it (every problem one `solver.errors.InputError` naming the file); `load_face_clip` adds the
-triangulated marker mesh (`runtime.face_mesh`) of its first frame in which every point is seen.
+triangulated marker mesh (`runtime.display.face_mesh`) of its first frame in which every point is seen.
 
-A `FaceClip` has the interface `runtime.view` plays (``num_frames``, ``fps``, ``state``,
-``camera``), as `runtime.clip.BodyClip` has for bodies: each frame is a `viewer.scene.FrameState`
+A `FaceClip` has the interface `runtime.display.view` plays (``num_frames``, ``fps``, ``state``,
+``camera``), as `runtime.display.clip.BodyClip` has for bodies: each frame is a `viewer.scene.FrameState`
 of the mesh (``mesh_points_m``, ``mesh_edges``) and the points as markers (the ``markers``
 layer). It has no skeleton, so follow mode and the trail do nothing.
 """
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.face_mesh import face_mesh, first_complete_frame, mesh_edges
+from runtime.display.face_mesh import face_mesh, first_complete_frame, mesh_edges
 from runtime.types.markers import MarkerTrack
-from runtime.point_training import read_point_file
+from runtime.offline.point_training import read_point_file
 from solver.errors import InputError
 from viewer.camera import OrbitCamera, frame_box
 from viewer.controls import MIN_DISTANCE_M
@@ -59,7 +59,7 @@ def read_point_motion(path: str | Path, up: str | None = None) -> MarkerTrack:
 
 
 def mesh_triangles(track: MarkerTrack) -> np.ndarray:
-    """(F, 3) the mesh (`runtime.face_mesh.face_mesh`) of the track's first frame in which
+    """(F, 3) the mesh (`runtime.display.face_mesh.face_mesh`) of the track's first frame in which
     every point is seen, in the front view's image plane; InputError when there is none."""
     points = track.positions_world_m
     first = first_complete_frame(points)

@@ -1,5 +1,5 @@
-"""What `pantomap solve` (`runtime.solve`) does differently for a point model: constraints on
-points by name in (`runtime.point_constraint_file`), a C3D of every model point out
+"""What `pantomap solve` (`runtime.offline.solve`) does differently for a point model: constraints on
+points by name in (`runtime.offline.point_constraint_file`), a C3D of every model point out
 (millimetres, one frame per synthesised frame). The points are in the model's head frame,
 or, with ``--head FILE``, carried by the rigid head motion of a point file (C3D/CSV):
 its frames resampled to the solve's rate, each frame's head transform (`solver.rigid`, on the
@@ -13,8 +13,8 @@ import numpy as np
 
 from runtime.formats.c3d import write_c3d
 from runtime.types.markers import MarkerTrack
-from runtime.point_constraint_file import load_point_constraints
-from runtime.point_training import read_point_file
+from runtime.offline.point_constraint_file import load_point_constraints
+from runtime.offline.point_training import read_point_file
 from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, PointKeyFrames
 from solver.errors import InputError
 from solver.model import StatisticalModel

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.training import crossval_table, load_clips, model_summary, train_from_clips
+from runtime.offline.training import crossval_table, load_clips, model_summary, train_from_clips
 from solver.crossval import crossvalidate, reconstruction_errors
 from solver.files import atomic_write_text
 from solver.model import TrainingSettings
 from solver.model_file import save_model
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 BUNDLED_TRAINING = REPO_ROOT / "recordings" / "mocap"
 BUNDLED_TAKES = REPO_ROOT / "recordings" / "takes"
 DEFAULT_MODEL = REPO_ROOT / "runtime" / "data" / "default_model.npz"
@@ -51,7 +51,7 @@ def run_demo(out_dir: Path, quiet: bool = False, train: bool = False) -> int:
 
 def run_live_demo(out_dir: Path, quiet: bool = False) -> int:
     from runtime.formats.bvh import load_bvh_motion
-    from runtime.live import run_live
+    from runtime.live.session import run_live
     from solver.kinematics import forward_kinematics
     from solver.rotations import geodesic_angle
 

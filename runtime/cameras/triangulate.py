@@ -5,7 +5,7 @@ The same path as ``pantomap live --source stereo:...`` (`capture.stereo_pipeline
 epipolar matching, triangulation, rest-pose bootstrap and labelling), the labeller following
 the body as there: the live solver (the model ``--model``, default the bundled one, on the
 performer's skeleton) solves each labelled frame, and its markers are the next frame's
-predictions (`runtime.body_following`). Written as a C3D in millimetres with Y up stated
+predictions (`runtime.live.body_following`). Written as a C3D in millimetres with Y up stated
 (`runtime.formats.c3d.write_c3d`), so a take can be replayed later through ``replay:``.
 """
 
@@ -22,9 +22,9 @@ from capture.calibration_file import read_camera_pair
 from capture.pair_source import MarkerFrameSource
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.video_pairs import VideoPairSource
-from runtime.body_following import body_followed_frames
+from runtime.live.body_following import body_followed_frames
 from runtime.formats.c3d import write_c3d
-from runtime.labelling_report import LabellingTally
+from runtime.live.labelling_report import LabellingTally
 from runtime.types.marker_set import load_marker_set
 from runtime.types.markers import MarkerTrack
 from runtime.skeleton_file import load_skeleton
@@ -43,7 +43,7 @@ def run_triangulate(videos: list[Path], calibration: Path, markers: Path, skelet
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    from runtime.demo import load_model_or_default       # the bundled model's home, lazily
+    from runtime.live.demo import load_model_or_default       # the bundled model's home, lazily
 
     model = load_model_or_default(model_path)
     pairs = VideoPairSource([str(v) for v in videos])
@@ -67,7 +67,7 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
     _check_out(out)
     skeleton, _, _ = load_skeleton(skeleton_path)
     marker_set = load_marker_set(markers, skeleton)
-    from runtime.demo import load_model_or_default       # the bundled model's home, lazily
+    from runtime.live.demo import load_model_or_default       # the bundled model's home, lazily
 
     model = load_model_or_default(model_path)
     frames = open_camera_source(source, marker_set, skeleton)
@@ -81,10 +81,10 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
 
 def body_horizon(model, skeleton, marker_set, fps: float, source: str):
     """The live solver (`solver.horizon.RecedingHorizon`, default settings) whose markers the
-    labeller follows, and every how many source frames it solves one (`runtime.live.rate_step`:
+    labeller follows, and every how many source frames it solves one (`runtime.live.session.rate_step`:
     the source runs at the model's rate or an integer multiple of it); None, said on stderr,
     at any other rate: the labeller then follows its own extrapolation alone."""
-    from runtime.live import rate_step
+    from runtime.live.session import rate_step
     from solver.horizon import RecedingHorizon
 
     try:
@@ -108,7 +108,7 @@ def triangulated_frames(source, body):
 
 def _triangulate(source, body, marker_set, out: Path, what: str, quiet: bool) -> dict:
     """Every frame of a camera source (`capture.pair_source.MarkerFrameSource`), labelled
-    following the body (`runtime.body_following.body_followed_frames`; ``body``: the solver
+    following the body (`runtime.live.body_following.body_followed_frames`; ``body``: the solver
     and its rate step, `body_horizon`), into the C3D ``out``; the summary."""
     positions = []
     tally = LabellingTally(marker_set.names)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from runtime.dataset import (Clip, check_same_joint_tree, collect_motion_files,
+from runtime.offline.dataset import (Clip, check_same_joint_tree, collect_motion_files,
                              load_clips_of_file,
                              mean_skeleton, training_digest)
 from solver.crossval import crossvalidate
@@ -108,9 +108,9 @@ def calibration_summary(model: StatisticalModel) -> str:
 
 def run_train(data, out: Path, settings: TrainingSettings, asf: Path | None = None,
               quiet: bool = False) -> StatisticalModel:
-    """Train a body model from BVH/AMC, or a point model (`runtime.point_training`) when DATA
+    """Train a body model from BVH/AMC, or a point model (`runtime.offline.point_training`) when DATA
     names point files (C3D, marker CSV)."""
-    from runtime.point_training import collect_point_files, is_point_data, train_point_model
+    from runtime.offline.point_training import collect_point_files, is_point_data, train_point_model
     start = time.perf_counter()
     try:
         if is_point_data(data):

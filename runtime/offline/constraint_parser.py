@@ -1,8 +1,8 @@
 """The part of the constraint-file parser that every model kind shares: the top level, the
 likelihood scales, frame selection, cameras, projections, contacts and position targets.
 
-A model kind's parser (`runtime.constraint_file.BodyConstraintParser` for a skeleton,
-`runtime.point_constraint_file.PointConstraintParser` for a point model) subclasses
+A model kind's parser (`runtime.offline.constraint_file.BodyConstraintParser` for a skeleton,
+`runtime.offline.point_constraint_file.PointConstraintParser` for a point model) subclasses
 `ConstraintParser` and supplies only what differs: what a constraint names (``joint`` on a
 skeleton, ``point`` on a point model) and how a name is looked up, whether points carry an
 ``offset``, the default scale of each constraint kind, the tables it takes (`TABLES`) and how
@@ -61,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.constraint_sources import ReferencedFiles, names_text
+from runtime.offline.constraint_sources import ReferencedFiles, names_text
 from runtime.types.toml_table import TomlTable, describe, plural
 from solver.constraints import ConstraintSet, Contact, PinholeCamera, PointPosition, Projection
 from solver.errors import InputError

@@ -1,8 +1,8 @@
 """`pantomap solve`: offline synthesis from a constraint file, one path for every model kind.
 
-The model file says its kind. A body model (`runtime.body_solve`) solves on the user's
-skeleton and writes a BVH; a point model (`runtime.point_solve`) writes a C3D of its points.
-Each kind supplies only what differs: its constraint-file parser (`runtime.constraint_parser`
+The model file says its kind. A body model (`runtime.offline.body_solve`) solves on the user's
+skeleton and writes a BVH; a point model (`runtime.offline.point_solve`) writes a C3D of its points.
+Each kind supplies only what differs: its constraint-file parser (`runtime.offline.constraint_parser`
 and its subclasses), its key-frame interpolation, its solver entry point and its output
 writer. The methods, the checks of the options, the summary, the log and the uncertainty file
 are the same for both."""
@@ -12,9 +12,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from runtime.body_solve import BodySolve
-from runtime.constraint_summary import constraint_summary
-from runtime.point_solve import PointSolve
+from runtime.offline.body_solve import BodySolve
+from runtime.offline.constraint_summary import constraint_summary
+from runtime.offline.point_solve import PointSolve
 from runtime.sinks.uncertainty_recorder import HEADER, uncertainty_rows
 from solver.baselines import smoothness_model
 from solver.errors import InputError

@@ -16,7 +16,7 @@ Rigid head motion
 Missing samples
     A frame in which any marker is NaN (after resampling to the model rate) drops out of the
     fit: each file is split into the runs of complete frames between them, and runs shorter
-    than `runtime.dataset.MIN_SPAN_FRAMES` are dropped, as a body file is split at glitches.
+    than `runtime.offline.dataset.MIN_SPAN_FRAMES` are dropped, as a body file is split at glitches.
 Dynamics
     As for bodies (`solver.model.train_model`), then stabilised to
     `POINT_MAX_SPECTRAL_RADIUS` (`with_max_spectral_radius`).
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.dataset import MIN_SPAN_FRAMES, training_digest
+from runtime.offline.dataset import MIN_SPAN_FRAMES, training_digest
 from runtime.formats.c3d import read_c3d
 from runtime.formats.marker_csv import read_marker_csv
 from runtime.types.markers import MarkerTrack

@@ -1,6 +1,6 @@
 """``--stats``' marker residuals: how far each observed marker lies from the solved body's
 marker, frame by frame, as percentiles over all markers and per marker, in bounded memory
-(`runtime.loop.LogHistogram`).
+(`runtime.live.loop.LogHistogram`).
 
 These are the residuals of the markers the solver was given: they say how closely it followed
 them, not how accurate the body is (a body can fit every marker and be wrong where no marker
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.loop import LogHistogram
+from runtime.live.loop import LogHistogram
 
 __all__ = ["MarkerResiduals", "RESIDUAL_PERCENTILES"]
 

@@ -1,5 +1,5 @@
 """`pantomap live`: marker frames from a source, through the receding horizon, to a pose per
-frame, streamed to sinks (`runtime.loop` runs the stages; `runtime.sinks` are the outputs).
+frame, streamed to sinks (`runtime.live.loop` runs the stages; `runtime.sinks` are the outputs).
 
 Everything the user gives (model, skeleton, marker set, source, sink URLs, settings) is read
 and checked before the first frame; a bad one is one `InputError` and nothing starts.
@@ -17,14 +17,14 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
-from runtime.body_following import MarkerPredictor
-from runtime.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
+from runtime.live.body_following import MarkerPredictor
+from runtime.cameras.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
                                        fit_marker_set_over_motion, measure_marker_set,
                                        split_rest)
-from runtime.heap import keep_freed_memory
-from runtime.labelling_report import LabellingTally
-from runtime.loop import LiveLoop, handle_signals
-from runtime.marker_residuals import MarkerResiduals
+from runtime.live.heap import keep_freed_memory
+from runtime.live.labelling_report import LabellingTally
+from runtime.live.loop import LiveLoop, handle_signals
+from runtime.live.marker_residuals import MarkerResiduals
 from runtime.types.marker_set import load_marker_set
 from runtime.types.pose_frame import PoseFrame, SessionInfo
 from runtime.sinks.base import opened_sinks
@@ -108,7 +108,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
     uncertainty : a CSV of every output frame's joints' posterior position scale
         (`runtime.sinks.uncertainty_recorder`)
     calibrate_s : the marker offsets are fitted over the motion of the source's first
-        seconds (`runtime.calibrate_markers.fit_marker_set_over_motion`, as ``calibrate
+        seconds (`runtime.cameras.calibrate_markers.fit_marker_set_over_motion`, as ``calibrate
         markers``) before the solver starts (a camera source labels with them too), and those
         frames are then solved like the rest; with ``rest_pose`` the performer stands in the
         skeleton's rest pose for them and that pose is fitted (`measure_marker_set`)

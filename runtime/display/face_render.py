@@ -1,6 +1,6 @@
 """`pantomap render POINTS.c3d --out face.png`: draw a point motion (a solved face) as points
-and a triangulated marker mesh (`runtime.face_mesh`), front view, with matplotlib (no GPU
-needed). The file is read and its mesh built as the viewer does (`runtime.face_clip`); the
+and a triangulated marker mesh (`runtime.display.face_mesh`), front view, with matplotlib (no GPU
+needed). The file is read and its mesh built as the viewer does (`runtime.display.face_clip`); the
 view limits frame every drawn frame.
 """
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.face_clip import mesh_triangles, read_point_motion
+from runtime.display.face_clip import mesh_triangles, read_point_motion
 from solver.errors import InputError
 from solver.files import atomic_write
 
@@ -23,7 +23,7 @@ def run_face_render(c3d_path: Path, out: Path, frame: int | None = None,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from runtime.render import parse_frames
+    from runtime.display.render import parse_frames
 
     if Path(out).suffix.lower() != ".png":
         raise InputError(out, "a point motion renders to .png")

@@ -42,7 +42,7 @@ def body_followed_frames(source, horizon, step: int = 1) -> Iterator:
     """Every frame of a camera source, the labeller following the solved markers (module
     docstring): ``horizon`` (`solver.horizon.RecedingHorizon` of the source's marker set)
     solves every ``step``-th frame by the source's counter, as ``pantomap live`` takes a
-    source faster than its model (`runtime.live.at_model_rate`), before the next is
+    source faster than its model (`runtime.live.session.at_model_rate`), before the next is
     labelled."""
     predictor = source.predictor = MarkerPredictor()
     for frame in source:

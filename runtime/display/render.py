@@ -7,10 +7,10 @@
 Optional ``--markers M.c3d`` draws a C3D file's markers as observed markers, ``--markerset
 SET.toml`` the set's markers on the body as solved markers (and residual lines to the C3D's),
 ``--constraints C.toml`` a constraint file's key-frame ghosts, trajectory paths and contacts:
-all as `runtime.clip` describes. ``--size WxH`` is the image size (each cell's, for a sheet).
+all as `runtime.display.clip` describes. ``--size WxH`` is the image size (each cell's, for a sheet).
 The camera is fixed for the whole output: it frames the bounding box of everything drawn over
 the whole motion and the floor under it, from the side and front
-(`runtime.clip.CAMERA_YAW_DEG`). Each frame's HUD shows its number and time; the root's trail
+(`runtime.display.clip.CAMERA_YAW_DEG`). Each frame's HUD shows its number and time; the root's trail
 from the first output frame is drawn. Frames are rendered headless (EGL) and written
 atomically: on any error there is no output file, partial or otherwise.
 """
@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from runtime.clip import load_clip
+from runtime.display.clip import load_clip
 from solver.errors import InputError
 from solver.files import atomic_write, atomic_write_bytes, check_output_path
 from viewer.context import create_context
@@ -152,7 +152,7 @@ def run_render(bvh_path, out, frame: int | None = None, frames=None, size=DEFAUL
     frame : the frame of a .png (default 0); frames : ``"A:B"`` or ``(A, B)`` for an .mp4 or
     a sheet (default all); size : (width, height) or ``"WxH"``; sheet : K frames, evenly
     spaced over the range, in a near-square grid
-    markers_c3d, markerset, constraints, up : what `runtime.clip.load_clip` draws over it
+    markers_c3d, markerset, constraints, up : what `runtime.display.clip.load_clip` draws over it
     ctx : a moderngl context to draw with (default: a new headless one, released after)
     Raises InputError for bad input, before anything is written.
     """

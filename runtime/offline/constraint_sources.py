@@ -1,7 +1,7 @@
 """What a constraint file takes from the files it names: key poses and tracks from BVH, C3D and
 marker CSV files, matched to the skeleton and resampled to the motion's rate.
 
-`ReferencedFiles` is a part of the constraint-file parser (`runtime.constraint_parser`, and
+`ReferencedFiles` is a part of the constraint-file parser (`runtime.offline.constraint_parser`, and
 the body and point parsers built on it). It reads each file once (cached), resolves relative
 paths against the constraint file's folder, and turns every problem into the table's
 `solver.errors.InputError`. It expects of the parser: ``skeleton``, ``base_dir``, ``fps`` (of

@@ -1,0 +1,1 @@
+"""What draws: `pantomap view` and `pantomap render`, and the clips (bodies and faces) they show."""
