@@ -4,9 +4,9 @@ brightest things in the image.
 One pure function: threshold, outer contours (the connected components), then per component
 the intensity-weighted sub-pixel centroid and second moments of its bounding box (all boxes'
 pixels gathered at once and summed with ``np.bincount``; a box another blob reaches into is
-done alone with its contour drawn as a mask, ``cv2.moments``). Pixel convention of `capture.camera_model`:
-(u, v) from the top-left corner, u right, v down, a pixel's centre at integer coordinates.
-"""
+done alone with its contour drawn as a mask, ``cv2.moments``). Pixel convention of
+`capture.camera_model`: (u, v) from the top-left corner, u right, v down, a pixel's centre at
+integer coordinates."""
 
 from __future__ import annotations
 

@@ -127,8 +127,9 @@ class BoardView:
 @dataclass(frozen=True, eq=False)
 class VideoScan:
     """The board views of one video. size : (width, height) pixels; frame_count : frames in
-    the video (as its container states, else as many as were read); frames_sampled : frames searched for the board; views : those where it
-    was found (with at least `MIN_CORNERS` corners, not all collinear), by frame."""
+    the video (as its container states, else as many as were read); frames_sampled : frames searched
+    for the board; views : those where it was found (with at least `MIN_CORNERS` corners, not all
+    collinear), by frame."""
 
     path: str
     size: tuple[int, int]

@@ -2,9 +2,8 @@
 
 ``pantomap live --source replay:FILE`` reads a C3D file (`runtime.formats.c3d`) or the
 project's track format (``.npz``, `runtime.formats.track`) and yields
-`runtime.types.frames.MarkerFrame` objects in the marker set's order. The whole file is read once, at
-open; iteration only slices it.
-"""
+`runtime.types.frames.MarkerFrame` objects in the marker set's order. The whole file is read once,
+at open; iteration only slices it."""
 
 from __future__ import annotations
 

@@ -107,12 +107,12 @@ def _first_of_equal_rows(rows: np.ndarray) -> np.ndarray:
 def _trimmed_icp(rest: np.ndarray, points: np.ndarray, nearest_point, headings: np.ndarray,
                  translations: np.ndarray, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ICP of `align_rest_pose` from S starts at once (headings (S,), translations
-    (S, 3)), one step per radius, ``nearest_point`` the `nearest_of` the points; a start with fewer than three pairs within the radius stops
-    where it is (the radii never grow, so it would not get more), and so does one that pairs
-    as in its last step at the same radius (a fixed point: the same pose, bit for bit). Starts
-    that step to the same pose go the same way from then on, so only the first of them goes
-    on. Returns (start indices (K,), headings (K,), translations (K, 3)) of the
-    distinct end poses, in the starts' order."""
+    (S, 3)), one step per radius, ``nearest_point`` the `nearest_of` the points; a start with fewer
+    than three pairs within the radius stops where it is (the radii never grow, so it would not get
+    more), and so does one that pairs as in its last step at the same radius (a fixed point: the
+    same pose, bit for bit). Starts that step to the same pose go the same way from then on, so only
+    the first of them goes on. Returns (start indices (K,), headings (K,), translations (K, 3)) of
+    the distinct end poses, in the starts' order."""
     index = np.arange(len(headings))
     done = []
     pairing = None

@@ -28,9 +28,9 @@ at its best common temperature (a closed form). At that ridge, each fold's mixtu
 of the settings' K components score the held-out samples at every shrinkage of
 `SHRINKAGE_GRID` and temperature of `TEMPERATURE_GRID`; each density takes the component
 count, shrinkage and temperature with the highest summed held-out log-likelihood (a single
-Gaussian, when the mixture's extra components describe only the training subjects). With fewer than two subjects nothing can be held out:
-the ridge is the settings' (or `DEFAULT_RIDGE`), K components, both temperatures 1, and the
-report says so.
+Gaussian, when the mixture's extra components describe only the training subjects). With fewer than
+two subjects nothing can be held out: the ridge is the settings' (or `DEFAULT_RIDGE`), K components,
+both temperatures 1, and the report says so.
 
 Root acceleration (body models): the root's world position (m) and heading (rad) have no
 learned dynamics; their second differences per frame in the training clips give a Gaussian

@@ -2,8 +2,8 @@
 
 Every constraint names its frames as indices into the motion being synthesised
 (0 .. num_frames-1), joints by index into the skeleton, lengths in metres, angles in radians
-and rotations as 3x3 matrices. `runtime.offline.constraint_file` builds these from the TOML file; the
-objective (`solver.objective`) turns each into residuals with analytic Jacobians.
+and rotations as 3x3 matrices. `runtime.offline.constraint_file` builds these from the TOML file;
+the objective (`solver.objective`) turns each into residuals with analytic Jacobians.
 
 Each constraint is a Gaussian likelihood of its residual with scale sigma (`DEFAULT_SIGMAS`);
 its weight, the ``beta`` of paper Eq. 9, is ``1 / sigma^2``: each residual is multiplied by

@@ -81,9 +81,10 @@ def run_triangulate_source(source: str, markers: Path, skeleton_path: Path, out:
 
 def body_horizon(model, skeleton, marker_set, fps: float, source: str):
     """The live solver (`solver.horizon.RecedingHorizon`, default settings) whose markers the
-    labeller follows, and every how many source frames it solves one (`runtime.live.session.rate_step`:
-    the source runs at the model's rate or an integer multiple of it); None, said on stderr,
-    at any other rate: the labeller then follows its own extrapolation alone."""
+    labeller follows, and every how many source frames it solves one
+    (`runtime.live.session.rate_step`: the source runs at the model's rate or an integer multiple of
+    it); None, said on stderr, at any other rate: the labeller then follows its own extrapolation
+    alone."""
     from runtime.live.session import rate_step
     from solver.horizon import RecedingHorizon
 

@@ -4,13 +4,13 @@ A point motion is a C3D (``POINT:UNITS`` honoured, the up axis from the file or 
 marker CSV (`runtime.formats.marker_csv`) of labelled points: the output of ``pantomap solve
 --model face.npz``, or a capture such as an AnimFace take. `read_point_motion` reads and checks
 it (every problem one `solver.errors.InputError` naming the file); `load_face_clip` adds the
-triangulated marker mesh (`runtime.display.face_mesh`) of its first frame in which every point is seen.
+triangulated marker mesh (`runtime.display.face_mesh`) of its first frame in which every point is
+seen.
 
 A `FaceClip` has the interface `runtime.display.view` plays (``num_frames``, ``fps``, ``state``,
-``camera``), as `runtime.display.clip.BodyClip` has for bodies: each frame is a `viewer.scene.FrameState`
-of the mesh (``mesh_points_m``, ``mesh_edges``) and the points as markers (the ``markers``
-layer). It has no skeleton, so follow mode and the trail do nothing.
-"""
+``camera``), as `runtime.display.clip.BodyClip` has for bodies: each frame is a
+`viewer.scene.FrameState` of the mesh (``mesh_points_m``, ``mesh_edges``) and the points as markers
+(the ``markers`` layer). It has no skeleton, so follow mode and the trail do nothing."""
 
 from __future__ import annotations
 

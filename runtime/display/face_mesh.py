@@ -1,5 +1,6 @@
 """The triangulated marker mesh drawn over a point motion (a face): pure functions over arrays,
-shared by the matplotlib render (`runtime.display.face_render`) and the viewer (`runtime.display.face_clip`).
+shared by the matplotlib render (`runtime.display.face_render`) and the viewer
+(`runtime.display.face_clip`).
 
 The mesh is the Delaunay triangulation (`scipy.spatial.Delaunay`) of one frame's points
 projected onto the image plane of a front view (x right, y up; the face looks along +z,

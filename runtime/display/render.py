@@ -7,13 +7,12 @@
 Optional ``--markers M.c3d`` draws a C3D file's markers as observed markers, ``--markerset
 SET.toml`` the set's markers on the body as solved markers (and residual lines to the C3D's),
 ``--constraints C.toml`` a constraint file's key-frame ghosts, trajectory paths and contacts:
-all as `runtime.display.clip` describes. ``--size WxH`` is the image size (each cell's, for a sheet).
-The camera is fixed for the whole output: it frames the bounding box of everything drawn over
-the whole motion and the floor under it, from the side and front
-(`runtime.display.clip.CAMERA_YAW_DEG`). Each frame's HUD shows its number and time; the root's trail
-from the first output frame is drawn. Frames are rendered headless (EGL) and written
-atomically: on any error there is no output file, partial or otherwise.
-"""
+all as `runtime.display.clip` describes. ``--size WxH`` is the image size (each cell's, for a
+sheet). The camera is fixed for the whole output: it frames the bounding box of everything drawn
+over the whole motion and the floor under it, from the side and front
+(`runtime.display.clip.CAMERA_YAW_DEG`). Each frame's HUD shows its number and time; the root's
+trail from the first output frame is drawn. Frames are rendered headless (EGL) and written
+atomically: on any error there is no output file, partial or otherwise."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """`pantomap view`: play a BVH motion in a window, looping, with what `runtime.display.clip` draws
-over it; or a point motion (a face) as its points and triangulated mesh (`runtime.display.face_clip`).
+over it; or a point motion (a face) as its points and triangulated mesh
+(`runtime.display.face_clip`).
 
     pantomap view TAKE.bvh [--markers M.c3d] [--markerset SET.toml] [--constraints C.toml]
                            [--size WxH] [--up y|z] [--paused] [--follow]
@@ -31,8 +32,8 @@ from viewer.scene import Scene
 def load_view_clip(path, markers=None, markerset=None, constraints=None,
                    up: str | None = None) -> BodyClip | FaceClip:
     """What ``path`` shows: a `FaceClip` for a point motion (by file type,
-    `runtime.display.face_clip.is_point_motion`), else a `runtime.display.clip.BodyClip` with what is drawn over it.
-    InputError for bad input, including overlays given with a point motion."""
+    `runtime.display.face_clip.is_point_motion`), else a `runtime.display.clip.BodyClip` with what
+    is drawn over it. InputError for bad input, including overlays given with a point motion."""
     if not is_point_motion(path):
         return load_clip(path, markers, markerset, constraints, up)
     given = [flag for flag, value in (("--markers", markers), ("--markerset", markerset),

@@ -1,6 +1,6 @@
 """What `pantomap solve` (`runtime.offline.solve`) does differently for a body model: the user's
-skeleton, joint constraints (`runtime.offline.constraint_file`), slerp key frames, the MAP motion and a
-BVH out."""
+skeleton, joint constraints (`runtime.offline.constraint_file`), slerp key frames, the MAP motion
+and a BVH out."""
 
 from __future__ import annotations
 

@@ -18,8 +18,9 @@ Keys
 ----
 The top level (``frames``, ``fps``), the likelihood scales (``[sigmas]``, ``sigma`` in every
 table; or ``[weights]``, ``weight`` as ``1 / sigma^2``), frame selection, ``[cameras.NAME]``,
-``[[projection]]`` and ``[[contact]]`` are common to every model kind: `runtime.offline.constraint_parser`.
-A skeleton's default scales are `solver.constraints.DEFAULT_SIGMAS`.
+``[[projection]]`` and ``[[contact]]`` are common to every model kind:
+`runtime.offline.constraint_parser`. A skeleton's default scales are
+`solver.constraints.DEFAULT_SIGMAS`.
 
 Rotations (``[[orientation]]``, ``[[joint_angle]]``, the inline form of ``[[pose]]``): exactly
 one of

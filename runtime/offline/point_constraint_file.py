@@ -1,8 +1,8 @@
 """The constraint file for a point model (facial animation, paper §6.2): the same TOML as for a
 body, with points named where a body names joints. The top level, the likelihood scales
 (``[sigmas]``, ``sigma``), frame selection, ``[cameras.NAME]``, ``[[projection]]`` and
-``[[contact]]`` are common to both (`runtime.offline.constraint_parser`), and so are the messages and
-the file paths (`runtime.offline.constraint_file`).
+``[[contact]]`` are common to both (`runtime.offline.constraint_parser`), and so are the messages
+and the file paths (`runtime.offline.constraint_file`).
 
 Default scales are `solver.constraints.DEFAULT_POINT_SIGMAS` (a face moves millimetres: 0.1 mm
 for points, 0.1 px for projections).

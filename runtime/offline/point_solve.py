@@ -1,9 +1,9 @@
-"""What `pantomap solve` (`runtime.offline.solve`) does differently for a point model: constraints on
-points by name in (`runtime.offline.point_constraint_file`), a C3D of every model point out
-(millimetres, one frame per synthesised frame). The points are in the model's head frame,
-or, with ``--head FILE``, carried by the rigid head motion of a point file (C3D/CSV):
-its frames resampled to the solve's rate, each frame's head transform (`solver.rigid`, on the
-model's alignment markers) applied to the solved frame of the same index."""
+"""What `pantomap solve` (`runtime.offline.solve`) does differently for a point model: constraints
+on points by name in (`runtime.offline.point_constraint_file`), a C3D of every model point out
+(millimetres, one frame per synthesised frame). The points are in the model's head frame, or, with
+``--head FILE``, carried by the rigid head motion of a point file (C3D/CSV): its frames resampled to
+the solve's rate, each frame's head transform (`solver.rigid`, on the model's alignment markers)
+applied to the solved frame of the same index."""
 
 from __future__ import annotations
 

@@ -2,10 +2,10 @@
 
 The model file says its kind. A body model (`runtime.offline.body_solve`) solves on the user's
 skeleton and writes a BVH; a point model (`runtime.offline.point_solve`) writes a C3D of its points.
-Each kind supplies only what differs: its constraint-file parser (`runtime.offline.constraint_parser`
-and its subclasses), its key-frame interpolation, its solver entry point and its output
-writer. The methods, the checks of the options, the summary, the log and the uncertainty file
-are the same for both."""
+Each kind supplies only what differs: its constraint-file parser
+(`runtime.offline.constraint_parser` and its subclasses), its key-frame interpolation, its solver
+entry point and its output writer. The methods, the checks of the options, the summary, the log and
+the uncertainty file are the same for both."""
 
 from __future__ import annotations
 

@@ -108,8 +108,8 @@ def calibration_summary(model: StatisticalModel) -> str:
 
 def run_train(data, out: Path, settings: TrainingSettings, asf: Path | None = None,
               quiet: bool = False) -> StatisticalModel:
-    """Train a body model from BVH/AMC, or a point model (`runtime.offline.point_training`) when DATA
-    names point files (C3D, marker CSV)."""
+    """Train a body model from BVH/AMC, or a point model (`runtime.offline.point_training`) when
+    DATA names point files (C3D, marker CSV)."""
     from runtime.offline.point_training import collect_point_files, is_point_data, train_point_model
     start = time.perf_counter()
     try:

@@ -2,14 +2,13 @@
 sinks so that they are all closed again whatever happens.
 
 A sink is made from a URL (`runtime.sinks.url.make_sink`) without touching any device or file,
-then gets a `runtime.types.pose_frame.SessionInfo` once in `open`, a `runtime.types.pose_frame.PoseFrame`
-per solved frame in `send`, and `close` at the end. `open` may raise
-`solver.errors.InputError` (the skeleton cannot be mapped, the device or file cannot be
-opened): that is the last moment a sink may stop the session. From then on a sink never raises
-out of `send` for a device or network problem and never blocks for long: it counts the failure
-in its `SinkStatus`, writes one warning line to stderr per outage (not one per frame), and
-recovers by itself where it can.
-"""
+then gets a `runtime.types.pose_frame.SessionInfo` once in `open`, a
+`runtime.types.pose_frame.PoseFrame` per solved frame in `send`, and `close` at the end. `open` may
+raise `solver.errors.InputError` (the skeleton cannot be mapped, the device or file cannot be
+opened): that is the last moment a sink may stop the session. From then on a sink never raises out
+of `send` for a device or network problem and never blocks for long: it counts the failure in its
+`SinkStatus`, writes one warning line to stderr per outage (not one per frame), and recovers by
+itself where it can."""
 
 from __future__ import annotations
 

@@ -9,9 +9,10 @@ A TOML file with one table per marker (UTF-8)::
 
 The marker's name is the table's name; it is matched by name to the labels of a recording
 (C3D labels with their subject prefix stripped) and of a live source. The order of the tables is
-the marker set's order: the order of `MarkerSet.names` and of every `runtime.types.frames.MarkerFrame`
-made for it. Unknown keys and tables are refused (typo protection); every problem is one
-`solver.errors.InputError` naming the file and the table, with the line for TOML syntax errors.
+the marker set's order: the order of `MarkerSet.names` and of every
+`runtime.types.frames.MarkerFrame` made for it. Unknown keys and tables are refused (typo
+protection); every problem is one `solver.errors.InputError` naming the file and the table, with the
+line for TOML syntax errors.
 
 Examples: ``recordings/markersets/six_joint_centres.toml`` (six joint centres, for synthetic
 sparse input) and ``recordings/markersets/cmu41.toml`` (the 41 CMU Vicon markers).
