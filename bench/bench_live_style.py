@@ -37,6 +37,7 @@ from bench.live_scores import observable_joints, score
 from bench.live_solves import FPS, run_horizon
 from runtime.types.marker_set import load_marker_set
 from runtime.offline.training import load_clips
+from solver.calibration import take_style_covariance
 from solver.gmm import GaussianMixture
 from solver.horizon import HorizonSettings, RecedingHorizon
 from solver.objective import mixture_whitening
@@ -99,15 +100,13 @@ def moved(model, offset: np.ndarray):
 
 def take_covariances(model, clips) -> tuple[np.ndarray, np.ndarray]:
     """(S_b, S_w): the covariance of the clips' mean states (frame-weighted) and the pooled
-    covariance of their states about their own means, in the model's PCA space."""
+    covariance of their states about their own means, in the model's PCA space (S_b is what
+    `pantomap train` stores as the style covariance: `take_style_covariance`)."""
     states = [model.pca.states_from_features(features_from_motion(model.layout, c.motion).y)
               for c in clips]
-    frames = np.array([len(s) for s in states], dtype=float)
-    means = np.array([s.mean(axis=0) for s in states])
-    centre = np.average(means, axis=0, weights=frames)
-    between = np.cov((means - centre).T, aweights=frames, bias=True)
-    within = sum((s - s.mean(axis=0)).T @ (s - s.mean(axis=0)) for s in states) / frames.sum()
-    return between, within
+    frames = sum(len(s) for s in states)
+    within = sum((s - s.mean(axis=0)).T @ (s - s.mean(axis=0)) for s in states) / frames
+    return take_style_covariance(states), within
 
 
 def main() -> None:
