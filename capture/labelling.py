@@ -8,18 +8,22 @@ with a rotation about the world's up axis only (the performer stands upright;
 markers are assigned to the points by optimal assignment with a gating distance. Every
 bootstrap frame refines the previous fit.
 
-Tracking. Afterwards each marker is predicted at the new frame's time and the points are
-assigned to the predictions optimally (`assign`: Hungarian on squared distances, pairs beyond a
-marker's gate refused). Predictions come from the caller (the live solver's predicted markers)
-and from the labeller itself, a point's distance to a marker being the smaller of the two (a
-solver that lost a limb must not keep the limb's markers from being found); the labeller's own:
+Tracking. Afterwards each marker is predicted at the new frame's time. Predictions come from the
+caller (the live solver's predicted markers) and from the labeller itself; the labeller's own:
 constant velocity for a marker seen in the last frame; for a marker lost for a while, its last
 position moved as its neighbours moved since (the median displacement of the tracked markers
 within ``neighbour_radius_m`` of it in the rest pose: the same body part, roughly), or as the
 whole body moved (the median motion of the markers tracked frame to frame) when no neighbour is
-tracked; so a foot that reappears behind the other leg is looked for where the foot went. Gate:
-``gate_m`` + a share of the marker's own per-frame motion + a growth per frame lost, capped.
-Unmatched points are ghosts (counted); unmatched markers are NaN.
+tracked. The markers seen in the last frame are assigned first (`assign`: Hungarian on squared
+distances, pairs beyond a marker's gate refused), a point's distance to a marker being the
+smaller over the two predictions (a solver that lags a fast limb must not lose its markers).
+With the body's predictions, the lost markers then take the points left by
+`capture.reacquisition.reacquire`, on the body's prediction alone: a lost limb's markers are
+matched as a group by their shape, and a point two lost markers could both take is neither's
+(the labeller's own prediction of a lost marker follows whatever point it was last given, so
+it carries a wrong label on). Without them, every marker is assigned at once as the tracked
+ones are. Gate: ``gate_m`` + a share of the marker's own per-frame motion + a growth per frame
+lost, capped. Unmatched points are ghosts (counted); unmatched markers are NaN.
 
 One frame's assignment, the rigid groups and the distance checks are `capture.assignment`'s
 (`assign_consistent`); the distances markers keep, and how they are measured at the bootstrap,
@@ -35,6 +39,7 @@ import numpy as np
 
 from capture.assignment import assign, assign_consistent, labelled_positions
 from capture.distance_bounds import calibrated_bounds
+from capture.reacquisition import reacquire
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import align_rest_pose, place_rest_markers
 from solver.conventions import NS_PER_S
@@ -60,6 +65,8 @@ class LabellerSettings:
         the bootstrap (`calibrated_bounds`)
     consistency_passes : assignments per frame at most, each barring the pairs the last one
         left inconsistent (module docstring)
+    shape_fit_m : how near the shifted prediction of a group of lost markers their points
+        must lie (`capture.reacquisition`, where the sweep that chose it is)
     """
 
     bootstrap_s: float = 0.5
@@ -73,13 +80,14 @@ class LabellerSettings:
     neighbour_radius_m: float = 0.25
     pair_tolerance_m: float = 0.01
     consistency_passes: int = 2
+    shape_fit_m: float = 0.03
 
     def __post_init__(self):
         if not (self.bootstrap_s >= 0 and self.bootstrap_gate_m > 0 and self.gate_m > 0
                 and self.speed_gate >= 0 and self.lost_gate_growth_m >= 0
                 and self.max_gate_m >= self.gate_m and 0 < self.min_bootstrap_fraction <= 1
                 and self.heading_steps >= 1 and self.pair_tolerance_m >= 0
-                and self.consistency_passes >= 1):
+                and self.consistency_passes >= 1 and self.shape_fit_m > 0):
             raise ValueError(f"inconsistent labeller settings: {self}")
 
 
@@ -285,10 +293,25 @@ class Labeller:
                                  self._rest_observed_m)
 
     def _track(self, expected: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Labels (M,) of a tracking frame (`assign_consistent`)."""
+        """Labels (M,) of a tracking frame: the markers seen in the last frame by
+        `assign_consistent` on both predictions, the lost ones by `reacquire` on the body's
+        alone (the labeller's own where the body has none), then the rigid groups and the
+        distance bounds over all of them again (module docstring)."""
         s = self.settings
-        return assign_consistent(expected, points, self.gates(), self.rest_world_m,
-                                 self.rigid_groups, self.bounds_m,
+        gates = self.gates()
+        if expected.ndim == 2:                   # no body: every marker by its own prediction
+            return assign_consistent(expected, points, gates, self.rest_world_m,
+                                     self.rigid_groups, self.bounds_m, s.pair_tolerance_m,
+                                     s.consistency_passes)
+        lost = self._lost > 0
+        of = assign_consistent(np.where(lost[None, :, None], np.nan, expected), points, gates,
+                               self.rest_world_m, self.rigid_groups, self.bounds_m,
+                               s.pair_tolerance_m, s.consistency_passes)
+        body = np.where(np.isnan(expected[0]).any(axis=1, keepdims=True), expected[1],
+                        expected[0])
+        of = reacquire(body, points, of, lost, self._neighbours, gates, s.shape_fit_m)
+        return assign_consistent(labelled_positions(of, points), points, gates,
+                                 self.rest_world_m, self.rigid_groups, self.bounds_m,
                                  s.pair_tolerance_m, s.consistency_passes)
 
     def _bootstrap(self, points: np.ndarray) -> np.ndarray:

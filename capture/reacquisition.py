@@ -1,0 +1,172 @@
+"""Markers found again: a lost marker takes a point only where the body's prediction decides.
+
+A marker seen in the last frame is tracked: its constant-velocity prediction is good to a
+centimetre or two. A marker lost for a while is predicted by the body alone, and that is
+good to 10-40 cm for a lost limb (measured on `bench.bench_labelling`'s side-on walks, the
+wrist and hand markers after a merge), against 5-10 cm between the markers of a hand or a
+wrist. Nearest-prediction assignment there gives a lost marker its lost neighbour's point, and
+the labels then follow each other. Two rules replace it (`reacquire`):
+
+* **Shape.** Lost markers that are neighbours (`capture.labelling`: within
+  ``neighbour_radius_m`` of each other in the rest pose, so on one limb) are matched as a
+  group: the group's predicted markers are shifted rigidly onto the free points, every
+  translation that puts one of its markers on a point within that marker's search distance
+  tried and refined once (to the mean residual of its matches), and the shift matching most
+  markers within ``fit_m`` wins (least squared residual on a tie). The body's error for a
+  lost limb is mostly where the limb is, not its shape, so the shift takes it out. A group
+  needs ``min_shape_markers`` matched markers (two) for the shape to say anything.
+* **Uncontested.** The markers left (alone, or in a group that matched fewer) take the
+  nearest free point within their search distance, by optimal assignment, except a point
+  that two of them could both take: it is neither's (a guess between two markers is how a
+  swap starts). A marker withheld so is found in a later frame, where its point is its own.
+
+Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
+`bench.bench_labelling` (held-out walks, side-on), six and dense markers: nearest prediction
+98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
+``fit_m`` 3 cm, 99.34 / 96.9 and 99.10 / 95.3 %. Dense, without the shape rule 98.29 / 86.9 %;
+without the contest rule 98.64 / 94.2 %; the labeller's own prediction beside the body's for
+lost markers, six 98.97 %. ``fit_m`` (`LabellerSettings.shape_fit_m`) swept 2, 3, 5, 8, 12 cm:
+dense 99.03 / 93.7, 99.10 / 95.3, 99.40 / 97.3, 98.85 / 96.2, 99.08 / 97.5 %, the last with
+the jittered dense takes collapsing (60.8 %); on the bundled walk (`tests/
+test_labelling_merges.py`, dense, labels right) 2, 3, 4, 5 and 8 cm give 99.56, 99.74,
+99.39, 98.95 and 99.66 %. 3 cm is the value that holds 99 % on both; 5 cm is best on the
+held-out walks. The cost, front-on (`bench.bench_capture`, with the solver): labels right
+holds, but the contest rule withholds more (recall 83.4 -> 79.9 % on the damaged images).
+
+Pure functions over arrays, metres in the points' frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from capture.point_distances import squared_distances
+
+__all__ = ["reacquire", "shape_matches", "uncontested_points"]
+
+_FORBIDDEN = 1e6
+
+
+def reacquire(expected_world_m: np.ndarray, points_world_m: np.ndarray,
+              point_of_marker: np.ndarray, lost: np.ndarray, neighbours: np.ndarray,
+              search_m: np.ndarray, fit_m: float, min_shape_markers: int = 2) -> np.ndarray:
+    """Labels (M,) int (point row or -1): ``point_of_marker`` with the ``lost`` markers it
+    leaves unlabelled given free points by `shape_matches`, then `uncontested_points`
+    (module docstring).
+
+    expected_world_m : (M, 3) the body's predicted markers, NaN where none
+    points_world_m : (P, 3); point_of_marker : (M,) the labels so far (the tracked markers')
+    lost : (M,) bool; neighbours : (M, M) bool, the markers that form groups
+    search_m : (M,) the farthest a lost marker's point may lie from its prediction
+    fit_m : a grouped marker's point within this of the group's shifted prediction
+    """
+    of = shape_matches(expected_world_m, points_world_m, point_of_marker, lost, neighbours,
+                       search_m, fit_m, min_shape_markers)
+    return uncontested_points(expected_world_m, points_world_m, of, lost, search_m)
+
+
+def _waiting(expected: np.ndarray, of: np.ndarray, lost: np.ndarray) -> np.ndarray:
+    """The lost markers with a prediction and no point yet."""
+    return np.flatnonzero(lost & (of < 0) & ~np.isnan(expected).any(axis=1))
+
+
+def _free_points(of: np.ndarray, count: int) -> np.ndarray:
+    taken = np.zeros(count, dtype=bool)
+    taken[of[of >= 0]] = True
+    return np.flatnonzero(~taken)
+
+
+def _groups(members: np.ndarray, neighbours: np.ndarray) -> list[np.ndarray]:
+    """The connected components of ``members`` under ``neighbours`` (M, M), each sorted."""
+    linked = np.asarray(neighbours, dtype=bool)[np.ix_(members, members)]
+    label = np.full(len(members), -1)
+    for start in range(len(members)):
+        if label[start] >= 0:
+            continue
+        label[start] = start
+        stack = [start]
+        while stack:
+            k = stack.pop()
+            for n in np.flatnonzero(linked[k] & (label < 0)):
+                label[n] = start
+                stack.append(int(n))
+    return [members[label == c] for c in np.unique(label)]
+
+
+def _fit(shifted: np.ndarray, points: np.ndarray, fit_m: float
+         ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Optimal assignment of ``points`` to ``shifted`` within ``fit_m``: marker rows, point
+    rows, and the sum of their squared distances."""
+    d2 = squared_distances(shifted, points)
+    ok = d2 <= fit_m ** 2
+    rows, cols = linear_sum_assignment(np.where(ok, d2, _FORBIDDEN))
+    keep = ok[rows, cols]
+    rows, cols = rows[keep], cols[keep]
+    return rows, cols, float(np.sum(d2[rows, cols]))
+
+
+def _best_shift(expected: np.ndarray, points: np.ndarray, search_m: np.ndarray,
+                fit_m: float, min_markers: int) -> tuple[np.ndarray, np.ndarray]:
+    """One group's best rigid shift onto ``points`` (module docstring): its marker rows and
+    point rows. Shifts that put fewer than ``min_markers`` markers near a point are not tried
+    (one marker on its point is all they match, and a refinement cannot move them)."""
+    best_key, best = None, (np.zeros(0, dtype=np.int64),) * 2
+    markers, chosen = np.nonzero(squared_distances(expected, points) <= search_m[:, None] ** 2)
+    shifts = points[chosen] - expected[markers]                              # (H, 3)
+    moved = expected[None] + shifts[:, None]                                 # (H, G, 3)
+    near = np.sum((moved[:, :, None] - points[None, None]) ** 2, axis=3) <= fit_m ** 2
+    enough = np.minimum(near.any(axis=2).sum(axis=1), near.any(axis=1).sum(axis=1))
+    for shift in shifts[enough >= min_markers]:
+        rows, cols, _ = _fit(expected + shift, points, fit_m)
+        shift = shift + np.mean(points[cols] - expected[rows] - shift, axis=0)
+        rows, cols, residual = _fit(expected + shift, points, fit_m)
+        key = (-len(rows), residual)
+        if best_key is None or key < best_key:
+            best_key, best = key, (rows, cols)
+    return best
+
+
+def shape_matches(expected_world_m: np.ndarray, points_world_m: np.ndarray,
+                  point_of_marker: np.ndarray, lost: np.ndarray, neighbours: np.ndarray,
+                  search_m: np.ndarray, fit_m: float, min_shape_markers: int = 2
+                  ) -> np.ndarray:
+    """Labels (M,): ``point_of_marker`` with each group of lost neighbours that matches at
+    least ``min_shape_markers`` of its markers by a rigid shift given those points (the
+    shape rule of the module docstring; arguments as `reacquire`'s)."""
+    of = np.array(point_of_marker, dtype=np.int64)
+    expected = np.asarray(expected_world_m, dtype=float)
+    points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
+    search = np.broadcast_to(np.asarray(search_m, dtype=float), of.shape)
+    for group in _groups(_waiting(expected, of, lost), neighbours):
+        free = _free_points(of, len(points))
+        if len(group) < min_shape_markers or len(free) < min_shape_markers:
+            continue
+        rows, cols = _best_shift(expected[group], points[free], search[group], fit_m,
+                                 min_shape_markers)
+        if len(rows) >= min_shape_markers:
+            of[group[rows]] = free[cols]
+    return of
+
+
+def uncontested_points(expected_world_m: np.ndarray, points_world_m: np.ndarray,
+                       point_of_marker: np.ndarray, lost: np.ndarray, search_m: np.ndarray
+                       ) -> np.ndarray:
+    """Labels (M,): ``point_of_marker`` with the lost markers still unlabelled given the
+    nearest free point within their search distance by optimal assignment, but never a point
+    within the search distance of two of them (the contest rule of the module docstring)."""
+    of = np.array(point_of_marker, dtype=np.int64)
+    expected = np.asarray(expected_world_m, dtype=float)
+    points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
+    waiting = _waiting(expected, of, lost)
+    free = _free_points(of, len(points))
+    if not len(waiting) or not len(free):
+        return of
+    search = np.broadcast_to(np.asarray(search_m, dtype=float), of.shape)[waiting]
+    d2 = squared_distances(expected[waiting], points[free])
+    within = d2 <= search[:, None] ** 2
+    within &= ~(within.sum(axis=0) > 1)[None]
+    rows, cols = linear_sum_assignment(np.where(within, d2, _FORBIDDEN))
+    keep = within[rows, cols]
+    of[waiting[rows[keep]]] = free[cols[keep]]
+    return of

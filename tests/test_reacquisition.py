@@ -1,0 +1,52 @@
+"""Lost markers found again by shape and only where uncontested (`capture.reacquisition`)."""
+
+import numpy as np
+
+from capture.reacquisition import reacquire, shape_matches, uncontested_points
+
+#: A hand's three markers, 6 cm apart, as the body predicts them.
+HAND_M = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0], [0.0, 0.06, 0.0]])
+ALL_NEIGHBOURS = ~np.eye(3, dtype=bool)
+
+
+def test_a_lost_group_is_matched_by_its_shape_not_by_the_nearest_point():
+    # The hand is really 5 cm to the left (-x) of its prediction: marker 1's point sits right on
+    # marker 0's prediction, and nearest-point assignment would give it to marker 0.
+    points = HAND_M + np.array([-0.06, 0.0, 0.0])
+    lost = np.ones(3, dtype=bool)
+    of = shape_matches(HAND_M, points, np.full(3, -1), lost, ALL_NEIGHBOURS, np.full(3, 0.15),
+                       0.03)
+    np.testing.assert_array_equal(of, [0, 1, 2])
+
+
+def test_a_group_with_one_marker_in_sight_is_left_to_the_single_rule():
+    points = HAND_M[:1] + 0.01
+    of = shape_matches(HAND_M, points, np.full(3, -1), np.ones(3, dtype=bool), ALL_NEIGHBOURS,
+                       np.full(3, 0.15), 0.03)
+    np.testing.assert_array_equal(of, [-1, -1, -1])
+
+
+def test_a_point_two_lost_markers_could_take_is_neither_s():
+    expected = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    points = np.array([[0.04, 0.0, 0.0], [1.01, 0.0, 0.0]])
+    of = uncontested_points(expected, points, np.full(3, -1), np.ones(3, dtype=bool),
+                            np.full(3, 0.05))
+    np.testing.assert_array_equal(of, [-1, -1, 1])
+
+
+def test_tracked_labels_and_their_points_are_left_alone():
+    expected = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    points = np.array([[0.01, 0.0, 0.0], [0.52, 0.0, 0.0]])
+    # marker 0 is tracked and holds point 1 (whatever its prediction); marker 1 is lost and
+    # may not take it, and point 0 is beyond its search
+    of = reacquire(expected, points, np.array([1, -1]), np.array([False, True]),
+                   np.zeros((2, 2), dtype=bool), np.full(2, 0.05), 0.03)
+    np.testing.assert_array_equal(of, [1, -1])
+
+
+def test_markers_without_a_prediction_take_no_point():
+    expected = np.array([[np.nan] * 3, [0.0, 0.0, 0.0]])
+    points = np.array([[0.0, 0.0, 0.01]])
+    of = reacquire(expected, points, np.full(2, -1), np.ones(2, dtype=bool),
+                   ~np.eye(2, dtype=bool), np.full(2, 0.05), 0.03)
+    np.testing.assert_array_equal(of, [-1, 0])
