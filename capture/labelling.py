@@ -20,9 +20,9 @@ smaller over the two predictions (a solver that lags a fast limb must not lose i
 With the body's predictions, the lost markers then take the points left by
 `capture.reacquisition.reacquire`, on the body's prediction alone: a lost limb's markers are
 matched as a group by their shape, and a point two lost markers could both take is neither's
-(the labeller's own prediction of a lost marker follows whatever point it was last given, so
-it carries a wrong label on). Without them, every marker is assigned at once as the tracked
-ones are. Gate: ``gate_m`` + a share of the marker's own per-frame motion + a growth per frame
+unless one is much the nearer (the labeller's own prediction of a lost marker follows
+whatever point it was last given, so it carries a wrong label on). Without them, every
+marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the marker's own per-frame motion + a growth per frame
 lost, capped. Unmatched points are ghosts (counted); unmatched markers are NaN.
 
 One frame's assignment, the rigid groups and the distance checks are `capture.assignment`'s
@@ -67,6 +67,8 @@ class LabellerSettings:
         left inconsistent (module docstring)
     shape_fit_m : how near the shifted prediction of a group of lost markers their points
         must lie (`capture.reacquisition`, where the sweep that chose it is)
+    contest_ratio : a point two lost markers could take goes to one this many times nearer
+        than every other, else to none (`capture.reacquisition`, the sweep that chose it)
     """
 
     bootstrap_s: float = 0.5
@@ -81,13 +83,15 @@ class LabellerSettings:
     pair_tolerance_m: float = 0.01
     consistency_passes: int = 2
     shape_fit_m: float = 0.03
+    contest_ratio: float = 0.25
 
     def __post_init__(self):
         if not (self.bootstrap_s >= 0 and self.bootstrap_gate_m > 0 and self.gate_m > 0
                 and self.speed_gate >= 0 and self.lost_gate_growth_m >= 0
                 and self.max_gate_m >= self.gate_m and 0 < self.min_bootstrap_fraction <= 1
                 and self.heading_steps >= 1 and self.pair_tolerance_m >= 0
-                and self.consistency_passes >= 1 and self.shape_fit_m > 0):
+                and self.consistency_passes >= 1 and self.shape_fit_m > 0
+                and 0 <= self.contest_ratio <= 1):
             raise ValueError(f"inconsistent labeller settings: {self}")
 
 
@@ -309,7 +313,8 @@ class Labeller:
                                s.pair_tolerance_m, s.consistency_passes)
         body = np.where(np.isnan(expected[0]).any(axis=1, keepdims=True), expected[1],
                         expected[0])
-        of = reacquire(body, points, of, lost, self._neighbours, gates, s.shape_fit_m)
+        of = reacquire(body, points, of, lost, self._neighbours, gates, s.shape_fit_m,
+                       s.contest_ratio)
         return assign_consistent(labelled_positions(of, points), points, gates,
                                  self.rest_world_m, self.rigid_groups, self.bounds_m,
                                  s.pair_tolerance_m, s.consistency_passes)

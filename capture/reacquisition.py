@@ -17,21 +17,28 @@ the labels then follow each other. Two rules replace it (`reacquire`):
   needs ``min_shape_markers`` matched markers (two) for the shape to say anything.
 * **Uncontested.** The markers left (alone, or in a group that matched fewer) take the
   nearest free point within their search distance, by optimal assignment, except a point
-  that two of them could both take: it is neither's (a guess between two markers is how a
-  swap starts). A marker withheld so is found in a later frame, where its point is its own.
+  that two of them could both take: it goes to one only when that one is ``contest_ratio``
+  times nearer than every other (a quarter), else to neither (a guess between two markers is
+  how a swap starts). A marker withheld so is found in a later frame.
 
 Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
 `bench.bench_labelling` (held-out walks, side-on), six and dense markers: nearest prediction
 98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
-``fit_m`` 3 cm, 99.34 / 96.9 and 99.10 / 95.3 %. Dense, without the shape rule 98.29 / 86.9 %;
-without the contest rule 98.64 / 94.2 %; the labeller's own prediction beside the body's for
-lost markers, six 98.97 %. ``fit_m`` (`LabellerSettings.shape_fit_m`) swept 2, 3, 5, 8, 12 cm:
-dense 99.03 / 93.7, 99.10 / 95.3, 99.40 / 97.3, 98.85 / 96.2, 99.08 / 97.5 %, the last with
-the jittered dense takes collapsing (60.8 %); on the bundled walk (`tests/
-test_labelling_merges.py`, dense, labels right) 2, 3, 4, 5 and 8 cm give 99.56, 99.74,
-99.39, 98.95 and 99.66 %. 3 cm is the value that holds 99 % on both; 5 cm is best on the
-held-out walks. The cost, front-on (`bench.bench_capture`, with the solver): labels right
-holds, but the contest rule withholds more (recall 83.4 -> 79.9 % on the damaged images).
+``fit_m`` 3 cm, ``contest_ratio`` 0.25, 99.34 / 96.9 and 99.28 / 95.8 %. Dense, without the
+shape rule 98.29 / 86.9 %; without the contest rule 98.64 / 94.2 %; the labeller's own
+prediction beside the body's for lost markers, six 98.97 %.
+* ``fit_m`` (`LabellerSettings.shape_fit_m`; contest ratio 0 then) swept 2, 3, 5, 8, 12 cm:
+  dense 99.03 / 93.7, 99.10 / 95.3, 99.40 / 97.3, 98.85 / 96.2, 99.08 / 97.5 %, the last
+  with the jittered dense takes collapsing (60.8 %). On the bundled walk
+  (`tests/test_labelling_merges.py`, dense, labels right) 2, 3, 4, 5 and 8 cm give 99.56,
+  99.74, 99.39, 98.95 and 99.66 %. 3 cm is the value that holds 99 % on both; 5 cm is best
+  on the held-out walks.
+* ``contest_ratio`` (`LabellerSettings.contest_ratio`) swept 0, 0.1, 0.25, 0.35, 0.5 and 1
+  (no contest): side-on dense 99.10 / 95.3, 99.18 / 95.6, 99.28 / 95.8, 99.07 / 94.8, 99.16 /
+  95.2, 98.64 / 94.2 %; front-on (`bench.bench_capture --segments 8`, damaged images, with
+  the solver) recall 79.5, 82.0, 82.9, 82.9, 83.1, 83.2 % and joint error 1.43, 1.32, 1.23,
+  1.24, 1.17, 1.15 cm. A contest decided at 0 costs the front view its labels; a quarter
+  keeps the side-on gain and most of them.
 
 Pure functions over arrays, metres in the points' frame.
 """
@@ -50,7 +57,8 @@ _FORBIDDEN = 1e6
 
 def reacquire(expected_world_m: np.ndarray, points_world_m: np.ndarray,
               point_of_marker: np.ndarray, lost: np.ndarray, neighbours: np.ndarray,
-              search_m: np.ndarray, fit_m: float, min_shape_markers: int = 2) -> np.ndarray:
+              search_m: np.ndarray, fit_m: float, contest_ratio: float = 0.0,
+              min_shape_markers: int = 2) -> np.ndarray:
     """Labels (M,) int (point row or -1): ``point_of_marker`` with the ``lost`` markers it
     leaves unlabelled given free points by `shape_matches`, then `uncontested_points`
     (module docstring).
@@ -60,10 +68,13 @@ def reacquire(expected_world_m: np.ndarray, points_world_m: np.ndarray,
     lost : (M,) bool; neighbours : (M, M) bool, the markers that form groups
     search_m : (M,) the farthest a lost marker's point may lie from its prediction
     fit_m : a grouped marker's point within this of the group's shifted prediction
+    contest_ratio : a point two lost markers could take goes to one this many times nearer
+        than the other (0: to neither)
     """
     of = shape_matches(expected_world_m, points_world_m, point_of_marker, lost, neighbours,
                        search_m, fit_m, min_shape_markers)
-    return uncontested_points(expected_world_m, points_world_m, of, lost, search_m)
+    return uncontested_points(expected_world_m, points_world_m, of, lost, search_m,
+                              contest_ratio)
 
 
 def _waiting(expected: np.ndarray, of: np.ndarray, lost: np.ndarray) -> np.ndarray:
@@ -150,11 +161,12 @@ def shape_matches(expected_world_m: np.ndarray, points_world_m: np.ndarray,
 
 
 def uncontested_points(expected_world_m: np.ndarray, points_world_m: np.ndarray,
-                       point_of_marker: np.ndarray, lost: np.ndarray, search_m: np.ndarray
-                       ) -> np.ndarray:
+                       point_of_marker: np.ndarray, lost: np.ndarray, search_m: np.ndarray,
+                       contest_ratio: float = 0.0) -> np.ndarray:
     """Labels (M,): ``point_of_marker`` with the lost markers still unlabelled given the
-    nearest free point within their search distance by optimal assignment, but never a point
-    within the search distance of two of them (the contest rule of the module docstring)."""
+    nearest free point within their search distance by optimal assignment; a point within
+    the search distance of two of them goes only to one ``contest_ratio`` times nearer than
+    every other, else to none (the contest rule of the module docstring)."""
     of = np.array(point_of_marker, dtype=np.int64)
     expected = np.asarray(expected_world_m, dtype=float)
     points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
@@ -165,7 +177,13 @@ def uncontested_points(expected_world_m: np.ndarray, points_world_m: np.ndarray,
     search = np.broadcast_to(np.asarray(search_m, dtype=float), of.shape)[waiting]
     d2 = squared_distances(expected[waiting], points[free])
     within = d2 <= search[:, None] ** 2
-    within &= ~(within.sum(axis=0) > 1)[None]
+    claims = np.where(within, d2, np.inf)                                   # (W, F)
+    nearest = claims.min(axis=0)
+    runner_up = (np.partition(claims, 1, axis=0)[1] if len(claims) > 1
+                 else np.full(len(free), np.inf))
+    contested = within.sum(axis=0) > 1                      # so runner_up is finite there
+    decided = nearest < contest_ratio ** 2 * np.where(contested, runner_up, 0.0)
+    within &= ~contested[None] | (decided[None] & (claims == nearest[None]))
     rows, cols = linear_sum_assignment(np.where(within, d2, _FORBIDDEN))
     keep = within[rows, cols]
     of[waiting[rows[keep]]] = free[cols[keep]]

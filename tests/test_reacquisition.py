@@ -50,3 +50,14 @@ def test_markers_without_a_prediction_take_no_point():
     of = reacquire(expected, points, np.full(2, -1), np.ones(2, dtype=bool),
                    ~np.eye(2, dtype=bool), np.full(2, 0.05), 0.03)
     np.testing.assert_array_equal(of, [-1, 0])
+
+
+def test_a_contested_point_goes_to_a_marker_much_the_nearer():
+    expected = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0]])
+    points = np.array([[0.01, 0.0, 0.0]])          # 1 cm from marker 0, 7 cm from marker 1
+    lost = np.ones(2, dtype=bool)
+    near = uncontested_points(expected, points, np.full(2, -1), lost, np.full(2, 0.1), 0.25)
+    np.testing.assert_array_equal(near, [0, -1])
+    # at a ratio below 1/7 the same point is a contest
+    strict = uncontested_points(expected, points, np.full(2, -1), lost, np.full(2, 0.1), 0.1)
+    np.testing.assert_array_equal(strict, [-1, -1])
