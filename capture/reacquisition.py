@@ -38,7 +38,8 @@ prediction beside the body's for lost markers, six 98.97 %.
   95.2, 98.64 / 94.2 %; front-on (`bench.bench_capture --segments 8`, damaged images, with
   the solver) recall 79.5, 82.0, 82.9, 82.9, 83.1, 83.2 % and joint error 1.43, 1.32, 1.23,
   1.24, 1.17, 1.15 cm. A contest decided at 0 costs the front view its labels; a quarter
-  keeps the side-on gain and most of them.
+  keeps the side-on gain and most of them. The old code gave that front view 83.4 % and
+  0.87 cm: the joint error there is the change's cost, its cause not found (BENCHMARKS.md).
 
 Pure functions over arrays, metres in the points' frame.
 """
