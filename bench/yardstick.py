@@ -51,8 +51,8 @@ Start
 
 The issue measured it at 1.81 cm / 15.5 deg per joint, jitter 1.09x the truth, marked joints
 0.18 cm from exact markers (three held-out walks, six clean joint-centre markers, the
-performer's own skeleton). `bench.bench_live` runs it as the method ``yardstick``, the PCA fitted
-per fold on the training subjects' walks.
+performer's own skeleton). `bench.live.bench_live` runs it as the method ``yardstick``, the PCA
+fitted per fold on the training subjects' walks.
 """
 
 from __future__ import annotations

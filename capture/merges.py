@@ -13,7 +13,7 @@ predicted pixel than its own may have been given a merged blob's point, or the o
 marker's; the unlabelled one is the marker it hides. The labeller does not guess between
 them: it withholds the label (`capture.labelling.Labeller.label`).
 
-Measured (`bench.bench_labelling`, BENCHMARKS.md, issue 19): on the dense set, side-on,
+Measured (`bench.cameras.bench_labelling`, BENCHMARKS.md, issue 19): on the dense set, side-on,
 withholding every label whose blob reaches an unlabelled marker took labels right from 96.7
 to 98.2 % and present from 96.1 to 92.2 %; only those nearer the other marker's prediction
 than their own, to 98.8 % and 95.3 %. Requiring a blob larger than the view's median

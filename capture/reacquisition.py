@@ -2,7 +2,7 @@
 
 A marker seen in the last frame is tracked: its constant-velocity prediction is good to a
 centimetre or two. A marker lost for a while is predicted by the body alone, and that is
-good to 10-40 cm for a lost limb (measured on `bench.bench_labelling`'s side-on walks, the
+good to 10-40 cm for a lost limb (measured on `bench.cameras.bench_labelling`'s side-on walks, the
 wrist and hand markers after a merge), against 5-10 cm between the markers of a hand or a
 wrist. Nearest-prediction assignment there gives a lost marker its lost neighbour's point, and
 the labels then follow each other. Two rules replace it (`reacquire`):
@@ -22,7 +22,7 @@ the labels then follow each other. Two rules replace it (`reacquire`):
   how a swap starts). A marker withheld so is found in a later frame.
 
 Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
-`bench.bench_labelling` (held-out walks, side-on), six and dense markers: nearest prediction
+`bench.cameras.bench_labelling` (held-out walks, side-on), six and dense markers: nearest prediction
 98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
 ``fit_m`` 3 cm, ``contest_ratio`` 0.25, 99.34 / 96.9 and 99.28 / 95.8 %. Dense, without the
 shape rule 98.29 / 86.9 %; without the contest rule 98.64 / 94.2 %; the labeller's own
@@ -35,7 +35,7 @@ prediction beside the body's for lost markers, six 98.97 %.
   on the held-out walks.
 * ``contest_ratio`` (`LabellerSettings.contest_ratio`) swept 0, 0.1, 0.25, 0.35, 0.5 and 1
   (no contest): side-on dense 99.10 / 95.3, 99.18 / 95.6, 99.28 / 95.8, 99.07 / 94.8, 99.16 /
-  95.2, 98.64 / 94.2 %; front-on (`bench.bench_capture --segments 8`, damaged images, with
+  95.2, 98.64 / 94.2 %; front-on (`bench.cameras.bench_capture --segments 8`, damaged images, with
   the solver) recall 79.5, 82.0, 82.9, 82.9, 83.1, 83.2 % and joint error 1.43, 1.32, 1.23,
   1.24, 1.17, 1.15 cm. A contest decided at 0 costs the front view its labels; a quarter
   keeps the side-on gain and most of them. The old code gave that front view 83.4 % and

@@ -23,7 +23,7 @@ FIRST_FRAME_ITERATIONS = 15
 #: A take's first frame is solved from several starts (`RecedingHorizon._best_start`): the
 #: state density's mean pose and each of its components' means, at the heading the markers
 #: suggest; each start gets this many iterations, and the one of least objective goes on to
-#: `FIRST_FRAME_ITERATIONS`. Measured (`bench.bench_live_start`, 109 starts mid-motion on
+#: `FIRST_FRAME_ITERATIONS`. Measured (`bench.live.bench_live_start`, 109 starts mid-motion on
 #: held-out performers): wrong starts 9.2 -> 7.3 % with six markers, 1.8 -> 0.9 % dense;
 #: adding the heading turned by 90, 180 and 270 degrees found no more and cost 4x the time,
 #: and the turns alone made six markers worse (11.9 %).

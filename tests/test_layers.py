@@ -1,14 +1,14 @@
 """The layers are kept, not by habit (issue 21): solver at the bottom, then runtime's frame
 types and file formats, then capture and viewer (independent of each other), then runtime's
 commands, then bench; and no cycle among them. Checked twice: by import-linter's contracts in
-`pyproject.toml` (`lint-imports`), and by `bench.bench_layers`, which reads every module's
+`pyproject.toml` (`lint-imports`), and by `bench.code.bench_layers`, which reads every module's
 imports, lazy ones included, and also keeps runtime's bottom layer from the rest of runtime."""
 
 import subprocess
 import sys
 from pathlib import Path
 
-from bench.bench_layers import LAYERS, layer_violations, part_edges, strongly_connected
+from bench.code.bench_layers import LAYERS, layer_violations, part_edges, strongly_connected
 
 REPO = Path(__file__).resolve().parents[1]
 LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"

@@ -46,7 +46,7 @@ POINT_SUFFIXES = (".c3d", ".csv")
 #: (`solver.model.stabilised_transition`): a mean-reverting prior. Learned from two AnimFace
 #: takes the dynamics have radius ~1.01, and between sparse constraints the MAP motion then
 #: drifts along modes the prior finds free. Where 0.9 comes from: it was picked on the
-#: leave-one-take-out bench's own test windows (`bench/bench_face.py`, three takes, no
+#: leave-one-take-out bench's own test windows (`bench/faces/bench_face.py`, three takes, no
 #: separate validation set), so it is a tuned default, not a held-out result; the bench
 #: reports it apart (``map-0.9-tuned``). Chosen honestly, per fold, by an inner
 #: leave-one-take-out over the training takes, the radius is 0.6 in every fold, driven by

@@ -27,7 +27,7 @@ The bundle's layout depends only on the bone names, so python-osc builds it once
 (`VmcBundle`) and each frame only packs its floats into that template: ~10 us instead of
 python-osc's ~0.5 ms for 26 bones; a test checks the bytes equal python-osc's own. A whole
 frame (forward kinematics, bone transforms, quaternions, packing, send) takes ~0.5 ms
-(``bench/bench_sinks.py``).
+(``bench/output/bench_sinks.py``).
 
 The socket sends from a bound local address: 127.0.0.1 for the default host, else the address the
 kernel routes to the receiver from (never the any-address wildcard), and is connected to the

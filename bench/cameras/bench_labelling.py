@@ -1,0 +1,279 @@
+"""Two-camera labelling through merges and occlusions (issue 19): held-out walks rendered
+side-on, so the feet cross and the hands pass the hips in both views.
+
+    PANTOMAP_FOLD_CACHE=/tmp/foldcache .venv/bin/python -m bench.cameras.bench_labelling
+        [--shared ../shared/mocap] [--segments-per-subject 6] [--modes triangulate,live]
+        [--out bench/results/labelling.json]
+
+Takes. Leave-subject-out as `bench.live.bench_live`: every subject with walks in
+``../shared/mocap/body/cmu31/walk`` in turn is held out, its fold's model trained on the
+others (`bench.bandai_walks.train_fold`, cached under ``PANTOMAP_FOLD_CACHE``). Its walks
+give up to ``--segments-per-subject`` segments of `SEGMENT_FRAMES` frames in all (HDM05's
+walks are 54-77 frames long), each a take of the synthetic rig (`capture.synthetic_rig`):
+`REST_S` of the rest pose, a second's blend into the walk, then the walk; the performer's own
+skeleton and both marker sets (`bench.live.live_markers.MARKER_SETS`: six joint centres, the 41
+CMU markers).
+
+The rig (`RIG`): two 640x480 cameras 4 m from the volume, 1.5 m apart, looking at the walk
+from the performer's side (90 degrees off the facing), where the legs and the arms pass each
+other in every step. Each view is rendered on its own (`capture.synthetic_rig.render_views`).
+Conditions: ``clean`` and ``jitter`` (every marker's spot drawn 1 px off its projection, per
+image axis, afresh per view and frame: a blob's centroid noise).
+
+Modes:
+``triangulate``
+    what ``pantomap triangulate`` does (`runtime.cameras.triangulate.triangulated_frames` of a
+    `capture.pair_source.MarkerFrameSource` over the rig's image pairs, following the body
+    of the fold's model as the command follows the bundled one's).
+``live``
+    what ``pantomap live --source stereo:...`` does: the pipeline follows the live solver's
+    predicted markers (`runtime.live.body_following.MarkerPredictor` over a
+    `solver.horizon.RecedingHorizon` of the fold's model, default settings, updated after
+    each frame as `runtime.live.session.run_live` does).
+
+Metrics, over the frames after the labeller's bootstrap:
+labels_right
+    correctly labelled / labelled; a label is right when its point's nearest true marker is
+    that marker, within `CORRECT_WITHIN_M` plus three times the depth error the jitter alone
+    gives (`depth_noise_m`: 2.5 cm at 1 px on this rig, so 3 mm RMS is out of any labeller's
+    reach there; the figure is printed beside).
+present
+    labelled / the marker-frames that are clear: drawn in both views, and no other drawn
+    marker within `CLEAR_PX` of it in either view (a marker in a merged blob cannot be found;
+    one clear of every other can). ``present_all``: labelled / drawn in both views.
+merged_share
+    of the marker-frames drawn in both views, those with another marker within `MERGE_PX` in
+    one view at least (their spots touch): how often the rig forces a merge.
+rms_mm, median_mm
+    3D error of the right labels against their true markers.
+lost_runs
+    runs of `LOST_RUN_FRAMES` or more consecutive clear frames in which a marker stayed
+    unlabelled (a marker lost and never found again).
+cpu_ms_per_pair
+    the pipeline's thread processor time per frame pair (detect, match, label;
+    `capture.stereo_pipeline.FrameStats.ns_cpu`), median and p99; the solver not counted.
+
+Targets (issue 19), printed beside the figures: >= 99 % labels right and >= 95 % present on
+both marker sets, RMS <= 3 mm and median <= 2 mm, <= 5 ms of processor time per frame pair
+for the dense set.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import replace
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from bench.bandai_walks import train_fold
+from bench.common import bench_arguments, write_report
+from bench.live.live_markers import MARKER_SETS
+from capture.pair_source import MarkerFrameSource
+from capture.raw_recording import ImagePair
+from capture.stereo_pipeline import StereoMarkerPipeline
+from capture.synthetic_rig import RigSettings, render_views, take_from_motion
+from runtime.types.marker_set import load_marker_set
+from runtime.offline.training import load_clips
+from solver.model import TrainingSettings
+
+FPS = 30.0
+SEGMENT_FRAMES = 54
+REST_S = 0.7
+RIG = RigSettings(distance_m=4.0, baseline_m=1.5, view_azimuth_deg=90.0, rest_s=REST_S)
+CONDITIONS = {"clean": RIG, "jitter": replace(RIG, spot_jitter_px=1.0)}
+CORRECT_WITHIN_M = 0.02
+
+
+def depth_noise_m(rig: RigSettings) -> float:
+    """The depth error (m, one standard deviation) that the rig's spot jitter alone gives a
+    point at the rig's distance: ``z^2 sqrt(2) sigma_px / (f b)`` (the disparity's noise
+    is both views')."""
+    return rig.distance_m ** 2 * np.sqrt(2.0) * rig.spot_jitter_px / (rig.focal_px
+                                                                      * rig.baseline_m)
+
+
+#: Two spots this close (pixels) touch: twice the rig's spot radius at its distance.
+MERGE_PX = 2.0 * RIG.marker_radius_px
+#: A marker with no other within this (pixels, four spot radii) in either view is clear.
+CLEAR_PX = 4.0 * RIG.marker_radius_px
+LOST_RUN_FRAMES = 10
+TARGETS = {"labels_right": 0.99, "present": 0.95, "rms_mm": 3.0, "median_mm": 2.0,
+           "cpu_ms_per_pair_dense": 5.0}
+MODES = ("triangulate", "live")
+
+
+def _extra(parser):
+    parser.add_argument("--segments-per-subject", type=int, default=6)
+    parser.add_argument("--modes", default=",".join(MODES),
+                        help=f"comma-separated, of {', '.join(MODES)}")
+
+
+def segments(motion, count: int) -> list:
+    """Up to ``count`` consecutive segments of `SEGMENT_FRAMES` frames of ``motion``."""
+    n = min(count, motion.num_frames // SEGMENT_FRAMES)
+    return [motion.frames(k * SEGMENT_FRAMES, (k + 1) * SEGMENT_FRAMES) for k in range(n)]
+
+
+def projected_px(take, frame: int) -> np.ndarray:
+    """(2, M, 2) every marker's pixel in each view."""
+    return np.stack([cam.project(take.markers_world_m[frame]) for cam in take.cameras])
+
+
+def nearest_other_px(pixels: np.ndarray, drawn: np.ndarray) -> np.ndarray:
+    """(2, M) each marker's distance (px) to the nearest other marker drawn in the same view."""
+    d = np.linalg.norm(pixels[:, :, None] - pixels[:, None], axis=-1)       # (2, M, M)
+    m = pixels.shape[1]
+    d[:, np.arange(m), np.arange(m)] = np.inf
+    d = np.where(drawn[:, None, :], d, np.inf)
+    return d.min(axis=2)
+
+
+class RigPairs:
+    """The rig's take as a pair source (`capture.raw_recording.ImagePair`, each view rendered
+    on its own); ``drawn[i]``: the (2, M) markers drawn in each view of pair i."""
+
+    def __init__(self, take):
+        self.take, self.drawn = take, {}
+        self._rng = np.random.default_rng(take.settings.seed + 1)
+
+    def __iter__(self):
+        for i in range(self.take.num_frames):
+            images, self.drawn[i] = render_views(self.take, i, self._rng)
+            yield ImagePair(int(self.take.timestamps_ns[i]), i, images[0], images[1])
+
+    def close(self) -> None:
+        pass
+
+
+def live_frames(source, model, skeleton, marker_set):
+    """The source's frames labelled as ``pantomap live`` labels them: following the live
+    solver's predicted markers, the solver made at the source's rate (module docstring)."""
+    from runtime.live.body_following import body_followed_frames
+    from solver.horizon import RecedingHorizon
+
+    return body_followed_frames(source, RecedingHorizon.for_marker_set(
+        model, skeleton, marker_set, source.fps))
+
+
+def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:
+    """One take through the pipeline in ``mode``; a row per frame after the bootstrap."""
+    from runtime.cameras.triangulate import body_horizon, triangulated_frames
+
+    within_m = CORRECT_WITHIN_M + 3.0 * depth_noise_m(take.settings)
+
+    pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton,
+                                                   take.fps)
+    pairs = RigPairs(take)
+    source = MarkerFrameSource(pairs, pipeline)
+    frames = (live_frames(source, model, skeleton, marker_set) if mode == "live" else
+              triangulated_frames(source, body_horizon(model, skeleton, marker_set, take.fps,
+                                                       "the rig")))
+    rows = []
+    lost_for = np.zeros(len(marker_set.names), dtype=int)
+    lost_runs = 0
+    for frame in frames:
+        i = frame.index
+        drawn = pairs.drawn.pop(i)
+        stats = source.stats
+        if stats.bootstrapping:
+            continue
+        truth = take.markers_world_m[i]
+        both = drawn[0] & drawn[1]
+        near = nearest_other_px(projected_px(take, i), drawn)
+        clear = both & (near > CLEAR_PX).all(axis=0)
+        merged = both & (near <= MERGE_PX).any(axis=0)
+        positions = frame.positions_world_m
+        seen = ~np.isnan(positions[:, 0])
+        d = np.linalg.norm(positions[:, None] - truth[None], axis=2)
+        d = np.where(np.isnan(d), np.inf, d)
+        own = d[np.arange(len(truth)), np.arange(len(truth))]
+        correct = seen & (np.argmin(d, axis=1) == np.arange(len(truth))) & (
+            own < within_m)
+        missing = clear & ~seen
+        lost_for = np.where(missing, lost_for + 1, np.where(clear, 0, lost_for))
+        lost_runs += int(np.sum(lost_for == LOST_RUN_FRAMES))
+        rows.append({"labelled": int(seen.sum()), "correct": int(correct.sum()),
+                     "clear": int(clear.sum()), "clear_labelled": int((clear & seen).sum()),
+                     "both": int(both.sum()), "both_labelled": int((both & seen).sum()),
+                     "merged": int(merged.sum()), "errors_m": own[correct],
+                     "ns_cpu": stats.ns_cpu, "lost_runs": 0})
+    if rows:
+        rows[-1]["lost_runs"] = lost_runs
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    total = {k: sum(r[k] for r in rows) for k in ("labelled", "correct", "clear",
+                                                  "clear_labelled", "both", "both_labelled",
+                                                  "merged", "lost_runs")}
+    errors = np.concatenate([r["errors_m"] for r in rows] + [np.full(0, np.nan)])
+    if not len(errors):
+        errors = np.array([np.nan])
+    cpu_ms = 1e-6 * np.array([r["ns_cpu"] for r in rows] or [np.nan], dtype=float)
+    return {"frames": len(rows),
+            "labels_right": total["correct"] / max(total["labelled"], 1),
+            "present": total["clear_labelled"] / max(total["clear"], 1),
+            "present_all": total["both_labelled"] / max(total["both"], 1),
+            "merged_share": total["merged"] / max(total["both"], 1),
+            "rms_mm": float(1e3 * np.sqrt(np.mean(errors ** 2))),
+            "median_mm": float(1e3 * np.median(errors)),
+            "lost_runs": total["lost_runs"],
+            "cpu_ms_per_pair": float(np.median(cpu_ms)),
+            "cpu_ms_per_pair_p99": float(np.percentile(cpu_ms, 99))}
+
+
+def main() -> None:
+    args = bench_arguments(__doc__, "labelling", _extra)
+    modes = args.modes.split(",")
+    if not set(modes) <= set(MODES):
+        raise SystemExit(f"--modes: of {', '.join(MODES)}")
+    started = time.perf_counter()
+    load_before = os.getloadavg()[0]
+    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
+    walks = [c for c in clips if c.path.parent.name == "walk"]
+    subjects = sorted({c.subject for c in walks})
+    rows = {}
+    with threadpool_limits(limits=1):
+        for subject in subjects:
+            model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
+            own = [c for c in walks if c.subject == subject]
+            pieces = [s for c in own for s in segments(c.motion, args.segments_per_subject)]
+            for k, motion in enumerate(pieces[:args.segments_per_subject]):
+                skeleton = motion.skeleton
+                for set_name, path in MARKER_SETS.items():
+                    marker_set = load_marker_set(path, skeleton)
+                    for condition, rig in CONDITIONS.items():
+                        take = take_from_motion(motion, marker_set, replace(rig, seed=k))
+                        for mode in modes:
+                            got = run_take(take, marker_set, skeleton, model, mode)
+                            rows.setdefault((set_name, condition, mode), []).extend(got)
+                            s = summarise(got)
+                            print(f"{subject} segment {k} {set_name} {condition} {mode}: "
+                                  f"right {100 * s['labels_right']:.2f} %, present "
+                                  f"{100 * s['present']:.1f} %, merged "
+                                  f"{100 * s['merged_share']:.1f} %, rms {s['rms_mm']:.2f} "
+                                  f"mm, lost runs {s['lost_runs']}", flush=True)
+    results = [{"markers": key[0], "condition": key[1], "mode": key[2],
+                "depth_noise_mm": 1e3 * depth_noise_m(CONDITIONS[key[1]]), **summarise(r)}
+               for key, r in rows.items()]
+    print(f"\n{'markers':8} {'condition':9} {'mode':12} {'right':>8} {'present':>8} "
+          f"{'all':>6} {'merged':>7} {'rms':>6} {'median':>7} {'lost':>5} {'cpu ms':>7}")
+    for r in results:
+        print(f"{r['markers']:8} {r['condition']:9} {r['mode']:12} "
+              f"{100 * r['labels_right']:7.2f}% {100 * r['present']:7.1f}% "
+              f"{100 * r['present_all']:5.1f}% {100 * r['merged_share']:6.1f}% "
+              f"{r['rms_mm']:6.2f} {r['median_mm']:7.2f} {r['lost_runs']:5d} "
+              f"{r['cpu_ms_per_pair']:4.2f}/{r['cpu_ms_per_pair_p99']:.1f}")
+    load = (load_before, os.getloadavg()[0])
+    print(f"targets: {TARGETS} ({time.perf_counter() - started:.0f} s, load average "
+          f"{load[0]:.1f} -> {load[1]:.1f})")
+    write_report(args.out, {"subjects": subjects, "targets": TARGETS,
+                            "rigs": {k: vars(v) for k, v in CONDITIONS.items()},
+                            "load_average": load, "seconds": time.perf_counter() - started,
+                            "results": results})
+
+
+if __name__ == "__main__":
+    main()

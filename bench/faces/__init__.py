@@ -1,0 +1,1 @@
+"""Face tracks: the point model against interpolation and per-frame fits."""

@@ -1,0 +1,1 @@
+"""What the outputs cost: the sinks, VMC latency, the viewer."""
