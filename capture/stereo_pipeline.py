@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from capture.blob_noise import epipolar_sigma_px, noise_tolerances_px
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
 from capture.assignment import rigid_groups_from_joints
@@ -27,8 +28,12 @@ from capture.distance_bounds import distance_bounds_from_joints, marker_distance
 from capture.labelling import Labeller, LabellerSettings
 from capture.rest_pose_fit import rest_pose_markers
 from capture.merges import blob_radii_px, merged_pairs
-from capture.triangulation import StereoGeometry, match_and_triangulate, reproject
+from capture.triangulation import (StereoGeometry, epipolar_distances, match_and_triangulate,
+                                   reproject)
 from runtime.types.frames import MarkerFrame
+
+#: Matched pairs of the bootstrap's frames the blob noise is measured from.
+NOISE_SAMPLES = 60
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
            "stereo_points"]
@@ -103,8 +108,10 @@ class StereoMarkerPipeline:
     distance_bounds_m : (M, M, 2) the distances the markers keep
         (`capture.distance_bounds.marker_distance_bounds`, which knows the skeleton and so bounds
         markers on neighbouring bones too), or None: those of ``marker_joints`` if given
-    The state is the labeller's (one take); `reset` starts a new take. After each `process`,
-    ``last_stats`` holds its `FrameStats`.
+    The state is the labeller's (one take) and the blob noise measured at its bootstrap
+    (`capture.blob_noise`: ``blob_noise_px``, the epipolar scale, NaN until measured; the
+    correspondence tolerances it sets, ``tolerances_px``, never below the settings'); `reset`
+    starts a new take. After each `process`, ``last_stats`` holds its `FrameStats`.
     """
 
     def __init__(self, cam0: CameraCalibration, cam1: CameraCalibration, marker_names,
@@ -121,7 +128,7 @@ class StereoMarkerPipeline:
             distance_bounds_m = distance_bounds_from_joints(rest_markers_world_m, marker_joints)
         self.labeller = Labeller(self.labels, rest_markers_world_m, settings.labeller, groups,
                                  distance_bounds_m)
-        self.last_stats: FrameStats | None = None
+        self.reset()
 
     @classmethod
     def for_marker_set(cls, cam0: CameraCalibration, cam1: CameraCalibration, marker_set,
@@ -144,7 +151,11 @@ class StereoMarkerPipeline:
 
     def reset(self) -> None:
         self.labeller.reset()
-        self.last_stats = None
+        self.last_stats: FrameStats | None = None
+        s = self.settings
+        self.tolerances_px = (s.epipolar_tol_px, s.reprojection_tol_px)
+        self.blob_noise_px = float("nan")
+        self._bootstrap_epipolar_px: list[np.ndarray] = []
 
     def process(self, image0_u8: np.ndarray, image1_u8: np.ndarray, timestamp_ns: int,
                 index: int, predicted_world_m: np.ndarray | None = None) -> MarkerFrame:
@@ -159,8 +170,8 @@ class StereoMarkerPipeline:
         t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
         matches = match_and_triangulate(self.geometry, undistorted[0], undistorted[1],
-                                        s.epipolar_tol_px, s.reprojection_tol_px,
-                                        s.min_depth_m, expected, s.prior_scale_m)
+                                        *self.tolerances_px, s.min_depth_m, expected,
+                                        s.prior_scale_m)
         t2 = time.perf_counter_ns()
         searching = self.labeller.searching
         merges = None
@@ -174,6 +185,7 @@ class StereoMarkerPipeline:
 
         result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m,
                                      merges)
+        self._measure_noise(undistorted, matches, result)
         positions = result.positions_world_m
         positions.setflags(write=False)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions)
@@ -186,6 +198,28 @@ class StereoMarkerPipeline:
         return frame
 
 
+
+
+    def _measure_noise(self, undistorted, matches, result) -> None:
+        """Until the blob noise is measured: keep the epipolar distances of the pairs matched
+        in the bootstrap's frames (the performer stands still in the rest pose, so nearly all
+        are right), and measure it from `NOISE_SAMPLES` of them, or from what there is when
+        the bootstrap ends; then set the tolerances (`capture.blob_noise`). Measured early,
+        so that noisy images still give the bootstrap the points it needs."""
+        if np.isfinite(self.blob_noise_px):
+            return
+        if result.bootstrapping and len(matches.index0):
+            self._bootstrap_epipolar_px.append(np.diag(epipolar_distances(
+                self.geometry.fundamental, undistorted[0][matches.index0],
+                undistorted[1][matches.index1])))
+        count = sum(len(d) for d in self._bootstrap_epipolar_px)
+        if count >= NOISE_SAMPLES or (count and not result.bootstrapping):
+            s = self.settings
+            self.blob_noise_px = epipolar_sigma_px(np.concatenate(self._bootstrap_epipolar_px),
+                                                   s.epipolar_tol_px)
+            self.tolerances_px = noise_tolerances_px(self.blob_noise_px, s.epipolar_tol_px,
+                                                     s.reprojection_tol_px)
+            self._bootstrap_epipolar_px = []
 
 
 def undistorted_blobs(cameras, images_u8, settings: StereoSettings) -> list[np.ndarray]:
