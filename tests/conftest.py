@@ -26,6 +26,18 @@ def mocap_dir() -> Path:
 
 
 @pytest.fixture(scope="module")
+def cmu():
+    """The bundled take's motion and the CMU 41-marker set on its skeleton."""
+    from runtime.formats.bvh import load_bvh_motion
+    from runtime.types.marker_set import load_marker_set
+
+    motion, _, _ = load_bvh_motion(TAKE)
+    markers = load_marker_set(REPO_ROOT / "recordings" / "markersets" / "cmu41.toml",
+                              motion.skeleton)
+    return motion, markers
+
+
+@pytest.fixture(scope="module")
 def ctx():
     """One headless (EGL) OpenGL context per test module that draws; its tests skip with the
     reason where none can be made."""

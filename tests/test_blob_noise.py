@@ -7,17 +7,6 @@ import pytest
 from capture.blob_noise import NOISE_SIGMAS, epipolar_sigma_px, noise_tolerances_px
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
-from runtime.formats.bvh import load_bvh_motion
-from runtime.types.marker_set import load_marker_set
-from conftest import REPO_ROOT
-
-
-@pytest.fixture(scope="module")
-def cmu():
-    motion, _, _ = load_bvh_motion(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")
-    markers = load_marker_set(REPO_ROOT / "recordings" / "markersets" / "cmu41.toml",
-                              motion.skeleton)
-    return motion, markers
 
 
 @pytest.mark.parametrize("sigma", [0.05, 0.5, 1.0, 1.4])

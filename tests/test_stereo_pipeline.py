@@ -20,18 +20,7 @@ from capture.video_pairs import (PairingCounts, VideoPairSource, pair_by_timesta
 from capture.synthetic_rig import (RigSettings, occluded, render_views, take_from_motion,
                                    with_rest_pose)
 from runtime.cameras.calibrate_markers import measure_marker_set
-from runtime.formats.bvh import load_bvh_motion
-from runtime.types.marker_set import load_marker_set
 from solver.errors import InputError
-from conftest import REPO_ROOT
-
-
-@pytest.fixture(scope="module")
-def cmu():
-    motion, _, _ = load_bvh_motion(REPO_ROOT / "recordings" / "takes" / "cmu_05_01.bvh")
-    markers = load_marker_set(REPO_ROOT / "recordings" / "markersets" / "cmu41.toml",
-                              motion.skeleton)
-    return motion, markers
 
 
 def test_rest_pose_then_continuous_blend(cmu):
