@@ -15,7 +15,8 @@ distance, and of the reprojection error a view carries when the two share it (``
 of it), never below the settings'. On the bundled walk seen side-on, 1 px of jitter per axis
 measures 0.98-1.02 px (six and dense markers), clean images 0.02 px.
 
-Measured (`bench.cameras.bench_labelling`, jittered takes, labels right / present): six
+Measured (`bench.cameras.bench_labelling`, jittered takes, labels right / present; scored as
+the benchmark scored then, the takes whose bootstrap succeeded): six
 98.63 / 39.7 -> 99.08 / 58.4 %, dense 92.99 / 45.9 -> 92.61 / 51.2 %; the clean takes give
 the same labels. Fixed tolerances of 4.2 / 3.0 px reach about the same (63.2 and 53.0 %
 present) but cost the clean six markers 0.5 point of labels right.

@@ -54,7 +54,9 @@ class LabellerSettings:
     bootstrap_gate_m : largest rest-pose marker to point distance accepted at bootstrap
         (the marker set's offsets and the performer's proportions are only approximate)
     min_bootstrap_fraction : the rest-pose fit is accepted when at least this fraction of
-        the markers has a point within the gate; until then every marker stays NaN
+        the markers there could be (the fewer of the markers and the points; a side view
+        sees half the markers) has a point within the gate, and three at least; until then
+        every marker stays NaN
     heading_steps : headings tried by the first rest-pose fit (evenly over 360 degrees)
     gate_m : base gating distance when tracking
     speed_gate : share of a marker's distance moved in the last frame added to its gate
@@ -328,7 +330,7 @@ class Labeller:
                                                   self._fit, s.heading_steps)
         expected = place_rest_markers(self.rest_world_m, heading, translation)
         of = assign(expected, points, np.full(len(self.names), s.bootstrap_gate_m))
-        if np.mean(of >= 0) < s.min_bootstrap_fraction:
+        if np.sum(of >= 0) < max(3.0, s.min_bootstrap_fraction * min(len(of), len(points))):
             self._fit = None                     # not the rest pose (yet): try afresh
             return np.full(len(self.names), -1, dtype=np.int64)
         self._fit = (heading, translation)

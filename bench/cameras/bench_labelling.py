@@ -31,7 +31,9 @@ Modes:
     `solver.horizon.RecedingHorizon` of the fold's model, default settings, updated after
     each frame as `runtime.live.session.run_live` does).
 
-Metrics, over the frames after the labeller's bootstrap:
+Metrics, over the frames after the rest pose (`REST_S`), whether the labeller's bootstrap is
+over or not (a take whose bootstrap never succeeds labels nothing, and counts so; before
+session 15 such takes were left out, half of the dense set's):
 labels_right
     correctly labelled / labelled; a label is right when its point's nearest true marker is
     that marker, within `CORRECT_WITHIN_M` plus three times the depth error the jitter alone
@@ -177,7 +179,7 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:
         i = frame.index
         drawn = pairs.drawn.pop(i)
         stats = source.stats
-        if stats.bootstrapping:
+        if take.timestamps_ns[i] - take.timestamps_ns[0] < take.settings.rest_s * 1e9:
             continue
         truth = take.markers_world_m[i]
         both = drawn[0] & drawn[1]
