@@ -22,8 +22,8 @@ With the body's predictions, the lost markers then take the points left by
 matched as a group by their shape, and a point two lost markers could both take is neither's
 unless one is much the nearer (the labeller's own prediction of a lost marker follows
 whatever point it was last given, so it carries a wrong label on). Without them, every
-marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the marker's own per-frame motion + a growth per frame
-lost, capped. Unmatched points are ghosts (counted); unmatched markers are NaN.
+marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
+marker's own per-frame motion + a growth per frame lost, capped. Unmatched points are ghosts (counted); unmatched markers are NaN.
 
 One frame's assignment, the rigid groups and the distance checks are `capture.assignment`'s
 (`assign_consistent`); the distances markers keep, and how they are measured at the bootstrap,

@@ -23,8 +23,8 @@ the labels then follow each other. Two rules replace it (`reacquire`):
 
 Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
 `bench.cameras.bench_labelling` (held-out walks, side-on; the frames after the bootstrap, of
-the takes whose bootstrap succeeded, which the benchmark scored then), six and dense markers: nearest prediction
-98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
+the takes whose bootstrap succeeded, which the benchmark scored then), six and dense
+markers: nearest prediction 98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
 ``fit_m`` 3 cm, ``contest_ratio`` 0.25, 99.34 / 96.9 and 99.28 / 95.8 %. Dense, without the
 shape rule 98.29 / 86.9 %; without the contest rule 98.64 / 94.2 %; the labeller's own
 prediction beside the body's for lost markers, six 98.97 %.
