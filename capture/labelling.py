@@ -23,7 +23,8 @@ matched as a group by their shape, and a point two lost markers could both take 
 unless one is much the nearer (the labeller's own prediction of a lost marker follows
 whatever point it was last given, so it carries a wrong label on). Without them, every
 marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
-marker's own per-frame motion + a growth per frame lost, capped. Unmatched points are ghosts (counted); unmatched markers are NaN.
+marker's own per-frame motion + a growth per frame lost, capped. Unmatched points are ghosts
+(counted); unmatched markers are NaN.
 
 One frame's assignment, the rigid groups and the distance checks are `capture.assignment`'s
 (`assign_consistent`); the distances markers keep, and how they are measured at the bootstrap,

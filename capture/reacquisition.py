@@ -24,10 +24,10 @@ the labels then follow each other. Two rules replace it (`reacquire`):
 Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
 `bench.cameras.bench_labelling` (held-out walks, side-on; the frames after the bootstrap, of
 the takes whose bootstrap succeeded, which the benchmark scored then), six and dense
-markers: nearest prediction 98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction alone for lost markers,
-``fit_m`` 3 cm, ``contest_ratio`` 0.25, 99.34 / 96.9 and 99.28 / 95.8 %. Dense, without the
-shape rule 98.29 / 86.9 %; without the contest rule 98.64 / 94.2 %; the labeller's own
-prediction beside the body's for lost markers, six 98.97 %.
+markers: nearest prediction 98.69 / 97.1 and 98.78 / 95.3 %; both rules, the body's prediction
+alone for lost markers, ``fit_m`` 3 cm, ``contest_ratio`` 0.25, 99.34 / 96.9 and 99.28 / 95.8 %.
+Dense, without the shape rule 98.29 / 86.9 %; without the contest rule 98.64 / 94.2 %; the
+labeller's own prediction beside the body's for lost markers, six 98.97 %.
 * ``fit_m`` (`LabellerSettings.shape_fit_m`; contest ratio 0 then) swept 2, 3, 5, 8, 12 cm:
   dense 99.03 / 93.7, 99.10 / 95.3, 99.40 / 97.3, 98.85 / 96.2, 99.08 / 97.5 %, the last
   with the jittered dense takes collapsing (60.8 %). On the bundled walk
