@@ -32,7 +32,9 @@ from capture.triangulation import (StereoGeometry, epipolar_distances, match_and
                                    reproject)
 from runtime.types.frames import MarkerFrame
 
-#: Matched pairs of the bootstrap's frames the blob noise is measured from.
+#: Matched pairs of the bootstrap's frames the blob noise is measured from: a scale's
+#: relative standard error from n normal samples is about 1 / sqrt(2 n), 9 % here; the dense
+#: set gives them in two frames, six markers in about ten.
 NOISE_SAMPLES = 60
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
@@ -196,9 +198,6 @@ class StereoMarkerPipeline:
                                      result.bootstrapping, searching, matches.points_world_m,
                                      result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
-
-
-
 
     def _measure_noise(self, undistorted, matches, result) -> None:
         """Until the blob noise is measured: keep the epipolar distances of the pairs matched
