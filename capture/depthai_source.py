@@ -31,6 +31,7 @@ import depthai as dai
 import numpy as np
 
 from capture.camera_model import CameraCalibration
+from capture.closing import Closing
 from capture.raw_recording import ImagePair, open_raw_recording
 from capture.source_spec import split_options
 from solver.conventions import METRES_PER_CM, NS_PER_S
@@ -201,7 +202,7 @@ def _pair(left: dai.ImgFrame, right: dai.ImgFrame, timestamp_ns: int | None = No
 
 # --- the live device ------------------------------------------------------------------------------
 
-class DepthaiPairSource:
+class DepthaiPairSource(Closing):
     """Live pairs from an OAK-D / OAK-D Pro: CAM_B (left) and CAM_C (right) at ``size`` and
     ``fps``, GRAY8, without on-device undistortion, grouped on the device by timestamp (within
     half a frame period).
@@ -296,16 +297,6 @@ class DepthaiPairSource:
         finally:
             self._device.close()
 
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "DepthaiPairSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         return (f"DepthaiPairSource({self.device_info.getDeviceId()!r}, {self.size[0]}x"
                 f"{self.size[1]} at {self.fps:g} fps, IR {'on' if self.has_ir else 'none'})")
@@ -313,7 +304,7 @@ class DepthaiPairSource:
 
 # --- replay through the host-only pipeline --------------------------------------------------------
 
-class ReplayPairSource:
+class ReplayPairSource(Closing):
     """Pairs from a recorded pair of grey videos, through depthai's host-only pipeline
     (``dai.Pipeline(False)``, one ``ReplayVideo`` node per video, GRAY8 out).
 
@@ -418,16 +409,6 @@ class ReplayPairSource:
     def close(self) -> None:
         """A replay in progress stops at its next pair."""
         self._closed = True
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "ReplayPairSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return (f"ReplayPairSource({str(self.paths[0])!r}, {str(self.paths[1])!r}, "

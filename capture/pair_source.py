@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
+from capture.closing import Closing
 from capture.raw_recording import ImagePair, RawRecorder, record_pairs
 
 __all__ = ["MarkerFrameSource", "marker_frames", "settle_garbage_collector"]
@@ -42,7 +43,7 @@ def marker_frames(pairs: Iterable[ImagePair], process: Callable[..., object],
         yield process(pair.left, pair.right, pair.timestamp_ns, pair.index, predicted)
 
 
-class MarkerFrameSource:
+class MarkerFrameSource(Closing):
     """The live-source protocol of `capture.replay.ReplaySource` (a context manager with
     ``fps`` and ``labels``, iterating `runtime.types.frames.MarkerFrame`) over a pair source, with a
     camera source's own: ``predictor`` (the live loop's predicted markers, for the labeller),
@@ -81,14 +82,9 @@ class MarkerFrameSource:
         self.pipeline.use_marker_set(marker_set, skeleton)
 
     def close(self) -> None:
+        self._closed = True
         try:
             self.pairs.close()
         finally:
             if self.recorder is not None:
                 self.recorder.close()
-
-    def __enter__(self) -> "MarkerFrameSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

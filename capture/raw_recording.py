@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from capture.camera_model import CameraCalibration
+from capture.closing import Closing
 from solver.errors import InputError
 from solver.files import atomic_write_text
 
@@ -83,7 +84,7 @@ class RawRecording(NamedTuple):
         return self.directory / (CAMERA_NAMES[camera] + VIDEO_SUFFIX)
 
 
-class RawRecorder:
+class RawRecorder(Closing):
     """Writes a raw recording into ``directory`` (created; it must be absent or empty).
 
     fps : the nominal frame rate (stored in the videos and the session; timing comes from the
@@ -177,16 +178,6 @@ class RawRecorder:
         os.fsync(self._csv_file.fileno())
         self._csv_file.close()
         self._write_session(complete=True)
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "RawRecorder":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def _write_session(self, complete: bool) -> None:
         lines = ["# pantomap raw stereo recording (capture/raw_recording.py)",

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from capture.camera_sources import CAMERA_SCHEMES, RECORDING_SCHEMES, open_camera_source
+from capture.closing import Closing
 from runtime.formats.c3d import read_c3d
 from runtime.formats.track import read_track_file
 from runtime.types.frames import MarkerFrame
@@ -33,7 +34,7 @@ _C3D_SUFFIXES = (".c3d",)
 _TRACK_SUFFIXES = (".npz",)
 
 
-class ReplaySource:
+class ReplaySource(Closing):
     """Marker frames from a recorded file, one `MarkerFrame` per recorded frame.
 
     path : a C3D file (read with `read_c3d`: the up axis from the file's ``POINT:Y_SCREEN``,
@@ -166,16 +167,6 @@ class ReplaySource:
         self._closed = True
         self._positions = None
         self._timestamps_ns = None
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def __enter__(self) -> "ReplaySource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return (f"ReplaySource({self.path!r}, {len(self.labels)} markers, {self.num_frames} "

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from capture.closing import Closing
 from capture.raw_recording import ImagePair
 from capture.source_spec import split_options
 from solver.conventions import NS_PER_S
@@ -86,7 +87,7 @@ def _frames(capture, live: bool) -> Iterator[tuple[int, np.ndarray]]:
         yield stamp, image
 
 
-class VideoPairSource:
+class VideoPairSource(Closing):
     """Image pairs from two videos or two live cameras (module docstring).
 
     devices : two video paths (str) or camera indices (int), camera 0 first
@@ -134,12 +135,7 @@ class VideoPairSource:
         for c in self._captures:
             c.release()
         self._captures = []
-
-    def __enter__(self) -> "VideoPairSource":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._closed = True
 
 
 def parse_stereo_spec(spec: str) -> tuple[tuple[int | str, int | str], str]:

@@ -134,3 +134,15 @@ def test_malformed_timestamp_row_names_the_line(tmp_path):
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(InputError, match=r"timestamps\.csv:line 3: expected 3 integers"):
         read_raw_recording(directory)
+
+
+def test_the_context_manager_finalises_the_recording_on_an_error(tmp_path):
+    pairs = _pairs(3)
+    with pytest.raises(RuntimeError, match="camera unplugged"):
+        with RawRecorder(tmp_path / "r", 30.0, SIZE) as recorder:
+            assert not recorder.closed
+            for pair in pairs:
+                recorder.write(*pair)
+            raise RuntimeError("camera unplugged")
+    assert recorder.closed
+    assert [p.index for p in read_raw_recording(tmp_path / "r")] == [p.index for p in pairs]
