@@ -25,7 +25,7 @@ from capture.camera_model import CameraCalibration
 from capture.charuco import MIN_CORNERS, BoardView
 from solver.errors import InputError
 
-__all__ = ["IntrinsicsFit", "StereoFit", "calibrate_intrinsics", "calibrate_stereo",
+__all__ = ["ViewFit", "IntrinsicsFit", "StereoFit", "calibrate_intrinsics", "calibrate_stereo",
            "common_views", "flag_bad_views", "camera_from_fits", "MIN_VIEWS", "MIN_COMMON",
            "INTRINSIC_FLAGS", "BAD_FACTOR", "BAD_FLOOR_PX"]
 
@@ -43,15 +43,11 @@ _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-9)
 
 
 @dataclass(frozen=True, eq=False)
-class IntrinsicsFit:
-    """One camera's lens: size (width, height) pixels of its images; matrix (3, 3) K, pixels;
-    distortions (5,) k1 k2 p1 p2 k3;
-    rms_px : RMS reprojection error over the good views' corners; view_rms_px : {frame: RMS}
-    of every view (bad ones too, with the final lens); bad_frames : the views left out."""
+class ViewFit:
+    """How a fit explains its views: rms_px, the RMS reprojection error over the good views'
+    corners; view_rms_px, {frame: RMS} of every view (the bad ones too, with the final fit);
+    bad_frames, the views left out."""
 
-    size: tuple[int, int]
-    matrix: np.ndarray
-    distortions: np.ndarray
     rms_px: float
     view_rms_px: dict[int, float]
     bad_frames: tuple[int, ...]
@@ -61,17 +57,24 @@ class IntrinsicsFit:
         return tuple(f for f in self.view_rms_px if f not in self.bad_frames)
 
 
-@dataclass(frozen=True, eq=False)
-class StereoFit:
-    """Camera 1 relative to camera 0: ``x_cam1 = R @ x_cam0 + T``; rotation (3,) Rodrigues
-    vector of R, translation (3,) T in the board's units (metres); rms_px and view_rms_px
-    (per frame, both cameras' corners) and bad_frames as in `IntrinsicsFit`."""
+@dataclass(frozen=True, eq=False, kw_only=True)
+class IntrinsicsFit(ViewFit):
+    """One camera's lens and how it fits its views (`ViewFit`): size (width, height) pixels of
+    its images; matrix (3, 3) K, pixels; distortions (5,) k1 k2 p1 p2 k3."""
+
+    size: tuple[int, int]
+    matrix: np.ndarray
+    distortions: np.ndarray
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class StereoFit(ViewFit):
+    """Camera 1 relative to camera 0, ``x_cam1 = R @ x_cam0 + T``, and how it fits the frames
+    both cameras saw (`ViewFit`, the views' RMS over both cameras' corners): rotation (3,)
+    Rodrigues vector of R, translation (3,) T in the board's units (metres)."""
 
     rotation: np.ndarray
     translation: np.ndarray
-    rms_px: float
-    view_rms_px: dict[int, float]
-    bad_frames: tuple[int, ...]
 
     @property
     def baseline_m(self) -> float:
@@ -103,9 +106,10 @@ def _pose_residuals(view: BoardView, matrix, distortions) -> np.ndarray:
     return projected.reshape(-1, 2) - img
 
 
-def _fit_until_clean(views: Sequence, fit, view_rms, source: str, what: str):
+def _fit_until_clean(views: Sequence, fit, view_rms, frame_of, source: str, what: str):
     """Fit on all views, flag bad ones, refit without them until nothing changes.
-    ``fit(views) -> (result, rms)``; ``view_rms(view, result) -> float``."""
+    ``fit(views) -> (result, rms)``; ``view_rms(view, result) -> float``; ``frame_of(view)``
+    its frame. Returns (result, the `ViewFit` fields as keywords)."""
     if len(views) < MIN_VIEWS:
         raise InputError(source, f"{what}: the board was found in only {len(views)} frames, "
                                  f"at least {MIN_VIEWS} are needed (show the whole board, "
@@ -120,7 +124,9 @@ def _fit_until_clean(views: Sequence, fit, view_rms, source: str, what: str):
         if np.count_nonzero(~new_bad) < MIN_VIEWS:
             break  # keep the last fit rather than fit on too few views
         bad = new_bad
-    return result, rms, errors, bad
+    return result, {"rms_px": float(rms),
+                    "view_rms_px": {frame_of(v): float(e) for v, e in zip(views, errors)},
+                    "bad_frames": tuple(frame_of(v) for v, b in zip(views, bad) if b)}
 
 
 def calibrate_intrinsics(views: Sequence[BoardView], size: tuple[int, int],
@@ -141,11 +147,9 @@ def calibrate_intrinsics(views: Sequence[BoardView], size: tuple[int, int],
     def view_rms(view, lens):
         return _rms(_pose_residuals(view, *lens))
 
-    (matrix, distortions), rms, errors, bad = _fit_until_clean(
-        list(views), fit, view_rms, source, "intrinsics")
-    return IntrinsicsFit(size, matrix, distortions, float(rms),
-                         {v.frame: float(e) for v, e in zip(views, errors)},
-                         tuple(v.frame for v, b in zip(views, bad) if b))
+    (matrix, distortions), quality = _fit_until_clean(
+        list(views), fit, view_rms, lambda view: view.frame, source, "intrinsics")
+    return IntrinsicsFit(size=size, matrix=matrix, distortions=distortions, **quality)
 
 
 def common_views(views0: Sequence[BoardView], views1: Sequence[BoardView],
@@ -187,11 +191,9 @@ def calibrate_stereo(views0: Sequence[BoardView], views1: Sequence[BoardView],
     def view_rms(pair, pose):
         return _rms(_stereo_residuals(pair, pose, lens0, lens1))
 
-    (rot, trans), rms, errors, bad = _fit_until_clean(pairs, fit, view_rms, source,
-                                                      "stereo (frames both cameras see)")
-    return StereoFit(cv2.Rodrigues(rot)[0].ravel(), trans, float(rms),
-                     {a.frame: float(e) for (a, _), e in zip(pairs, errors)},
-                     tuple(a.frame for (a, _), b in zip(pairs, bad) if b))
+    (rot, trans), quality = _fit_until_clean(pairs, fit, view_rms, lambda pair: pair[0].frame,
+                                             source, "stereo (frames both cameras see)")
+    return StereoFit(rotation=cv2.Rodrigues(rot)[0].ravel(), translation=trans, **quality)
 
 
 def _stereo_residuals(pair, pose, lens0: IntrinsicsFit, lens1: IntrinsicsFit) -> np.ndarray:

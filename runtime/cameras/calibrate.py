@@ -173,7 +173,7 @@ def cameras_summary(result: CamerasResult) -> str:
     for cam, st in zip(result.cameras[1:], result.stereo):
         angle = math.degrees(float(np.linalg.norm(st.rotation)))
         lines.append(f"{cam.name} relative to {first}: RMS {st.rms_px:.3f} px over "
-                     f"{len(st.view_rms_px) - len(st.bad_frames)} frames both see; baseline "
+                     f"{len(st.good_frames)} frames both see; baseline "
                      f"{st.baseline_m:.4f} m, rotation {angle:.2f} deg")
         lines.append(f"  bad frames (left out): {_bad(st.bad_frames, st.view_rms_px)}")
     counts = {s.frame_count for s in result.scans}
