@@ -855,3 +855,20 @@ def test_fuzz_mutations_give_a_constraint_set_or_one_input_error(fuzz_dir, skele
         return
     assert isinstance(cs, ConstraintSet)
     constraint_summary(cs, skeleton.names)
+
+
+def test_every_constraint_table_fills_a_constraint_set_field_and_has_its_reader():
+    import dataclasses
+
+    from runtime.offline.constraint_file import BodyConstraintParser
+    from runtime.offline.constraint_parser import TABLE_FIELDS
+    from runtime.offline.point_constraint_file import PointConstraintParser
+    from solver.constraints import ConstraintSet
+
+    fields = {f.name for f in dataclasses.fields(ConstraintSet)} - {"num_frames", "fps"}
+    assert {field for field, _ in TABLE_FIELDS.values()} == fields
+    assert set(BodyConstraintParser.TABLES) == set(TABLE_FIELDS)
+    for parser in (BodyConstraintParser, PointConstraintParser):
+        assert set(parser.TABLES) <= set(TABLE_FIELDS)
+        for table in parser.TABLES:
+            assert callable(getattr(parser, "_" + table)), (parser.__name__, table)

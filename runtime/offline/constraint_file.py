@@ -183,17 +183,10 @@ class BodyConstraintParser(ConstraintParser):
     """A constraint file on a skeleton: joints with offsets, key poses and tracks from BVH."""
 
     NAME_KEY = "joint"
-    TABLES = {
-        "keyframes": ("keyframes", True, _KEYFRAME_KEYS, "_keyframes"),
-        "pose": ("poses", False, _POSE_KEYS, "_pose"),
-        "position": ("positions", False, _POSITION_KEYS, "_position"),
-        "orientation": ("orientations", False, _ORIENTATION_KEYS, "_world_orientation"),
-        "joint_angle": ("joint_angles", False, _ORIENTATION_KEYS, "_joint_angle"),
-        "distance": ("distances", False, _DISTANCE_KEYS, "_distance"),
-        "projection": ("projections", False, _PROJECTION_KEYS, "_projection"),
-        "contact": ("contacts", False, _CONTACT_KEYS, "_contact"),
-        "retarget": ("retarget", True, _RETARGET_KEYS, "_retarget"),
-    }
+    TABLES = {"keyframes": _KEYFRAME_KEYS, "pose": _POSE_KEYS, "position": _POSITION_KEYS,
+              "orientation": _ORIENTATION_KEYS, "joint_angle": _ORIENTATION_KEYS,
+              "distance": _DISTANCE_KEYS, "projection": _PROJECTION_KEYS,
+              "contact": _CONTACT_KEYS, "retarget": _RETARGET_KEYS}
 
     def __init__(self, doc: dict, skeleton: Skeleton, base_dir: Path, source: str):
         super().__init__(doc, base_dir, source, DEFAULT_WEIGHTS)
@@ -202,11 +195,11 @@ class BodyConstraintParser(ConstraintParser):
     def index(self, name: str) -> int:
         return self.skeleton.index(name)
 
-    def _world_orientation(self, t: TomlTable) -> BoneOrientation:
-        return self._orientation(t, world=True)
+    def _orientation(self, t: TomlTable) -> BoneOrientation:
+        return self._rotation_constraint(t, world=True)
 
     def _joint_angle(self, t: TomlTable) -> JointAngle:
-        return self._orientation(t, world=False)
+        return self._rotation_constraint(t, world=False)
 
     def _offset(self, t: TomlTable) -> np.ndarray:
         return t.vector("offset", 3) if t.has("offset") else np.zeros(3)
@@ -290,7 +283,7 @@ class BodyConstraintParser(ConstraintParser):
         return PartialPose(frames=frames, joints=np.array(joints, dtype=np.int64),
                            rot_local=np.array(rot, dtype=float), weight=self._weight(t, "pose"))
 
-    def _orientation(self, t: TomlTable, world: bool):
+    def _rotation_constraint(self, t: TomlTable, world: bool):
         joint = self._joint(t)
         frames = self._select_frames(t)
         rot = self._rotations(t, len(frames), "frame")

@@ -67,7 +67,7 @@ from solver.constraints import ConstraintSet, Contact, PinholeCamera, PointPosit
 from solver.errors import InputError
 from solver.rotations import matrix_from_rotvec
 
-__all__ = ["ConstraintParser", "FRAME_SELECT", "MAX_FRAMES", "MAX_FPS", "SCALE_KEYS"]
+__all__ = ["ConstraintParser", "TABLE_FIELDS", "FRAME_SELECT", "MAX_FRAMES", "MAX_FPS", "SCALE_KEYS"]
 
 #: Longest motion a constraint file may ask for (over 9 hours at 30 fps).
 MAX_FRAMES = 1_000_000
@@ -78,6 +78,14 @@ FRAME_SELECT = ("frame", "frames", "start", "end")
 #: The keys every constraint table takes for its likelihood's scale.
 SCALE_KEYS = ("sigma", "weight")
 _CAMERA_KEYS = ("matrix", "rotation", "translation")
+#: Every constraint table: its name -> (its `ConstraintSet` field, a single table?).
+TABLE_FIELDS = {
+    "keyframes": ("keyframes", True), "pose": ("poses", False),
+    "position": ("positions", False), "orientation": ("orientations", False),
+    "joint_angle": ("joint_angles", False), "distance": ("distances", False),
+    "projection": ("projections", False), "contact": ("contacts", False),
+    "retarget": ("retarget", True),
+}
 #: The top-level keys that are not constraint tables.
 _SETTINGS = ("frames", "fps", "sigmas", "weights", "cameras")
 
@@ -88,8 +96,9 @@ class ConstraintParser(ReferencedFiles):
 
     #: The key naming a constraint's point: "joint" or "point".
     NAME_KEY = "joint"
-    #: Table name -> (ConstraintSet field, single table?, allowed keys, method name).
-    TABLES: dict[str, tuple[str, bool, tuple[str, ...], str]] = {}
+    #: The tables a model kind takes: table name -> its allowed keys. The table ``name`` is
+    #: read by the method ``_name`` (one call per ``[[name]]``, or one for a single ``[name]``).
+    TABLES: dict[str, tuple[str, ...]] = {}
 
     def __init__(self, doc: dict, base_dir: Path, source: str, default_weights: dict):
         self.doc = doc
@@ -125,8 +134,9 @@ class ConstraintParser(ReferencedFiles):
         if top.has("cameras"):
             self._cameras()
         parts = {}
-        for key, (field, single, allowed, method) in self.TABLES.items():
-            parse = getattr(self, method)
+        for key, allowed in self.TABLES.items():
+            field, single = TABLE_FIELDS[key]
+            parse = getattr(self, "_" + key)
             if single:
                 parts[field] = (parse(self._single_table(key, allowed)) if top.has(key)
                                 else None)

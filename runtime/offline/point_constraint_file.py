@@ -97,13 +97,9 @@ class PointConstraintParser(ConstraintParser):
     from point files aligned to the head frame."""
 
     NAME_KEY = "point"
-    TABLES = {
-        "keyframes": ("keyframes", True, _KEYFRAME_KEYS, "_point_keyframes"),
-        "position": ("positions", False, _POSITION_KEYS, "_position"),
-        "distance": ("distances", False, _DISTANCE_KEYS, "_point_distance"),
-        "projection": ("projections", False, _PROJECTION_KEYS, "_projection"),
-        "contact": ("contacts", False, _CONTACT_KEYS, "_contact"),
-    }
+    TABLES = {"keyframes": _KEYFRAME_KEYS, "position": _POSITION_KEYS,
+              "distance": _DISTANCE_KEYS, "projection": _PROJECTION_KEYS,
+              "contact": _CONTACT_KEYS}
 
     def __init__(self, doc: dict, layout: PointLayout, base_dir: Path, source: str):
         super().__init__(doc, base_dir, source, DEFAULT_POINT_WEIGHTS)
@@ -160,7 +156,7 @@ class PointConstraintParser(ConstraintParser):
         return self._track_span(t, positions[:, labels.index(label)], fps,
                                 f"{kind} {written!r} marker {label!r}", source_start, count)
 
-    def _point_keyframes(self, t: TomlTable) -> PointKeyFrames:
+    def _keyframes(self, t: TomlTable) -> PointKeyFrames:
         t.require("frames", "the motion frames of the key frames")
         frames = self._frame_list(t, "frames")
         kind = self._file_kind(t)
@@ -180,7 +176,7 @@ class PointConstraintParser(ConstraintParser):
         return PointKeyFrames(frames=frames, points_head_m=np.array(points),
                               weight=self._weight(t, "keyframe"))
 
-    def _point_distance(self, t: TomlTable) -> Distance:
+    def _distance(self, t: TomlTable) -> Distance:
         a = self._joint(t, "a")
         b = self._joint(t, "b")
         kind = self._file_kind(t)
