@@ -424,6 +424,11 @@ ASF_CASES = [
     ("length-unit", _sub(TINY_ASF, "length 0.45", "length -0.45"),
      _line_of(TINY_ASF, "length 0.45"), "positive"),
     ("text-before-keyword", "hello\r\n" + TINY_ASF, 1, "keyword"),
+    ("second-root", _sub(TINY_ASF, ":bonedata\r\n", ":root\r\n:bonedata\r\n"),
+     _line_of(TINY_ASF, ":bonedata"),
+     rf"second :root \(the first is at line {_line_of(TINY_ASF, ':root')}\)"),
+    ("second-hierarchy", TINY_ASF + ":hierarchy\r\n", _ASF_EOF + 1,
+     rf"second :hierarchy \(the first is at line {_line_of(TINY_ASF, ':hierarchy')}\)"),
 ]
 
 

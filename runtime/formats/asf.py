@@ -54,10 +54,9 @@ def _parse_asf(lines: list[str], source: str) -> AsfSkeleton:
     length_unit = 1.0
     angle_unit = "deg"
     root: dict[str, object] = {}
-    root_line = None
+    first_lines: dict[str, int] = {}      # ":root", ":hierarchy" -> the line it stands on
     blocks: list[_BoneBlock] = []
     hierarchy: list[tuple[int, list[str]]] = []
-    hierarchy_line = None
     section = None
     block: _BoneBlock | None = None       # open :bonedata begin ... end
     in_limits = False
@@ -87,22 +86,21 @@ def _parse_asf(lines: list[str], source: str) -> AsfSkeleton:
             if len(tokens) > 1 and keyword in (":units", ":root", ":bonedata", ":hierarchy"):
                 raise InputError(source, f"unexpected text after {head}: "
                                  f"{' '.join(tokens[1:])!r}", line=lineno)
+            if keyword in (":root", ":hierarchy"):
+                if keyword in first_lines:
+                    raise InputError(source, f"second {keyword} (the first is at line "
+                                     f"{first_lines[keyword]})", line=lineno)
+                first_lines[keyword] = lineno
             if keyword == ":units":
                 section = "units"
             elif keyword == ":documentation":
                 section = "skip"
             elif keyword == ":root":
-                if root_line is not None:
-                    raise InputError(source, f"second :root (the first is at line "
-                                     f"{root_line})", line=lineno)
-                section, root_line = "root", lineno
+                section = "root"
             elif keyword == ":bonedata":
                 section = "bonedata"
             elif keyword == ":hierarchy":
-                if hierarchy_line is not None:
-                    raise InputError(source, f"second :hierarchy (the first is at line "
-                                     f"{hierarchy_line})", line=lineno)
-                section, hierarchy_line, hier_state = "hierarchy", lineno, "before"
+                section, hier_state = "hierarchy", "before"
             else:                          # e.g. :skin: not needed here
                 section = "skip"
             continue
@@ -172,10 +170,10 @@ def _parse_asf(lines: list[str], source: str) -> AsfSkeleton:
                          line=eof)
     if section == "hierarchy" and hier_state == "in":
         raise InputError(source, ":hierarchy has no 'end'", line=eof)
-    if root_line is None:
+    if ":root" not in first_lines:
         raise InputError(source, "no :root section", line=eof)
     if "order" not in root:
-        raise InputError(source, ":root has no 'order'", line=root_line)
+        raise InputError(source, ":root has no 'order'", line=first_lines[":root"])
 
     bones = [_finish_bone(b, angle_unit, source) for b in blocks]
     by_name: dict[str, tuple[int, dict]] = {}
@@ -183,7 +181,7 @@ def _parse_asf(lines: list[str], source: str) -> AsfSkeleton:
         if bone["name"] in by_name or bone["name"].lower() == "root":
             raise InputError(source, f"duplicate bone name {bone['name']!r}", line=blk.line)
         by_name[bone["name"]] = (blk.line, bone)
-    if bones and hierarchy_line is None:
+    if bones and ":hierarchy" not in first_lines:
         raise InputError(source, "no :hierarchy section", line=eof)
 
     children: dict[str, list[str]] = {"root": []}
