@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from solver.frozen import set_frozen
+
 
 @dataclass(frozen=True, eq=False)
 class CameraCalibration:
@@ -35,10 +37,10 @@ class CameraCalibration:
     translation: np.ndarray
 
     def __post_init__(self):
-        k = np.asarray(self.matrix, dtype=float)
-        d = np.asarray(self.distortions, dtype=float).ravel()
-        r = np.asarray(self.rotation, dtype=float).ravel()
-        t = np.asarray(self.translation, dtype=float).ravel()
+        k = np.array(self.matrix, dtype=float)
+        d = np.array(self.distortions, dtype=float).ravel()
+        r = np.array(self.rotation, dtype=float).ravel()
+        t = np.array(self.translation, dtype=float).ravel()
         if k.shape != (3, 3) or r.shape != (3,) or t.shape != (3,) or d.size not in (
                 4, 5, 8, 12, 14):
             raise ValueError("matrix must be 3x3, rotation and translation 3-vectors, "
@@ -46,13 +48,11 @@ class CameraCalibration:
         w, h = (int(v) for v in self.size)
         if w <= 0 or h <= 0:
             raise ValueError(f"size must be positive, got {self.size}")
-        for name, value in (("matrix", k), ("distortions", d), ("rotation", r),
-                            ("translation", t)):
+        arrays = {"matrix": k, "distortions": d, "rotation": r, "translation": t}
+        for name, value in arrays.items():
             if not np.all(np.isfinite(value)):
                 raise ValueError(f"{name} must be finite")
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "size", (w, h))
+        set_frozen(self, size=(w, h), **arrays)
 
     @property
     def rotation_matrix(self) -> np.ndarray:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver.frozen import set_frozen
 from solver.kinematics import is_topological
 
 
@@ -37,10 +38,10 @@ class Skeleton:
 
     def __post_init__(self):
         n = len(self.names)
-        parents = np.asarray(self.parents, dtype=np.int64)
-        offsets = np.asarray(self.offsets_m, dtype=float)
+        parents = np.array(self.parents, dtype=np.int64)
+        offsets = np.array(self.offsets_m, dtype=float)
         ends = (np.full((n, 3), np.nan) if self.end_sites_m is None
-                else np.asarray(self.end_sites_m, dtype=float))
+                else np.array(self.end_sites_m, dtype=float))
         if parents.shape != (n,) or offsets.shape != (n, 3) or ends.shape != (n, 3):
             raise ValueError("names, parents, offsets_m and end_sites_m disagree on joint count")
         if not is_topological(parents):
@@ -50,12 +51,8 @@ class Skeleton:
         unknown = sorted(a for a, name in self.aliases.items() if name not in self.names)
         if unknown:
             raise ValueError(f"aliases of joints the skeleton does not have: {', '.join(unknown)}")
-        object.__setattr__(self, "aliases", {a: n for a, n in self.aliases.items()
-                                             if a not in self.names})
-        for name, value in (("parents", parents), ("offsets_m", offsets), ("end_sites_m", ends)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "names", tuple(self.names))
+        set_frozen(self, aliases={a: n for a, n in self.aliases.items() if a not in self.names},
+                   parents=parents, offsets_m=offsets, end_sites_m=ends, names=tuple(self.names))
 
     @property
     def num_joints(self) -> int:

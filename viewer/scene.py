@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
+from solver.frozen import set_frozen
 from viewer.camera import OrbitCamera
 from viewer.geometry import (bone_frames, capsule, floor_discs, grid_lines, mesh_segments,
                              polyline_segments)
@@ -120,7 +121,6 @@ class FrameState:
             raise ValueError(f"parents must be ({len(joints)},) indices or -1, got {parents}")
         if not np.all(np.isfinite(joints)):
             raise ValueError("joints_m must be finite")
-        parents.setflags(write=False)
         observed = _points(self.markers_observed_m, "markers_observed_m")
         solved = _points(self.markers_solved_m, "markers_solved_m")
         if len(observed) and len(solved) and len(observed) != len(solved):
@@ -131,22 +131,19 @@ class FrameState:
                 np.isfinite(ghosts)):
             raise ValueError(f"ghosts_m must be finite (G, {len(joints)}, 3), got "
                              f"{ghosts.shape}")
-        ghosts.setflags(write=False)
         mesh = _points(self.mesh_points_m, "mesh_points_m")
         edges = np.array(np.zeros((0, 2)) if self.mesh_edges is None else self.mesh_edges,
                          dtype=np.int64)
         if edges.ndim != 2 or edges.shape[1] != 2 or np.any((edges < 0) | (edges >= len(mesh))):
             raise ValueError(f"mesh_edges must be (E, 2) indices of the {len(mesh)} mesh "
                              f"points, got {edges.shape}")
-        edges.setflags(write=False)
         values = {"joints_m": joints, "parents": parents, "markers_observed_m": observed,
                   "markers_solved_m": solved, "trail_m": _points(self.trail_m, "trail_m"),
                   "hud": tuple(str(line) for line in self.hud), "ghosts_m": ghosts,
                   "paths_m": tuple(_points(p, "paths_m[i]") for p in self.paths_m),
                   "contacts_m": _points(self.contacts_m, "contacts_m"),
                   "mesh_points_m": mesh, "mesh_edges": edges}
-        for name, value in values.items():
-            object.__setattr__(self, name, value)
+        set_frozen(self, **values)
 
 
 def _first_of_each(points: np.ndarray) -> np.ndarray:

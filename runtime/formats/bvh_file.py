@@ -15,6 +15,7 @@ from typing import Iterator, NamedTuple
 import numpy as np
 
 from solver.files import atomic_write_bytes
+from solver.frozen import set_frozen
 
 __all__ = ["BvhJoint", "BvhFile", "CHANNELS", "ChannelColumns", "channel_columns", "tree_walk",
            "format_rows", "format_bvh", "write_bvh"]
@@ -24,12 +25,11 @@ CHANNELS = {name.lower(): name for name in
              (f"{axis}{kind}" for kind in ("position", "rotation") for axis in "XYZ")}
 
 
-def _frozen_vector(value, what: str) -> np.ndarray:
-    """A read-only float copy of a length-3 vector; ValueError otherwise."""
+def _vector(value, what: str) -> np.ndarray:
+    """A float copy of a length-3 vector; ValueError otherwise."""
     vector = np.array(value, dtype=float)
     if vector.shape != (3,):
         raise ValueError(f"{what} must have shape (3,), got {vector.shape}")
-    vector.setflags(write=False)
     return vector
 
 
@@ -67,11 +67,10 @@ class BvhJoint:
         unknown = [c for c in channels if c not in CHANNELS.values()]
         if unknown or len(set(channels)) != len(channels):
             raise ValueError(f"joint {self.name!r}: bad channels {channels}")
-        object.__setattr__(self, "parent", int(self.parent))
-        object.__setattr__(self, "offset", _frozen_vector(self.offset, "offset"))
-        object.__setattr__(self, "channels", channels)
+        set_frozen(self, parent=int(self.parent), offset=_vector(self.offset, "offset"),
+                   channels=channels)
         if self.end_site is not None:
-            object.__setattr__(self, "end_site", _frozen_vector(self.end_site, "end_site"))
+            set_frozen(self, end_site=_vector(self.end_site, "end_site"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,10 +107,7 @@ class BvhFile:
         num_channels = sum(len(j.channels) for j in joints)
         if frames.ndim != 2 or frames.shape[1] != num_channels:
             raise ValueError(f"frames must be (T, {num_channels}), got {frames.shape}")
-        frames.setflags(write=False)
-        object.__setattr__(self, "joints", joints)
-        object.__setattr__(self, "frame_time_s", frame_time)
-        object.__setattr__(self, "frames", frames)
+        set_frozen(self, joints=joints, frame_time_s=frame_time, frames=frames)
 
     @property
     def names(self) -> tuple[str, ...]:

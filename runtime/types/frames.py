@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.frozen import set_frozen
+
 
 @dataclass(frozen=True, eq=False)
 class MarkerFrame:
@@ -58,9 +60,7 @@ class MarkerFrame:
         if positions.flags.writeable or partial.any():
             positions = positions.copy()
             positions[partial] = np.nan
-            positions.setflags(write=False)
-        object.__setattr__(self, "labels", labels)
-        object.__setattr__(self, "positions_world_m", positions)
+        set_frozen(self, labels=labels, positions_world_m=positions)
 
     @property
     def num_markers(self) -> int:

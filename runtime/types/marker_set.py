@@ -29,6 +29,7 @@ import numpy as np
 from runtime.types.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
                                 toml_key, toml_value)
 from solver.errors import InputError
+from solver.frozen import set_frozen
 from solver.limits import MAX_MARKER_OFFSET_M, beyond
 from solver.skeleton import Skeleton
 
@@ -75,12 +76,7 @@ class MarkerSet:
             raise ValueError(f"{self.source}: joint indices must be >= 0")
         if not np.all(np.isfinite(offsets)):
             raise ValueError(f"{self.source}: offsets_m must be finite")
-        joints.setflags(write=False)
-        offsets.setflags(write=False)
-        object.__setattr__(self, "names", names)
-        object.__setattr__(self, "joints", joints)
-        object.__setattr__(self, "offsets_m", offsets)
-        object.__setattr__(self, "source", str(self.source))
+        set_frozen(self, names=names, joints=joints, offsets_m=offsets, source=str(self.source))
 
     @property
     def num_markers(self) -> int:

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.frozen import set_frozen
+
 
 @dataclass(frozen=True, eq=False)
 class MarkerTrack:
@@ -43,11 +45,8 @@ class MarkerTrack:
         fps = float(self.fps)
         if not (np.isfinite(fps) and fps > 0):
             raise ValueError(f"{self.source}: fps must be positive, got {self.fps}")
-        positions.setflags(write=False)
-        object.__setattr__(self, "labels", labels)
-        object.__setattr__(self, "positions_world_m", positions)
-        object.__setattr__(self, "fps", fps)
-        object.__setattr__(self, "source", str(self.source))
+        set_frozen(self, labels=labels, positions_world_m=positions, fps=fps,
+                   source=str(self.source))
 
     @property
     def num_frames(self) -> int:
