@@ -83,6 +83,19 @@ class OutageReport:
         print(f"pantomap: {line}", file=self.stream or sys.stderr, flush=True)
 
 
+class ReportingSink:
+    """What the sinks share: ``name`` (the URL), its ``status`` and the `OutageReport` that
+    keeps it (``self._report``). ``lossless``: the live loop waits for the sink rather than
+    drop frames (the file recorders, which keep every frame)."""
+
+    lossless = False
+
+    def __init__(self, name: str):
+        self.name = name
+        self.status = SinkStatus()
+        self._report = OutageReport(name, self.status)
+
+
 @runtime_checkable
 class Sink(Protocol):
     """An output of the live loop (module docstring).

@@ -38,7 +38,7 @@ from runtime.formats.bvh import BvhFile, bvh_from_motion, format_bvh, parse_bvh
 from runtime.formats.bvh_file import format_rows
 from runtime.formats.source import decode_text, read_source_bytes
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.sinks.base import OutageReport, SinkStatus
+from runtime.sinks.base import ReportingSink
 from solver.errors import InputError
 from solver.files import atomic_write_text
 from solver.skeleton import Motion
@@ -119,7 +119,7 @@ class _BackgroundSync:
         self._thread.join()
 
 
-class BvhRecorder:
+class BvhRecorder(ReportingSink):
     """Streams the solved frames to a BVH file (module docstring).
 
     Parameters
@@ -131,7 +131,6 @@ class BvhRecorder:
     flush_interval_s : frame time between flushes
     """
 
-    #: The live loop waits for this sink rather than drop frames (a recording keeps them all).
     lossless = True
 
     def __init__(self, path, template: BvhFile, unit_m: float, name: str | None = None,
@@ -139,9 +138,7 @@ class BvhRecorder:
         self.path = Path(path)
         self.template = template
         self.unit_m = float(unit_m)
-        self.name = name or f"bvh://{path}"
-        self.status = SinkStatus()
-        self._report = OutageReport(self.name, self.status)
+        super().__init__(name or f"bvh://{path}")
         self._flush_interval_s = flush_interval_s
         self._fd: int | None = None
         self._sync: _BackgroundSync | None = None

@@ -38,7 +38,7 @@ from runtime.formats.c3d import write_c3d
 from runtime.formats.source import read_source_bytes
 from runtime.types.markers import MarkerTrack
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.sinks.base import OutageReport, SinkStatus
+from runtime.sinks.base import ReportingSink
 from solver.errors import InputError
 
 __all__ = ["C3dRecorder", "C3D_UNITS", "C3D_UP", "journal_path", "repair_c3d"]
@@ -58,18 +58,15 @@ def journal_path(path) -> Path:
     return path.with_name(path.name + ".journal")
 
 
-class C3dRecorder:
+class C3dRecorder(ReportingSink):
     """Journals ``markers_solved_m`` as they come and writes them as C3D at `close` (module
     docstring)."""
 
-    #: The live loop waits for this sink rather than drop frames (a recording keeps them all).
     lossless = True
 
     def __init__(self, path, name: str | None = None):
         self.path = Path(path)
-        self.name = name or f"c3d://{path}"
-        self.status = SinkStatus()
-        self._report = OutageReport(self.name, self.status)
+        super().__init__(name or f"c3d://{path}")
         self._frames: list[np.ndarray] = []
         self._session: SessionInfo | None = None
         self._journal: int | None = None

@@ -27,7 +27,7 @@ import numpy as np
 import serial
 
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.sinks.base import OutageReport, SinkStatus
+from runtime.sinks.base import ReportingSink
 from runtime.sinks.servo_map import (AXES, ServoMap, pulse_from_angle, rate_limited,
                                      resolve_joints, twist_angle_rad)
 from runtime.sinks.servo_protocols import (MAX_WIRE_SHARE, encode_command, fitting_baud,
@@ -45,7 +45,7 @@ WRITE_TIMEOUT_S = 0.05
 BACKOFF_S = (0.1, 5.0)
 
 
-class SerialServoSink:
+class SerialServoSink(ReportingSink):
     """Drives servos from the solved pose (module docstring).
 
     Parameters
@@ -62,10 +62,8 @@ class SerialServoSink:
         self.device = device
         self.servo_map = servo_map
         self.baud = int(baud)
-        self.name = name or (f"serial://{device}?protocol={servo_map.protocol}"
-                             f"&map={servo_map.source}")
-        self.status = SinkStatus()
-        self._report = OutageReport(self.name, self.status)
+        super().__init__(name or (f"serial://{device}?protocol={servo_map.protocol}"
+                                  f"&map={servo_map.source}"))
         self._backoff_s = backoff_s
         self._port = None
         self._retry_at = 0.0

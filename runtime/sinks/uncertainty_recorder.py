@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.sinks.base import OutageReport, SinkStatus
+from runtime.sinks.base import ReportingSink
 from solver.errors import InputError
 
 __all__ = ["UncertaintyRecorder", "HEADER", "uncertainty_rows"]
@@ -27,17 +27,14 @@ def uncertainty_rows(frame: int, joint_names, sigma_m) -> str:
     return "".join(f"{frame},{name},{float(s):.6g}\n" for name, s in zip(joint_names, sigma_m))
 
 
-class UncertaintyRecorder:
+class UncertaintyRecorder(ReportingSink):
     """Writes each frame's ``joint_sigma_m`` as CSV rows (module docstring)."""
 
-    #: The live loop waits for this sink rather than drop frames (a recording keeps them all).
     lossless = True
 
     def __init__(self, path, name: str | None = None):
         self.path = Path(path)
-        self.name = name or f"uncertainty {path}"
-        self.status = SinkStatus()
-        self._report = OutageReport(self.name, self.status)
+        super().__init__(name or f"uncertainty {path}")
         self._file = None
         self._names: tuple[str, ...] = ()
         self._frames = 0

@@ -46,7 +46,7 @@ import numpy as np
 from pythonosc import osc_bundle_builder, osc_message_builder
 
 from runtime.types.pose_frame import PoseFrame, SessionInfo
-from runtime.sinks.base import OutageReport, SinkStatus
+from runtime.sinks.base import ReportingSink
 from runtime.sinks.humanoid import humanoid_map, humanoid_pose, unity_position, unity_quat_xyzw
 from solver.conventions import NS_PER_S
 from solver.errors import InputError
@@ -149,7 +149,7 @@ def _bound_socket(family: int, address: tuple) -> socket.socket:
     return sock
 
 
-class VmcSink:
+class VmcSink(ReportingSink):
     """Sends each solved frame to a VMC receiver (module docstring).
 
     Parameters
@@ -162,9 +162,7 @@ class VmcSink:
                  name: str | None = None):
         self.host = host
         self.port = int(port)
-        self.name = name or f"vmc://{host}:{port}"
-        self.status = SinkStatus()
-        self._report = OutageReport(self.name, self.status)
+        super().__init__(name or f"vmc://{host}:{port}")
         self._sock: socket.socket | None = None
         self._address: tuple | None = None
         self._first_ns: int | None = None
