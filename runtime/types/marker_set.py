@@ -26,6 +26,7 @@ import numpy as np
 
 # The constraint file's TOML edge helpers: syntax errors with their line, unknown keys with a
 # suggestion, typed getters whose errors name the file and the table.
+from runtime.types.markers import marker_index
 from runtime.types.toml_table import (TomlTable, decode_toml, describe, point_text, read_toml_text,
                                 toml_key, toml_value)
 from solver.errors import InputError
@@ -83,12 +84,8 @@ class MarkerSet:
         return len(self.names)
 
     def index(self, name: str) -> int:
-        """Index of a marker by name; KeyError names it and lists the set's markers."""
-        try:
-            return self.names.index(name)
-        except ValueError:
-            raise KeyError(f"unknown marker {name!r} in {self.source}; it has: "
-                           f"{', '.join(self.names)}") from None
+        """Index of a marker by name (`runtime.types.markers.marker_index`)."""
+        return marker_index(self.names, name, self.source)
 
 
 def load_marker_set(path, skeleton: Skeleton) -> MarkerSet:

@@ -8,6 +8,18 @@ import numpy as np
 
 from solver.frozen import set_frozen
 
+__all__ = ["MarkerTrack", "marker_index"]
+
+
+def marker_index(names: tuple[str, ...], name: str, source: str) -> int:
+    """The index of marker ``name`` among ``names`` (those of ``source``); a KeyError that
+    names it and lists the markers there are."""
+    try:
+        return names.index(name)
+    except ValueError:
+        raise KeyError(f"unknown marker {name!r} in {source}; it has: "
+                       f"{', '.join(names)}") from None
+
 
 @dataclass(frozen=True, eq=False)
 class MarkerTrack:
@@ -61,12 +73,8 @@ class MarkerTrack:
         return self.num_frames / self.fps
 
     def index(self, label: str) -> int:
-        """Index of a marker by label; KeyError names the label and lists the known ones."""
-        try:
-            return self.labels.index(label)
-        except ValueError:
-            raise KeyError(f"unknown marker {label!r} in {self.source}; it has: "
-                           f"{', '.join(self.labels)}") from None
+        """Index of a marker by label (`marker_index`)."""
+        return marker_index(self.labels, label, self.source)
 
     def observed(self) -> np.ndarray:
         """(T, M) bool, True where a marker was seen (all three coordinates finite)."""
