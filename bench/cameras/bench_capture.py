@@ -16,9 +16,10 @@ Conditions: ``clean`` (sharp spots, no noise, no occlusion, no ghosts) and ``dam
 ghost spots per view and frame, 2 static reflections).
 
 Labelling modes: ``own`` (the labeller's own predictions: constant velocity, neighbours for
-lost markers) and ``solver`` (the live solver's markers of the previous frame, extrapolated
-one frame at constant velocity, as predictions; the labeller's own where the solver has
-none yet).
+lost markers) and ``solver`` (the live solver's markers of the newest frame solved,
+extrapolated one frame at constant velocity, as predictions: the live path's
+`runtime.live.body_following.MarkerPredictor`; the labeller's own where the solver has none
+yet).
 
 Metrics per condition and mode, over all frames after the rest pose's bootstrap:
 marker_rms_mm
@@ -78,10 +79,11 @@ from capture.stereo_pipeline import StereoMarkerPipeline, StereoSettings
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
 from runtime.formats.bvh import load_bvh_motion
 from runtime.cameras.calibrate_markers import measure_marker_set
+from runtime.live.body_following import MarkerPredictor
 from runtime.live.heap import keep_freed_memory
 from runtime.types.marker_set import load_marker_set
 from solver.horizon import RecedingHorizon
-from solver.kinematics import forward_kinematics, points_world
+from solver.kinematics import forward_kinematics
 from solver.model_file import load_model
 from solver.pose import motion_from_features
 
@@ -179,14 +181,13 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
     rest_frames = int(round(take.settings.rest_s * take.fps))
     rng = np.random.default_rng(take.settings.seed + 1)
     rows, features, truth_features = [], [], []
-    solved_markers, unsolved, head = [], [], []
+    unsolved, head = [], []
+    predictor = MarkerPredictor()               # as `pantomap live` follows the body
     settle_garbage_collector()                  # as a camera source before its first frame
     keep_freed_memory()                         # as `pantomap live` does
     for i in range(take.num_frames):
         images, visible = render_views(take, i, rng)
-        predicted = None
-        if mode == "solver" and len(solved_markers) >= 2:
-            predicted = 2 * solved_markers[-1] - solved_markers[-2]
+        predicted = predictor() if mode == "solver" else None
         frame = pipeline.process(images[0], images[1], int(take.timestamps_ns[i]), i,
                                  predicted)
         stats = pipeline.last_stats
@@ -221,11 +222,7 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
             features.append(pose)
             truth_features.append(truth_horizon.step(truth_seen))
         unsolved = []
-        solved = motion_from_features(horizon.layout, pose, take.fps)
-        rot_world, pos_world = forward_kinematics(solved.skeleton.parents, solved.rot_local,
-                                                  solved.pos_local_m)
-        solved_markers.append(points_world(rot_world, pos_world, marker_set.joints,
-                                           marker_set.offsets_m)[0])
+        predictor.update(horizon.newest_markers_world_m())
     truth_joints = _joints_world(take.motion)[take.lead_frames:]
     out = {"rows": rows}
     for key, feats in (("joint_cm", features), ("joint_cm_truth_markers", truth_features)):
