@@ -23,8 +23,10 @@ matched as a group by their shape, and a point two lost markers could both take 
 unless one is much the nearer (the labeller's own prediction of a lost marker follows
 whatever point it was last given, so it carries a wrong label on). Without them, every
 marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
-marker's own per-frame motion + a growth per frame lost, capped. Unmatched points are ghosts
-(counted); unmatched markers are NaN.
+marker's own per-frame motion + a growth per frame lost, capped; then widened for the points'
+own noise, measured on the bootstrap's rest pose, up to half the distance to the marker's
+nearest neighbour (`capture.gating`). Unmatched points are ghosts (counted); unmatched
+markers are NaN.
 
 One frame's assignment, the rigid groups and the distance checks are `capture.assignment`'s
 (`assign_consistent`); the distances markers keep, and how they are measured at the bootstrap,
@@ -40,6 +42,7 @@ import numpy as np
 
 from capture.assignment import assign, assign_consistent, labelled_positions
 from capture.distance_bounds import calibrated_bounds
+from capture.gating import noise_gates_m, rest_noise_covariance
 from capture.reacquisition import reacquire
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import align_rest_pose, place_rest_markers
@@ -62,7 +65,7 @@ class LabellerSettings:
     gate_m : base gating distance when tracking
     speed_gate : share of a marker's distance moved in the last frame added to its gate
     lost_gate_growth_m : gate growth per frame a marker has been lost
-    max_gate_m : cap of the gate
+    max_gate_m : cap of the motion's gate (the noise's widening, `capture.gating`, comes on top)
     neighbour_radius_m : rest-pose distance within which markers predict each other
     pair_tolerance_m : slack of the distance bounds (`inconsistent_markers`), as measured at
         the bootstrap (`calibrated_bounds`)
@@ -162,6 +165,8 @@ class Labeller:
         self.distance_bounds_m = bounds                    # the marker set's
         d2 = squared_distances(rest, rest)
         self._neighbours = (d2 < self.settings.neighbour_radius_m ** 2) & ~np.eye(m, dtype=bool)
+        np.fill_diagonal(d2, np.inf)
+        self._nearest_m = np.sqrt(d2.min(axis=1))           # to the nearest other marker
 
     def use_marker_set(self, rest_world_m: np.ndarray,
                        distance_bounds_m: np.ndarray | None = None) -> None:
@@ -192,6 +197,7 @@ class Labeller:
         self._rest_frames: list[np.ndarray] = []  # labelled markers of the bootstrap frames
         self._rest_observed_m: np.ndarray | None = None    # the same, stacked, once it is over
         self.bounds_m = self.distance_bounds_m    # the active bounds (`calibrated_bounds`)
+        self.noise_covariance_m2 = None           # the points' noise, at the bootstrap's end
 
     @property
     def bootstrapping(self) -> bool:
@@ -240,13 +246,15 @@ class Labeller:
         return own
 
     def gates(self) -> np.ndarray:
-        """(M,) gating distances of the next frame, metres."""
+        """(M,) gating distances of the next frame, metres: the motion's, widened for the
+        points' noise (`capture.gating.noise_gates_m`) once the bootstrap has measured it."""
         s = self.settings
         if not self._tracking:
             return np.full(len(self.names), s.bootstrap_gate_m)
         step = np.linalg.norm(self._velocity, axis=1) * (self._frame_s or 0.0)
-        return np.minimum(s.gate_m + s.speed_gate * step + s.lost_gate_growth_m * self._lost,
-                          s.max_gate_m)
+        gates = np.minimum(s.gate_m + s.speed_gate * step + s.lost_gate_growth_m * self._lost,
+                           s.max_gate_m)
+        return noise_gates_m(gates, self.noise_covariance_m2, self._nearest_m)
 
     def label(self, points_world_m: np.ndarray, timestamp_ns: int,
               predicted_world_m: np.ndarray | None = None, merges=None) -> LabelResult:
@@ -290,6 +298,8 @@ class Labeller:
             self._rest_observed_m = np.stack(self._rest_frames)
         self._rest_frames = []
         self.bounds_m = self._measured_bounds()
+        if self._rest_observed_m is not None:
+            self.noise_covariance_m2 = rest_noise_covariance(self._rest_observed_m)
 
     def _measured_bounds(self) -> np.ndarray | None:
         """The marker set's distance bounds measured on the bootstrap's frames once it is over

@@ -1,0 +1,72 @@
+"""Gates that allow for the triangulated points' own noise, measured at the bootstrap.
+
+A triangulated point is off its marker by the blobs' noise carried through the two cameras'
+geometry: a pixel of centroid noise on the issue-19 rig (cameras 4 m away, 1.5 m apart) is
+2.5 cm of depth error and a few millimetres across the views. The labeller's gates
+(`capture.labelling.LabellerSettings.gate_m`, 5 cm, and its growth) are sized for the
+markers' motion between two frames. A tracked marker's residual, its point minus its
+constant-velocity prediction from its last two points, carries the noise of three points:
+``x_t - 2 x_{t-1} + x_{t-2}``, `PREDICTION_NOISE_FACTOR` (six) times a point's variance. At
+2.5 cm that is 6 cm along the depth, and a 5 cm gate refuses a good point in a frame in three.
+
+**Measured where the truth stands still.** In the bootstrap's rest pose each marker stands,
+so its points' scatter about their mean is the noise (`rest_noise_covariance`, pooled over
+the markers: a 3 x 3 covariance, metres²). Its scale ``sigma`` is the root of its mean
+diagonal (the RMS over the axes).
+
+**The gate** (`noise_gates_m`) adds the residual's noise to the motion's gate in quadrature:
+``sqrt(g² + (GATE_SIGMAS sqrt(6) sigma)²)``. But a gate wider than half the distance to the
+marker's nearest neighbour in the rest pose reaches that neighbour's point whenever its own is
+missing, and a neighbour that near, along the noise, cannot be told from it in one frame. So a
+gate grows only up to that half, and never shrinks below the motion's. The six markers of
+the issue-19 rig stand 30-50 cm apart and their gates grow from 5 to about 12 cm at 1 px; the
+41 dense markers stand 5-10 cm apart and theirs stay as they were.
+
+Measured (BENCHMARKS.md, issue 19, session 16): with clean images sigma is a fraction of a
+millimetre and no gate changes.
+
+Pure functions, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_FRAMES", "rest_noise_covariance",
+           "noise_gates_m"]
+
+#: The variance of ``x_t - 2 x_{t-1} + x_{t-2}`` in units of one point's (1 + 4 + 1).
+PREDICTION_NOISE_FACTOR = 6.0
+#: A gate holds this many scales of the residual's noise (a normal's 99.7 % along one axis).
+GATE_SIGMAS = 3.0
+#: Fewest rest-pose frames a marker needs to count in the noise.
+MIN_FRAMES = 3
+
+
+def rest_noise_covariance(rest_observed_m: np.ndarray) -> np.ndarray | None:
+    """The points' noise covariance (3, 3), metres², pooled over the markers: each marker's
+    deviations from its own mean over the rest-pose frames (F, M, 3), NaN where it was not
+    labelled; markers with fewer than `MIN_FRAMES` frames left out. None when none has."""
+    x = np.asarray(rest_observed_m, dtype=float)
+    seen = ~np.isnan(x).any(axis=2)                                   # (F, M)
+    counts = seen.sum(axis=0)
+    use = counts >= MIN_FRAMES
+    if not use.any():
+        return None
+    inside = seen[:, use]
+    mean = np.sum(np.where(inside[..., None], x[:, use], 0.0), axis=0) / counts[use, None]
+    deviations = (x[:, use] - mean)[inside]                           # (K, 3)
+    return deviations.T @ deviations / float(np.sum(counts[use] - 1))
+
+
+def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,
+                  nearest_m: np.ndarray) -> np.ndarray:
+    """(M,) the motion's gates widened for the points' noise (module docstring): ``gates_m``
+    (M,) the motion's; ``noise_covariance_m2`` (3, 3) or None (no widening); ``nearest_m``
+    (M,) each marker's distance to its nearest neighbour in the rest pose."""
+    gates = np.asarray(gates_m, dtype=float)
+    if noise_covariance_m2 is None:
+        return gates
+    sigma = float(np.sqrt(np.trace(noise_covariance_m2) / 3.0))
+    noisy = np.hypot(gates, GATE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
+    return np.maximum(gates, np.minimum(noisy, 0.5 * np.asarray(nearest_m, dtype=float)))
