@@ -22,8 +22,13 @@ gate grows only up to that half, and never shrinks below the motion's. The six m
 the issue-19 rig stand 30-50 cm apart and their gates grow from 5 to about 12 cm at 1 px; the
 41 dense markers stand 5-10 cm apart and theirs stay as they were.
 
+**The correspondence** (`capture.stereo_pipeline`) prefers the pairs whose point lies near a
+predicted marker, a point `StereoSettings.prior_scale_m` (5 cm) away costing one epipolar
+tolerance; the same residual's noise is added to that scale in quadrature
+(`prediction_noise_m`).
+
 Measured (BENCHMARKS.md, issue 19, session 16): with clean images sigma is a fraction of a
-millimetre and no gate changes.
+millimetre and nothing changes.
 
 Pure functions, metres.
 """
@@ -33,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_FRAMES", "rest_noise_covariance",
-           "noise_gates_m"]
+           "prediction_noise_m", "noise_gates_m"]
 
 #: The variance of ``x_t - 2 x_{t-1} + x_{t-2}`` in units of one point's (1 + 4 + 1).
 PREDICTION_NOISE_FACTOR = 6.0
@@ -59,6 +64,15 @@ def rest_noise_covariance(rest_observed_m: np.ndarray) -> np.ndarray | None:
     return deviations.T @ deviations / float(np.sum(counts[use] - 1))
 
 
+def prediction_noise_m(noise_covariance_m2: np.ndarray | None) -> float:
+    """The scale (m) of a constant-velocity residual's noise: ``sqrt(PREDICTION_NOISE_FACTOR)``
+    times the points' noise scale (the RMS over the axes of ``noise_covariance_m2``, 3 x 3);
+    0 without one."""
+    if noise_covariance_m2 is None:
+        return 0.0
+    return float(np.sqrt(PREDICTION_NOISE_FACTOR * np.trace(noise_covariance_m2) / 3.0))
+
+
 def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,
                   nearest_m: np.ndarray) -> np.ndarray:
     """(M,) the motion's gates widened for the points' noise (module docstring): ``gates_m``
@@ -67,6 +81,5 @@ def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,
     gates = np.asarray(gates_m, dtype=float)
     if noise_covariance_m2 is None:
         return gates
-    sigma = float(np.sqrt(np.trace(noise_covariance_m2) / 3.0))
-    noisy = np.hypot(gates, GATE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
+    noisy = np.hypot(gates, GATE_SIGMAS * prediction_noise_m(noise_covariance_m2))
     return np.maximum(gates, np.minimum(noisy, 0.5 * np.asarray(nearest_m, dtype=float)))

@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from capture.blob_noise import epipolar_sigma_px, noise_tolerances_px
+from capture.gating import prediction_noise_m
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
 from capture.assignment import rigid_groups_from_joints
@@ -48,7 +49,8 @@ class StereoSettings:
     epipolar_tol_px, reprojection_tol_px : correspondence tolerances, undistorted pixels
     min_depth_m : points must lie this far in front of both cameras
     prior_scale_m : distance to the nearest predicted marker worth one epipolar tolerance in
-        the correspondence cost (`match_and_triangulate`)
+        the correspondence cost (`match_and_triangulate`), with the points' measured noise
+        added in quadrature once the bootstrap is over (`capture.gating.prediction_noise_m`)
     labeller : `LabellerSettings`
     """
 
@@ -171,9 +173,11 @@ class StereoMarkerPipeline:
         counts = [len(u) for u in undistorted]
         t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
+        prior_scale_m = np.hypot(s.prior_scale_m,
+                                 prediction_noise_m(self.labeller.noise_covariance_m2))
         matches = match_and_triangulate(self.geometry, undistorted[0], undistorted[1],
                                         *self.tolerances_px, s.min_depth_m, expected,
-                                        s.prior_scale_m)
+                                        float(prior_scale_m))
         t2 = time.perf_counter_ns()
         searching = self.labeller.searching
         merges = None

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from capture.gating import (GATE_SIGMAS, PREDICTION_NOISE_FACTOR, noise_gates_m,
-                            rest_noise_covariance)
+                            prediction_noise_m, rest_noise_covariance)
 from capture.labelling import Labeller
 from capture.rest_pose_fit import rest_pose_markers
 from runtime.types.marker_set import load_marker_set
@@ -48,6 +48,15 @@ def test_gates_grow_with_the_noise_up_to_half_the_nearest_neighbour_never_shrink
     widened = np.hypot(gates, GATE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
     np.testing.assert_allclose(noise_gates_m(gates, cov, nearest),
                                [widened[0], 0.05, widened[2], 0.05])
+
+
+def test_the_prediction_noise_is_three_points_noise():
+    cov = _rotated_covariance()
+    x = RNG.multivariate_normal(np.zeros(3), cov, (20000, 3))     # three points' noise
+    residual = x[:, 0] - 2 * x[:, 1] + x[:, 2]
+    measured = np.sqrt(np.mean(residual ** 2))                      # RMS over the axes
+    assert prediction_noise_m(cov) == pytest.approx(measured, rel=0.02)
+    assert prediction_noise_m(None) == 0.0
 
 
 def _walk(labeller, rest, noise: bool, frames: int = 90) -> tuple[int, int, int]:
