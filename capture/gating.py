@@ -22,6 +22,13 @@ gate grows only up to that half, and never shrinks below the motion's. The six m
 the issue-19 rig stand 30-50 cm apart and their gates grow from 5 to about 12 cm at 1 px; the
 41 dense markers stand 5-10 cm apart and theirs stay as they were.
 
+**The distance checks** (`capture.distance_bounds`: two markers on one bone keep their
+distance; a pair out of its bounds by more than `LabellerSettings.pair_tolerance_m`, 1 cm,
+loses one of its labels) measure a distance between two noisy points: its noise, ``sqrt(2)``
+points' along the line between them, is added to the slack in quadrature
+(`distance_tolerance_m`). At 1 px on the issue-19 rig the slack is 6.5 cm, and a dense marker
+set, whose neighbours' distances were checked to a centimetre, keeps most of its labels.
+
 **The correspondence** (`capture.stereo_pipeline`) prefers the pairs whose point lies near a
 predicted marker, a point `StereoSettings.prior_scale_m` (5 cm) away costing one epipolar
 tolerance; the same residual's noise is added to that scale in quadrature
@@ -38,7 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_FRAMES", "rest_noise_covariance",
-           "prediction_noise_m", "noise_gates_m"]
+           "prediction_noise_m", "distance_tolerance_m", "noise_gates_m"]
 
 #: The variance of ``x_t - 2 x_{t-1} + x_{t-2}`` in units of one point's (1 + 4 + 1).
 PREDICTION_NOISE_FACTOR = 6.0
@@ -71,6 +78,18 @@ def prediction_noise_m(noise_covariance_m2: np.ndarray | None) -> float:
     if noise_covariance_m2 is None:
         return 0.0
     return float(np.sqrt(PREDICTION_NOISE_FACTOR * np.trace(noise_covariance_m2) / 3.0))
+
+
+def distance_tolerance_m(base_m: float, noise_covariance_m2: np.ndarray | None) -> float:
+    """The slack (m) of the distance bounds between markers (`capture.distance_bounds`):
+    ``base_m`` with `GATE_SIGMAS` scales of a distance's noise added in quadrature. A distance
+    between two points carries both points' noise along the line between them, ``sqrt(2)``
+    times a point's scale (the RMS over the axes of ``noise_covariance_m2``); ``base_m``
+    alone without one."""
+    if noise_covariance_m2 is None:
+        return float(base_m)
+    sigma = np.sqrt(2.0 * np.trace(noise_covariance_m2) / 3.0)
+    return float(np.hypot(base_m, GATE_SIGMAS * sigma))
 
 
 def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,

@@ -42,7 +42,7 @@ import numpy as np
 
 from capture.assignment import assign, assign_consistent, labelled_positions
 from capture.distance_bounds import calibrated_bounds
-from capture.gating import noise_gates_m, rest_noise_covariance
+from capture.gating import distance_tolerance_m, noise_gates_m, rest_noise_covariance
 from capture.reacquisition import reacquire
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import align_rest_pose, place_rest_markers
@@ -68,7 +68,8 @@ class LabellerSettings:
     max_gate_m : cap of the motion's gate (the noise's widening, `capture.gating`, comes on top)
     neighbour_radius_m : rest-pose distance within which markers predict each other
     pair_tolerance_m : slack of the distance bounds (`inconsistent_markers`), as measured at
-        the bootstrap (`calibrated_bounds`)
+        the bootstrap (`calibrated_bounds`); the points' noise is added to it
+        (`Labeller.pair_tolerance_m`)
     consistency_passes : assignments per frame at most, each barring the pairs the last one
         left inconsistent (module docstring)
     shape_fit_m : how near the shifted prediction of a group of lost markers their points
@@ -245,6 +246,11 @@ class Labeller:
         self._own_at = (stamp, own)
         return own
 
+    def pair_tolerance_m(self) -> float:
+        """The distance bounds' slack, metres: the settings', widened for the points' noise
+        once the bootstrap has measured it (`capture.gating.distance_tolerance_m`)."""
+        return distance_tolerance_m(self.settings.pair_tolerance_m, self.noise_covariance_m2)
+
     def gates(self) -> np.ndarray:
         """(M,) gating distances of the next frame, metres: the motion's, widened for the
         points' noise (`capture.gating.noise_gates_m`) once the bootstrap has measured it."""
@@ -315,22 +321,22 @@ class Labeller:
         alone (the labeller's own where the body has none), then the rigid groups and the
         distance bounds over all of them again (module docstring)."""
         s = self.settings
-        gates = self.gates()
+        gates, tolerance = self.gates(), self.pair_tolerance_m()
         if expected.ndim == 2:                   # no body: every marker by its own prediction
             return assign_consistent(expected, points, gates, self.rest_world_m,
-                                     self.rigid_groups, self.bounds_m, s.pair_tolerance_m,
+                                     self.rigid_groups, self.bounds_m, tolerance,
                                      s.consistency_passes)
         lost = self._lost > 0
         of = assign_consistent(np.where(lost[None, :, None], np.nan, expected), points, gates,
                                self.rest_world_m, self.rigid_groups, self.bounds_m,
-                               s.pair_tolerance_m, s.consistency_passes)
+                               tolerance, s.consistency_passes)
         body = np.where(np.isnan(expected[0]).any(axis=1, keepdims=True), expected[1],
                         expected[0])
         of = reacquire(body, points, of, lost, self._neighbours, gates, s.shape_fit_m,
                        s.contest_ratio)
         return assign_consistent(labelled_positions(of, points), points, gates,
                                  self.rest_world_m, self.rigid_groups, self.bounds_m,
-                                 s.pair_tolerance_m, s.consistency_passes)
+                                 tolerance, s.consistency_passes)
 
     def _bootstrap(self, points: np.ndarray) -> np.ndarray:
         s = self.settings

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capture.gating import (GATE_SIGMAS, PREDICTION_NOISE_FACTOR, noise_gates_m,
-                            prediction_noise_m, rest_noise_covariance)
+from capture.gating import (GATE_SIGMAS, PREDICTION_NOISE_FACTOR, distance_tolerance_m,
+                            noise_gates_m, prediction_noise_m, rest_noise_covariance)
 from capture.labelling import Labeller
 from capture.rest_pose_fit import rest_pose_markers
 from runtime.types.marker_set import load_marker_set
@@ -48,6 +48,18 @@ def test_gates_grow_with_the_noise_up_to_half_the_nearest_neighbour_never_shrink
     widened = np.hypot(gates, GATE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
     np.testing.assert_allclose(noise_gates_m(gates, cov, nearest),
                                [widened[0], 0.05, widened[2], 0.05])
+
+
+def test_the_distance_slack_allows_for_both_points_noise():
+    cov = _rotated_covariance()
+    a, b = RNG.multivariate_normal(np.zeros(3), cov, (2, 20000))
+    direction = np.array([0.6, 0.0, 0.8])                          # any unit direction
+    spread = np.std((a - b) @ direction)          # a 1 m distance's noise: along the line
+    rms_axes = np.sqrt(np.mean(np.var(a - b, axis=0)))             # RMS over the axes
+    slack = distance_tolerance_m(0.01, cov)
+    assert slack == pytest.approx(np.hypot(0.01, GATE_SIGMAS * rms_axes), rel=0.03)
+    assert GATE_SIGMAS * spread < slack
+    assert distance_tolerance_m(0.01, None) == 0.01
 
 
 def test_the_prediction_noise_is_three_points_noise():
