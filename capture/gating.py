@@ -18,15 +18,16 @@ diagonal (the RMS over the axes).
 ``sqrt(g² + (GATE_SIGMAS sqrt(6) sigma)²)``. But a gate wider than half the distance to the
 marker's nearest neighbour in the rest pose reaches that neighbour's point whenever its own is
 missing, and a neighbour that near, along the noise, cannot be told from it in one frame. So a
-gate grows only up to that half, and never shrinks below the motion's. The six markers of
-the issue-19 rig stand 30-50 cm apart and their gates grow from 5 to about 12 cm at 1 px; the
-41 dense markers stand 5-10 cm apart and theirs stay as they were.
+gate grows only up to that half, and never shrinks below the motion's. On the issue-19 rig at
+1 px (17-19 mm of noise, RMS over the axes) the six joint-centre markers, 54-74 cm from their
+nearest neighbours, get about 13 cm; the 41 dense markers, 6.5-21 cm from theirs (median
+12 cm), at most half that.
 
 **The distance checks** (`capture.distance_bounds`: two markers on one bone keep their
 distance; a pair out of its bounds by more than `LabellerSettings.pair_tolerance_m`, 1 cm,
 loses one of its labels) measure a distance between two noisy points: its noise, ``sqrt(2)``
 points' along the line between them, is added to the slack in quadrature
-(`distance_tolerance_m`). At 1 px on the issue-19 rig the slack is 6.5 cm, and a dense marker
+(`distance_tolerance_m`). At 1 px on the issue-19 rig the slack is 7-8 cm, and a dense marker
 set, whose neighbours' distances were checked to a centimetre, keeps most of its labels.
 
 **The correspondence** (`capture.stereo_pipeline`) prefers the pairs whose point lies near a
@@ -34,8 +35,14 @@ predicted marker, a point `StereoSettings.prior_scale_m` (5 cm) away costing one
 tolerance; the same residual's noise is added to that scale in quadrature
 (`prediction_noise_m`).
 
-Measured (BENCHMARKS.md, issue 19, session 16): with clean images sigma is a fraction of a
-millimetre and nothing changes.
+Measured (BENCHMARKS.md, issue 19, session 16; `bench.cameras.bench_labelling`, held-out
+walks side-on, labels right / present): with a pixel of blob noise, six markers 98.89 / 54.3
+-> 99.78 / 89.6 %, dense 89.89 / 54.2 -> 92.19 / 82.3 %. The clean takes' noise measures 0
+and their labels do not change; nor do issue 7's front view's (`bench.cameras.bench_capture`,
+whose damaged images' noise is far below a millimetre). Tried there and not kept: gates
+widened for every marker without the cap (dense 83.9 % right), and gating in the noise's
+metric, an ellipsoid along the depth (dense 73.3 %): side-on, the body's two sides differ
+mostly in depth, and in that metric the left and right wrists stand closer than their noise.
 
 Pure functions, metres.
 """
