@@ -10,8 +10,9 @@ constant-velocity prediction from its last two points, carries the noise of thre
 2.5 cm that is 6 cm along the depth, and a 5 cm gate refuses a good point in a frame in three.
 
 **Measured where the truth stands still.** In the bootstrap's rest pose each marker stands,
-so its points' scatter about their mean is the noise (`rest_noise_covariance`, pooled over
-the markers: a 3 x 3 covariance, metres²). Its scale ``sigma`` is the root of its mean
+so the second differences of its points over three frames in a row are the noise's: six
+times a point's variance, and next to nothing of a slow sway (`rest_noise_covariance`, pooled
+over the markers: a 3 x 3 covariance, metres²). Its scale ``sigma`` is the root of its mean
 diagonal (the RMS over the axes).
 
 **The gate** (`noise_gates_m`) adds the residual's noise to the motion's gate in quadrature:
@@ -51,31 +52,31 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_FRAMES", "rest_noise_covariance",
+__all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_SAMPLES", "rest_noise_covariance",
            "prediction_noise_m", "distance_tolerance_m", "noise_gates_m"]
 
 #: The variance of ``x_t - 2 x_{t-1} + x_{t-2}`` in units of one point's (1 + 4 + 1).
 PREDICTION_NOISE_FACTOR = 6.0
 #: A gate holds this many scales of the residual's noise (a normal's 99.7 % along one axis).
 GATE_SIGMAS = 3.0
-#: Fewest rest-pose frames a marker needs to count in the noise.
-MIN_FRAMES = 3
+#: Fewest second differences a measured noise needs (ten markers' over five frames; a scale
+#: from 30 samples is good to about 13 %).
+MIN_SAMPLES = 30
 
 
 def rest_noise_covariance(rest_observed_m: np.ndarray) -> np.ndarray | None:
-    """The points' noise covariance (3, 3), metres², pooled over the markers: each marker's
-    deviations from its own mean over the rest-pose frames (F, M, 3), NaN where it was not
-    labelled; markers with fewer than `MIN_FRAMES` frames left out. None when none has."""
+    """The points' noise covariance (3, 3), metres², pooled over the markers, from the
+    rest-pose frames (F, M, 3) (NaN where a marker was not labelled): the second differences
+    ``x_t - 2 x_{t-1} + x_{t-2}`` of each marker over three frames in a row, whose covariance
+    is `PREDICTION_NOISE_FACTOR` times the noise's and holds next to nothing of a slow sway
+    of the performer (a standing body is never quite still). None with fewer than
+    `MIN_SAMPLES` of them."""
     x = np.asarray(rest_observed_m, dtype=float)
-    seen = ~np.isnan(x).any(axis=2)                                   # (F, M)
-    counts = seen.sum(axis=0)
-    use = counts >= MIN_FRAMES
-    if not use.any():
+    d = (x[2:] - 2.0 * x[1:-1] + x[:-2]).reshape(-1, 3)
+    d = d[~np.isnan(d).any(axis=1)]
+    if len(d) < MIN_SAMPLES:
         return None
-    inside = seen[:, use]
-    mean = np.sum(np.where(inside[..., None], x[:, use], 0.0), axis=0) / counts[use, None]
-    deviations = (x[:, use] - mean)[inside]                           # (K, 3)
-    return deviations.T @ deviations / float(np.sum(counts[use] - 1))
+    return d.T @ d / (len(d) * PREDICTION_NOISE_FACTOR)
 
 
 def prediction_noise_m(noise_covariance_m2: np.ndarray | None) -> float:

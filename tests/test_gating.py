@@ -25,16 +25,23 @@ def _rotated_covariance() -> np.ndarray:
     return r @ np.diag(NOISE_SD_M ** 2) @ r.T
 
 
-def test_rest_noise_covariance_is_the_points_scatter_about_each_markers_own_mean():
+def test_rest_noise_covariance_is_the_noise_not_the_performers_sway():
     cov = _rotated_covariance()
     means = RNG.uniform(-1, 1, (40, 3))
     frames = means + RNG.multivariate_normal(np.zeros(3), cov, (30, 40))
-    frames[:, 5] = np.nan                              # never labelled: left out
-    frames[3:, 6] = np.nan                             # three frames: counts
-    frames[2:, 7] = np.nan                             # two: left out
-    measured = rest_noise_covariance(frames)
-    np.testing.assert_allclose(measured, cov, atol=0.1 * NOISE_SD_M[0] ** 2)
-    assert rest_noise_covariance(np.full((2, 4, 3), 1.0)) is None
+    frames[:, 5] = np.nan                              # never labelled
+    frames[::2, 6] = np.nan                            # never three frames in a row
+    np.testing.assert_allclose(rest_noise_covariance(frames), cov,
+                               atol=0.1 * NOISE_SD_M[0] ** 2)
+    t = np.arange(30)[:, None, None] / 30.0            # seconds, at 30 fps
+    sway = 0.02 * np.sin(2 * np.pi * t) * np.array([1.0, 0.0, 1.0])      # 2 cm at 1 Hz
+    np.testing.assert_allclose(rest_noise_covariance(frames + sway), cov,
+                               atol=0.1 * NOISE_SD_M[0] ** 2)
+    swaying = (frames + sway)[:, 7:]                   # the markers labelled in every frame
+    deviations = (swaying - swaying.mean(axis=0)).reshape(-1, 3)
+    scatter = np.mean(np.sum(deviations ** 2, axis=1))             # what the scatter says
+    assert scatter > 1.3 * np.trace(cov)
+    assert rest_noise_covariance(frames[:3, :12]) is None           # 12 differences < 30
 
 
 def test_gates_grow_with_the_noise_up_to_half_the_nearest_neighbour_never_shrinking():
