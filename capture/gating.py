@@ -38,7 +38,7 @@ tolerance; the same residual's noise is added to that scale in quadrature
 
 Measured (BENCHMARKS.md, issue 19, session 16; `bench.cameras.bench_labelling`, held-out
 walks side-on, labels right / present): with a pixel of blob noise, six markers 98.89 / 54.3
--> 99.78 / 89.6 %, dense 89.89 / 54.2 -> 92.19 / 82.3 %. The clean takes' noise measures 0
+-> 99.75 / 89.8 %, dense 89.89 / 54.2 -> 92.30 / 81.2 %. The clean takes' noise measures 0
 and their labels do not change; nor do issue 7's front view's (`bench.cameras.bench_capture`,
 whose damaged images' noise is far below a millimetre). Tried there and not kept: gates
 widened for every marker without the cap (dense 83.9 % right), and gating in the noise's
