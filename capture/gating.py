@@ -7,7 +7,8 @@ geometry: a pixel of centroid noise on the issue-19 rig (cameras 4 m away, 1.5 m
 markers' motion between two frames. A tracked marker's residual, its point minus its
 constant-velocity prediction from its last two points, carries the noise of three points:
 ``x_t - 2 x_{t-1} + x_{t-2}``, `PREDICTION_NOISE_FACTOR` (six) times a point's variance. At
-2.5 cm that is 6 cm along the depth, and a 5 cm gate refuses a good point in a frame in three.
+2.5 cm that is 6 cm along the depth, and a 5 cm gate refuses a good point in two frames in
+five.
 
 **Measured where the truth stands still.** In the bootstrap's rest pose each marker stands,
 so the second differences of its points over three frames in a row are the noise's: six
