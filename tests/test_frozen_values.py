@@ -39,7 +39,7 @@ def test_every_array_of_a_value_is_read_only_and_a_copy(kind, value, source):
     arrays = _arrays(value)
     assert arrays, kind
     for name, array in arrays.items():
-        assert not array.flags.writeable, (kind, name)
+        assert not array.flags.writeable, f"{kind}: {name} is writeable"
         with pytest.raises(ValueError, match="read-only"):
             array[...] = 1.0
     source[...] = 7.0  # the caller's array is still its own, and changing it changes nothing
