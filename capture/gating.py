@@ -17,7 +17,8 @@ over the markers: a 3 x 3 covariance, metres²). Its scale ``sigma`` is the root
 diagonal (the RMS over the axes).
 
 **The gate** (`noise_gates_m`) adds the residual's noise to the motion's gate in quadrature:
-``sqrt(g² + (GATE_SIGMAS sqrt(6) sigma)²)``. But a gate wider than half the distance to the
+``sqrt(g² + (NOISE_SIGMAS sqrt(6) sigma)²)``, three scales as the correspondence
+tolerances take (`capture.blob_noise.NOISE_SIGMAS`). But a gate wider than half the distance to the
 marker's nearest neighbour in the rest pose reaches that neighbour's point whenever its own is
 missing, and a neighbour that near, along the noise, cannot be told from it in one frame. So a
 gate grows only up to that half, and never shrinks below the motion's. On the issue-19 rig at
@@ -53,13 +54,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PREDICTION_NOISE_FACTOR", "GATE_SIGMAS", "MIN_SAMPLES", "rest_noise_covariance",
+from capture.blob_noise import NOISE_SIGMAS
+
+__all__ = ["PREDICTION_NOISE_FACTOR", "MIN_SAMPLES", "rest_noise_covariance",
            "prediction_noise_m", "distance_tolerance_m", "noise_gates_m"]
 
 #: The variance of ``x_t - 2 x_{t-1} + x_{t-2}`` in units of one point's (1 + 4 + 1).
 PREDICTION_NOISE_FACTOR = 6.0
-#: A gate holds this many scales of the residual's noise (a normal's 99.7 % along one axis).
-GATE_SIGMAS = 3.0
 #: Fewest second differences a measured noise needs (ten markers' over five frames; a scale
 #: from 30 samples is good to about 13 %).
 MIN_SAMPLES = 30
@@ -80,25 +81,27 @@ def rest_noise_covariance(rest_observed_m: np.ndarray) -> np.ndarray | None:
     return d.T @ d / (len(d) * PREDICTION_NOISE_FACTOR)
 
 
-def prediction_noise_m(noise_covariance_m2: np.ndarray | None) -> float:
-    """The scale (m) of a constant-velocity residual's noise: ``sqrt(PREDICTION_NOISE_FACTOR)``
-    times the points' noise scale (the RMS over the axes of ``noise_covariance_m2``, 3 x 3);
-    0 without one."""
+def _point_noise_m(noise_covariance_m2: np.ndarray | None) -> float:
+    """A point's noise scale (m): the RMS over the axes of ``noise_covariance_m2`` (3, 3); 0
+    without one."""
     if noise_covariance_m2 is None:
         return 0.0
-    return float(np.sqrt(PREDICTION_NOISE_FACTOR * np.trace(noise_covariance_m2) / 3.0))
+    return float(np.sqrt(np.trace(noise_covariance_m2) / 3.0))
+
+
+def prediction_noise_m(noise_covariance_m2: np.ndarray | None) -> float:
+    """The scale (m) of a constant-velocity residual's noise: ``sqrt(PREDICTION_NOISE_FACTOR)``
+    times a point's (`_point_noise_m`); 0 without a measured noise."""
+    return float(np.sqrt(PREDICTION_NOISE_FACTOR)) * _point_noise_m(noise_covariance_m2)
 
 
 def distance_tolerance_m(base_m: float, noise_covariance_m2: np.ndarray | None) -> float:
     """The slack (m) of the distance bounds between markers (`capture.distance_bounds`):
-    ``base_m`` with `GATE_SIGMAS` scales of a distance's noise added in quadrature. A distance
+    ``base_m`` with `NOISE_SIGMAS` scales of a distance's noise added in quadrature. A distance
     between two points carries both points' noise along the line between them, ``sqrt(2)``
-    times a point's scale (the RMS over the axes of ``noise_covariance_m2``); ``base_m``
-    alone without one."""
-    if noise_covariance_m2 is None:
-        return float(base_m)
-    sigma = np.sqrt(2.0 * np.trace(noise_covariance_m2) / 3.0)
-    return float(np.hypot(base_m, GATE_SIGMAS * sigma))
+    times a point's scale (`_point_noise_m`); ``base_m`` alone without a measured noise."""
+    sigma = np.sqrt(2.0) * _point_noise_m(noise_covariance_m2)
+    return float(np.hypot(base_m, NOISE_SIGMAS * sigma))
 
 
 def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,
@@ -109,5 +112,5 @@ def noise_gates_m(gates_m: np.ndarray, noise_covariance_m2: np.ndarray | None,
     gates = np.asarray(gates_m, dtype=float)
     if noise_covariance_m2 is None:
         return gates
-    noisy = np.hypot(gates, GATE_SIGMAS * prediction_noise_m(noise_covariance_m2))
+    noisy = np.hypot(gates, NOISE_SIGMAS * prediction_noise_m(noise_covariance_m2))
     return np.maximum(gates, np.minimum(noisy, 0.5 * np.asarray(nearest_m, dtype=float)))

@@ -7,8 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capture.gating import (GATE_SIGMAS, PREDICTION_NOISE_FACTOR, distance_tolerance_m,
-                            noise_gates_m, prediction_noise_m, rest_noise_covariance)
+from capture.blob_noise import NOISE_SIGMAS
+from capture.gating import (PREDICTION_NOISE_FACTOR, distance_tolerance_m, noise_gates_m,
+                            prediction_noise_m, rest_noise_covariance)
 from capture.labelling import Labeller
 from capture.rest_pose_fit import rest_pose_markers
 from runtime.types.marker_set import load_marker_set
@@ -52,7 +53,7 @@ def test_gates_grow_with_the_noise_up_to_half_the_nearest_neighbour_never_shrink
                                rtol=1e-4)
     cov = _rotated_covariance()
     sigma = np.sqrt(np.trace(cov) / 3)
-    widened = np.hypot(gates, GATE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
+    widened = np.hypot(gates, NOISE_SIGMAS * np.sqrt(PREDICTION_NOISE_FACTOR) * sigma)
     np.testing.assert_allclose(noise_gates_m(gates, cov, nearest),
                                [widened[0], 0.05, widened[2], 0.05])
 
@@ -64,8 +65,8 @@ def test_the_distance_slack_allows_for_both_points_noise():
     spread = np.std((a - b) @ direction)          # a 1 m distance's noise: along the line
     rms_axes = np.sqrt(np.mean(np.var(a - b, axis=0)))             # RMS over the axes
     slack = distance_tolerance_m(0.01, cov)
-    assert slack == pytest.approx(np.hypot(0.01, GATE_SIGMAS * rms_axes), rel=0.03)
-    assert GATE_SIGMAS * spread < slack
+    assert slack == pytest.approx(np.hypot(0.01, NOISE_SIGMAS * rms_axes), rel=0.03)
+    assert NOISE_SIGMAS * spread < slack
     assert distance_tolerance_m(0.01, None) == 0.01
 
 
