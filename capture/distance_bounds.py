@@ -2,7 +2,9 @@
 
 Distance bounds. Where the caller gives them (`marker_distance_bounds`: two markers on one bone
 are a fixed distance apart, a marker on a bone and one on its child bone within the range any
-rotation of the child allows), the labelled markers are checked against them, within
+rotation of the child allows, and any other two no farther apart than the chain of bones
+between them, stretched straight: `marker_reach_m`), the labelled markers are checked against
+them, within
 ``pair_tolerance_m`` (`inconsistent_markers`): a marker that took a neighbour's point (its own
 occluded) breaks the distances to the markers around it. The markers breaking the most bounds,
 and among those the ones fewest bounds support, are dropped; their pairs are barred and the
@@ -31,8 +33,8 @@ import numpy as np
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import rest_pose, rest_pose_markers
 
-__all__ = ["distance_bounds_from_joints", "marker_distance_bounds", "calibrated_bounds",
-           "inconsistent_markers"]
+__all__ = ["distance_bounds_from_joints", "marker_distance_bounds", "marker_reach_m",
+           "calibrated_bounds", "inconsistent_markers"]
 
 
 def distance_bounds_from_joints(rest_world_m: np.ndarray, marker_joints) -> np.ndarray:
@@ -49,7 +51,10 @@ def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
     """(M, M, 2) least and greatest distance, metres, of two markers in any pose: on the same
     joint, their rest-pose distance; on a joint and on its child, the marker on the parent is a
     fixed distance r from the child joint's centre and the other one a fixed distance c from
-    it, so ``|r - c|`` to ``r + c``; NaN for every other pair."""
+    it, so ``|r - c|`` to ``r + c``; any other pair, 0 to their reach (`marker_reach_m`); NaN
+    on the diagonal. Measured (BENCHMARKS.md, issue 19, session 17): the reach's bounds take
+    six clean markers side-on from 99.25 to 99.77 % labels right, and leave the front view's
+    labels as they were."""
     _, joints_world = rest_pose(skeleton)
     rest = rest_pose_markers(skeleton, marker_set)
     joints = np.asarray(marker_set.joints)
@@ -63,7 +68,46 @@ def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
     bounds = np.stack([np.abs(r - c), r + c], axis=1)
     out[a, b] = bounds
     out[b, a] = bounds
+    reach = marker_reach_m(skeleton, marker_set)
+    free = np.isnan(out[..., 0]) & ~np.eye(len(joints), dtype=bool)
+    out[free, 0] = 0.0
+    out[free, 1] = reach[free]
     return out
+
+
+def _path_lengths_m(parents: np.ndarray, bone_m: np.ndarray) -> np.ndarray:
+    """(J, J) the length of the tree path between every two joints, metres: ``bone_m`` (J,)
+    the length of each joint's bone to its parent (the root's unused)."""
+    j = len(parents)
+    depth_m = np.zeros(j)
+    ancestors = [[i] for i in range(j)]
+    for i in range(j):                                     # parents come before children
+        if parents[i] >= 0:
+            depth_m[i] = depth_m[parents[i]] + bone_m[i]
+            ancestors[i] = ancestors[parents[i]] + [i]
+    out = np.zeros((j, j))
+    for a in range(j):
+        for b in range(a + 1, j):
+            common = len([x for x, y in zip(ancestors[a], ancestors[b]) if x == y])
+            lca = ancestors[a][common - 1]
+            out[a, b] = out[b, a] = depth_m[a] + depth_m[b] - 2.0 * depth_m[lca]
+    return out
+
+
+def marker_reach_m(skeleton, marker_set) -> np.ndarray:
+    """(M, M) the farthest two markers can be apart in any pose, metres: each marker's
+    distance to its joint's centre plus the bones' lengths along the tree between the two
+    joints (the triangle inequality along the chain); on one joint their rest distance."""
+    _, joints_world = rest_pose(skeleton)
+    rest = rest_pose_markers(skeleton, marker_set)
+    joints = np.asarray(marker_set.joints)
+    parents = np.asarray(skeleton.parents)
+    bone_m = np.linalg.norm(np.asarray(skeleton.offsets_m, dtype=float), axis=1)
+    path = _path_lengths_m(parents, bone_m)[np.ix_(joints, joints)]
+    arm = np.linalg.norm(rest - joints_world[joints], axis=1)
+    reach = arm[:, None] + path + arm[None]
+    same = joints[:, None] == joints[None]
+    return np.where(same, np.sqrt(squared_distances(rest, rest)), reach)
 
 
 def calibrated_bounds(bounds_m: np.ndarray, rest_world_m: np.ndarray,

@@ -21,7 +21,9 @@ With the body's predictions, the lost markers then take the points left by
 `capture.reacquisition.reacquire`, on the body's prediction alone: a lost limb's markers are
 matched as a group by their shape, and a point two lost markers could both take is neither's
 unless one is much the nearer (the labeller's own prediction of a lost marker follows
-whatever point it was last given, so it carries a wrong label on). Without them, every
+whatever point it was last given, so it carries a wrong label on); then, with distance
+bounds, by elimination (`capture.reacquisition.eliminated_points`): a free point only one
+unlabelled marker can be, by its distances to the labelled ones, is that marker's. Without them, every
 marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
 marker's own per-frame motion + a growth per frame lost, capped; then widened for the points'
 own noise, measured on the bootstrap's rest pose, up to half the distance to the marker's
@@ -43,7 +45,7 @@ import numpy as np
 from capture.assignment import assign, assign_consistent, labelled_positions
 from capture.distance_bounds import calibrated_bounds
 from capture.gating import distance_tolerance_m, noise_gates_m, rest_noise_covariance
-from capture.reacquisition import reacquire
+from capture.reacquisition import eliminated_points, reacquire
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import align_rest_pose, place_rest_markers
 from solver.conventions import NS_PER_S
@@ -334,6 +336,8 @@ class Labeller:
                         expected[0])
         of = reacquire(body, points, of, lost, self._neighbours, gates, s.shape_fit_m,
                        s.contest_ratio)
+        if self.bounds_m is not None:
+            of = eliminated_points(points, of, lost, self.bounds_m, tolerance)
         return assign_consistent(labelled_positions(of, points), points, gates,
                                  self.rest_world_m, self.rigid_groups, self.bounds_m,
                                  tolerance, s.consistency_passes)

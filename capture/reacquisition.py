@@ -5,7 +5,8 @@ centimetre or two. A marker lost for a while is predicted by the body alone, and
 good to 10-40 cm for a lost limb (measured on `bench.cameras.bench_labelling`'s side-on walks, the
 wrist and hand markers after a merge), against 5-10 cm between the markers of a hand or a
 wrist. Nearest-prediction assignment there gives a lost marker its lost neighbour's point, and
-the labels then follow each other. Two rules replace it (`reacquire`):
+the labels then follow each other. Two rules replace it (`reacquire`), and a third
+takes what they leave (`eliminated_points`):
 
 * **Shape.** Lost markers that are neighbours (`capture.labelling`: within
   ``neighbour_radius_m`` of each other in the rest pose, so on one limb) are matched as a
@@ -20,6 +21,16 @@ the labels then follow each other. Two rules replace it (`reacquire`):
   that two of them could both take: it goes to one only when that one is ``contest_ratio``
   times nearer than every other (a quarter), else to neither (a guess between two markers is
   how a swap starts). A marker withheld so is found in a later frame.
+* **Elimination.** The body's prediction of a lost limb can be 40-50 cm off (a hand the
+  solver left behind), far beyond any search distance, while its point lies free. The
+  distances the labelled markers keep decide it instead: a marker can be a free point only
+  where the point keeps the marker's distance bounds to every labelled marker
+  (`capture.distance_bounds.marker_distance_bounds`: a bone's fixed distance, a joint's
+  range, and for any two markers no farther apart than the chain of bones between them). A
+  lost marker takes a free point when it can be that point and no other free point, and no
+  other unlabelled marker (lost, or missed in this frame alone) can be that point. A hand by
+  the hips could be a foot too, and is left; a point by the ground 1.4 m below the head can
+  be no hand.
 
 Measured (BENCHMARKS.md, issue 19, session 15), labels right / present of the clean takes of
 `bench.cameras.bench_labelling` (held-out walks, side-on; the frames after the bootstrap, of
@@ -41,6 +52,12 @@ labeller's own prediction beside the body's for lost markers, six 98.97 %.
   1.24, 1.17, 1.15 cm. A contest decided at 0 costs the front view its labels; a quarter
   keeps the side-on gain and most of them. The old code gave that front view 83.4 % and
   0.87 cm: the joint error there is the change's cost, its cause not found (BENCHMARKS.md).
+* Elimination (BENCHMARKS.md, issue 19, session 17; the chains' reach in the bounds before and
+  after), labels right / present: six clean 99.77 / 96.3 -> 99.77 / 96.4 %, six jittered
+  99.75 / 89.8 -> 99.72 / 92.1 %, dense clean 99.25 / 94.8 -> 99.36 / 96.4 %, dense
+  jittered 92.41 / 81.7 -> 92.23 / 82.2 %; front-on damaged with the solver, labels right
+  99.83 -> 99.72 %, recall 82.75 -> 82.94 %, joint error 1.26 -> 1.23 cm (its random ghost
+  spots are sometimes the one point a lost marker can be).
 
 Pure functions over arrays, metres in the points' frame.
 """
@@ -52,7 +69,7 @@ from scipy.optimize import linear_sum_assignment
 
 from capture.point_distances import squared_distances
 
-__all__ = ["reacquire", "shape_matches", "uncontested_points"]
+__all__ = ["reacquire", "shape_matches", "uncontested_points", "eliminated_points"]
 
 _FORBIDDEN = 1e6
 
@@ -189,4 +206,33 @@ def uncontested_points(expected_world_m: np.ndarray, points_world_m: np.ndarray,
     rows, cols = linear_sum_assignment(np.where(within, d2, _FORBIDDEN))
     keep = within[rows, cols]
     of[waiting[rows[keep]]] = free[cols[keep]]
+    return of
+
+
+def eliminated_points(points_world_m: np.ndarray, point_of_marker: np.ndarray,
+                      lost: np.ndarray, bounds_m: np.ndarray, tolerance_m: float
+                      ) -> np.ndarray:
+    """Labels (M,): ``point_of_marker`` with each ``lost`` marker still unlabelled given the
+    one free point that it alone can be (the elimination rule of the module docstring). A
+    marker can be a point that keeps its distance bounds (M, M, 2) to every labelled marker
+    within ``tolerance_m``; its rivals are every unlabelled marker, lost or missed in this
+    frame only (whose own gate refused the point), and the other free points."""
+    of = np.array(point_of_marker, dtype=np.int64)
+    points = np.asarray(points_world_m, dtype=float).reshape(-1, 3)
+    waiting = np.flatnonzero(of < 0)
+    free = _free_points(of, len(points))
+    labelled = np.flatnonzero(of >= 0)
+    if not np.any(lost[waiting]) or not len(free) or not len(labelled):
+        return of
+    d = np.sqrt(squared_distances(points[free], points[of[labelled]]))          # (F, L)
+    b = bounds_m[np.ix_(waiting, labelled)]                                       # (W, L, 2)
+    with np.errstate(invalid="ignore"):
+        keeps = ((d[None] >= b[..., 0][:, None] - tolerance_m)
+                 & (d[None] <= b[..., 1][:, None] + tolerance_m))                 # (W, F, L)
+    checked = ~np.isnan(b[..., 0])[:, None]                                       # (W, 1, L)
+    feasible = np.all(keeps | ~checked, axis=2) & checked.any(axis=2)             # (W, F)
+    alone = (feasible & (feasible.sum(axis=0) == 1)[None] & (feasible.sum(axis=1) == 1)[:, None]
+             & lost[waiting][:, None])
+    rows, cols = np.nonzero(alone)
+    of[waiting[rows]] = free[cols]
     return of

@@ -122,7 +122,7 @@ def test_nanmedian_axis1_matches_numpy():
 
 
 def test_distance_bounds_hold_in_any_pose(cmu):
-    from capture.distance_bounds import marker_distance_bounds
+    from capture.distance_bounds import marker_distance_bounds, marker_reach_m
     from solver.kinematics import forward_kinematics, points_world
     from solver.rotations import matrix_from_rotvec
     skeleton, markers = cmu
@@ -140,9 +140,34 @@ def test_distance_bounds_hold_in_any_pose(cmu):
     ank, hee, toe, fhd = (names.index(n) for n in ("LANK", "LHEE", "LTOE", "LFHD"))
     assert bounds[ank, hee, 0] == bounds[ank, hee, 1] > 0          # one bone: fixed
     assert bounds[ank, toe, 0] < bounds[ank, toe, 1]                # foot and toe: a range
-    assert np.isnan(bounds[ank, fhd]).all()                         # far apart: none
+    # far apart: no nearer than touching, no farther than the chain between them, stretched
+    reach = marker_reach_m(skeleton, markers)
+    assert bounds[ank, fhd, 0] == 0 and bounds[ank, fhd, 1] == reach[ank, fhd]
     # the range is the one the child's turning spans, not wider
     assert np.ptp(d[:, ank, toe]) > 0.8 * np.diff(bounds[ank, toe])[0]
+
+
+def test_reach_is_the_chain_between_two_markers_stretched_straight():
+    from capture.distance_bounds import marker_distance_bounds, marker_reach_m
+    from runtime.types.marker_set import MarkerSet
+    from solver.skeleton import Skeleton
+    # root -> a (0.3 m along x) -> b (0.4 m), and root -> c (0.2 m along -x): a straight line
+    skeleton = Skeleton(("root", "a", "b", "c"), np.array([-1, 0, 1, 0]),
+                        np.array([[0.0, 1, 0], [0.3, 0, 0], [0.4, 0, 0], [-0.2, 0, 0]]))
+    markers = MarkerSet(("on_b", "on_c", "on_a_1", "on_a_2"), np.array([2, 3, 1, 1]),
+                        np.array([[0.05, 0, 0], [-0.1, 0, 0], [0.0, 0.1, 0], [0.0, -0.1, 0]]))
+    reach = marker_reach_m(skeleton, markers)
+    # b's marker to c's: 0.05 + 0.4 + 0.3 + 0.2 + 0.1, the rest pose's straight line itself
+    assert reach[0, 1] == pytest.approx(1.05)
+    assert reach[0, 1] == pytest.approx(np.linalg.norm(rest_pose_markers(skeleton, markers)[0]
+                                                       - rest_pose_markers(skeleton, markers)[1]))
+    assert reach[1, 0] == reach[0, 1]
+    # two markers on one joint: their fixed distance, not a chain
+    assert reach[2, 3] == pytest.approx(0.2)
+    bounds = marker_distance_bounds(skeleton, markers)
+    assert bounds[0, 1, 0] == 0 and bounds[0, 1, 1] == pytest.approx(1.05)
+    assert bounds[2, 3, 0] == bounds[2, 3, 1] == pytest.approx(0.2)
+    assert np.isnan(bounds[np.arange(4), np.arange(4)]).all()
 
 
 def _tetra_bounds():

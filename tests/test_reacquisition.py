@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from capture.reacquisition import reacquire, shape_matches, uncontested_points
+from capture.reacquisition import (eliminated_points, reacquire, shape_matches,
+                                   uncontested_points)
 
 #: A hand's three markers, 6 cm apart, as the body predicts them.
 HAND_M = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0], [0.0, 0.06, 0.0]])
@@ -61,3 +62,53 @@ def test_a_contested_point_goes_to_a_marker_much_the_nearer():
     # at a ratio below 1/7 the same point is a contest
     strict = uncontested_points(expected, points, np.full(2, -1), lost, np.full(2, 0.1), 0.1)
     np.testing.assert_array_equal(strict, [-1, -1])
+
+
+def _reach_bounds(reach_m: np.ndarray) -> np.ndarray:
+    """(M, M, 2) bounds from 0 to ``reach_m`` (M, M): markers on bones far apart."""
+    return np.stack([np.zeros_like(reach_m), reach_m], axis=2)
+
+
+#: Hips, head, hand and foot: the farthest each two can be apart, metres.
+BODY_REACH_M = np.array([[0.0, 0.55, 1.0, 1.0],
+                         [0.55, 0.0, 1.1, 1.5],
+                         [1.0, 1.1, 0.0, 2.0],
+                         [1.0, 1.5, 2.0, 0.0]])
+
+
+def test_a_lost_marker_takes_the_one_free_point_only_it_can_reach():
+    # hips and head labelled (points 0, 1); hand and foot lost. The point by the ground is
+    # 1.45 m from the head, beyond the hand's reach: it can only be the foot's.
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.6, 0.0], [0.1, -0.85, 0.0]])
+    lost = np.array([False, False, True, True])
+    of = eliminated_points(points, np.array([0, 1, -1, -1]), lost, _reach_bounds(BODY_REACH_M),
+                           0.01)
+    np.testing.assert_array_equal(of, [0, 1, -1, 2])
+
+
+def test_a_free_point_two_lost_markers_can_reach_is_neither_s():
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.6, 0.0], [0.3, 0.0, 0.0]])   # by the hips
+    lost = np.array([False, False, True, True])
+    of = eliminated_points(points, np.array([0, 1, -1, -1]), lost, _reach_bounds(BODY_REACH_M),
+                           0.01)
+    np.testing.assert_array_equal(of, [0, 1, -1, -1])
+
+
+def test_a_lost_marker_with_two_free_points_in_reach_takes_neither():
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.6, 0.0], [0.1, -0.85, 0.0], [-0.1, -0.85, 0.0]])
+    lost = np.array([False, False, False, True])
+    of = eliminated_points(points, np.array([0, 1, -1, -1]), lost, _reach_bounds(BODY_REACH_M),
+                           0.01)
+    np.testing.assert_array_equal(of, [0, 1, -1, -1])
+
+
+def test_elimination_needs_a_labelled_marker_and_leaves_the_tracked_alone():
+    points = np.array([[0.1, -0.85, 0.0]])
+    bounds = _reach_bounds(BODY_REACH_M)
+    # nothing labelled: nothing to measure the point against
+    none = eliminated_points(points, np.full(4, -1), np.ones(4, dtype=bool), bounds, 0.01)
+    np.testing.assert_array_equal(none, [-1, -1, -1, -1])
+    # the foot was seen in the last frame (not lost): its gate, not elimination, decides
+    tracked = eliminated_points(np.vstack([[0.0, 0.0, 0.0], points]), np.array([0, -1, -1, -1]),
+                                np.array([False, True, True, False]), bounds, 0.01)
+    np.testing.assert_array_equal(tracked, [0, -1, -1, -1])

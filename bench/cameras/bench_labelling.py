@@ -3,7 +3,7 @@ side-on, so the feet cross and the hands pass the hips in both views.
 
     PANTOMAP_FOLD_CACHE=/tmp/foldcache .venv/bin/python -m bench.cameras.bench_labelling
         [--shared ../shared/mocap] [--segments-per-subject 6] [--modes triangulate,live]
-        [--out bench/results/labelling.json]
+        [--truth-noise-m 0] [--out bench/results/labelling.json]
 
 Takes. Leave-subject-out as `bench.live.bench_live`: every subject with walks in
 ``../shared/mocap/body/cmu31/walk`` in turn is held out, its fold's model trained on the
@@ -30,6 +30,10 @@ Modes:
     predicted markers (`runtime.live.body_following.MarkerPredictor` over a
     `solver.horizon.RecedingHorizon` of the fold's model, default settings, updated after
     each frame as `runtime.live.session.run_live` does).
+``truth``
+    not a product mode but a yardstick: the pipeline is given the take's true markers of each
+    pair as the body's prediction (`TruthPredictor`), plus white noise of
+    ``--truth-noise-m`` per axis: what the labeller makes of a body that good.
 
 Metrics, over the frames after the rest pose (`REST_S`), whether the labeller's bootstrap is
 over or not (a take whose bootstrap never succeeds labels nothing, and counts so; before
@@ -103,13 +107,15 @@ CLEAR_PX = 4.0 * RIG.marker_radius_px
 LOST_RUN_FRAMES = 10
 TARGETS = {"labels_right": 0.99, "present": 0.95, "rms_mm": 3.0, "median_mm": 2.0,
            "cpu_ms_per_pair_dense": 5.0}
-MODES = ("triangulate", "live")
+MODES = ("triangulate", "live", "truth")
 
 
 def _extra(parser):
     parser.add_argument("--segments-per-subject", type=int, default=6)
-    parser.add_argument("--modes", default=",".join(MODES),
+    parser.add_argument("--modes", default="triangulate,live",
                         help=f"comma-separated, of {', '.join(MODES)}")
+    parser.add_argument("--truth-noise-m", type=float, default=0.0,
+                        help="mode truth: white noise (m, per axis) on the true markers")
 
 
 def segments(motion, count: int) -> list:
@@ -134,19 +140,35 @@ def nearest_other_px(pixels: np.ndarray, drawn: np.ndarray) -> np.ndarray:
 
 class RigPairs:
     """The rig's take as a pair source (`capture.raw_recording.ImagePair`, each view rendered
-    on its own); ``drawn[i]``: the (2, M) markers drawn in each view of pair i."""
+    on its own); ``drawn[i]``: the (2, M) markers drawn in each view of pair i; ``index``: the
+    pair last rendered."""
 
     def __init__(self, take):
-        self.take, self.drawn = take, {}
+        self.take, self.drawn, self.index = take, {}, -1
         self._rng = np.random.default_rng(take.settings.seed + 1)
 
     def __iter__(self):
         for i in range(self.take.num_frames):
+            self.index = i
             images, self.drawn[i] = render_views(self.take, i, self._rng)
             yield ImagePair(int(self.take.timestamps_ns[i]), i, images[0], images[1])
 
     def close(self) -> None:
         pass
+
+
+class TruthPredictor:
+    """The body's prediction of a solver that knew the truth (mode ``truth``): the take's
+    true markers at the pair being labelled (``pairs.index``), plus white noise of
+    ``noise_m`` per axis."""
+
+    def __init__(self, take, pairs: RigPairs, noise_m: float):
+        self.take, self.pairs, self.noise_m = take, pairs, float(noise_m)
+        self._rng = np.random.default_rng(take.settings.seed + 2)
+
+    def __call__(self) -> np.ndarray:
+        truth = self.take.markers_world_m[self.pairs.index]
+        return truth + self._rng.normal(0.0, self.noise_m, truth.shape)
 
 
 def live_frames(source, model, skeleton, marker_set):
@@ -159,8 +181,10 @@ def live_frames(source, model, skeleton, marker_set):
         model, skeleton, marker_set, source.fps))
 
 
-def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:
-    """One take through the pipeline in ``mode``; a row per frame after the bootstrap."""
+def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float = 0.0
+             ) -> list[dict]:
+    """One take through the pipeline in ``mode`` (``truth_noise_m``: mode ``truth``'s); a row
+    per frame after the bootstrap."""
     from runtime.cameras.triangulate import body_horizon, triangulated_frames
 
     within_m = CORRECT_WITHIN_M + 3.0 * depth_noise_m(take.settings)
@@ -169,9 +193,14 @@ def run_take(take, marker_set, skeleton, model, mode: str) -> list[dict]:
                                                    take.fps)
     pairs = RigPairs(take)
     source = MarkerFrameSource(pairs, pipeline)
-    frames = (live_frames(source, model, skeleton, marker_set) if mode == "live" else
-              triangulated_frames(source, body_horizon(model, skeleton, marker_set, take.fps,
-                                                       "the rig")))
+    if mode == "truth":
+        source.predictor = TruthPredictor(take, pairs, truth_noise_m)
+        frames = iter(source)
+    elif mode == "live":
+        frames = live_frames(source, model, skeleton, marker_set)
+    else:
+        frames = triangulated_frames(source, body_horizon(model, skeleton, marker_set,
+                                                          take.fps, "the rig"))
     rows = []
     lost_for = np.zeros(len(marker_set.names), dtype=int)
     lost_runs = 0
@@ -249,7 +278,8 @@ def main() -> None:
                     for condition, rig in CONDITIONS.items():
                         take = take_from_motion(motion, marker_set, replace(rig, seed=k))
                         for mode in modes:
-                            got = run_take(take, marker_set, skeleton, model, mode)
+                            got = run_take(take, marker_set, skeleton, model, mode,
+                                           args.truth_noise_m)
                             rows.setdefault((set_name, condition, mode), []).extend(got)
                             s = summarise(got)
                             print(f"{subject} segment {k} {set_name} {condition} {mode}: "
@@ -272,6 +302,7 @@ def main() -> None:
     print(f"targets: {TARGETS} ({time.perf_counter() - started:.0f} s, load average "
           f"{load[0]:.1f} -> {load[1]:.1f})")
     write_report(args.out, {"subjects": subjects, "targets": TARGETS,
+                            "truth_noise_m": args.truth_noise_m,
                             "rigs": {k: vars(v) for k, v in CONDITIONS.items()},
                             "load_average": load, "seconds": time.perf_counter() - started,
                             "results": results})
