@@ -58,6 +58,10 @@ lost_runs
 cpu_ms_per_pair
     the pipeline's thread processor time per frame pair (detect, match, label;
     `capture.stereo_pipeline.FrameStats.ns_cpu`), median and p99; the solver not counted.
+body_labelled_median_mm, body_labelled_p90_mm, body_unlabelled_median_mm, body_unlabelled_p90_mm
+    how far the body's prediction the labeller was given lies from the truth (3D, median and
+    90th percentile), over the markers drawn in both views that it labelled, and that it did
+    not (printed as ``body mm``, labelled then unlabelled, median/p90).
 
 Targets (issue 19), printed beside the figures: >= 99 % labels right and >= 95 % present on
 both marker sets, RMS <= 3 mm and median <= 2 mm, <= 5 ms of processor time per frame pair
@@ -68,7 +72,9 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -204,8 +210,10 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
     rows = []
     lost_for = np.zeros(len(marker_set.names), dtype=int)
     lost_runs = 0
+    predicted = None                   # the body's prediction the labeller had for this pair
     for frame in frames:
         i = frame.index
+        body, predicted = predicted, (None if source.predictor is None else source.predictor())
         drawn = pairs.drawn.pop(i)
         stats = source.stats
         if take.timestamps_ns[i] - take.timestamps_ns[0] < take.settings.rest_s * 1e9:
@@ -225,7 +233,11 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
         missing = clear & ~seen
         lost_for = np.where(missing, lost_for + 1, np.where(clear, 0, lost_for))
         lost_runs += int(np.sum(lost_for == LOST_RUN_FRAMES))
-        rows.append({"labelled": int(seen.sum()), "correct": int(correct.sum()),
+        body_m = (np.full(len(truth), np.nan) if body is None
+                  else np.linalg.norm(body - truth, axis=1))
+        rows.append({"body_labelled_m": body_m[both & seen],
+                     "body_unlabelled_m": body_m[both & ~seen],
+                     "labelled": int(seen.sum()), "correct": int(correct.sum()),
                      "clear": int(clear.sum()), "clear_labelled": int((clear & seen).sum()),
                      "both": int(both.sum()), "both_labelled": int((both & seen).sum()),
                      "merged": int(merged.sum()), "errors_m": own[correct],
@@ -243,6 +255,13 @@ def summarise(rows: list[dict]) -> dict:
     if not len(errors):
         errors = np.array([np.nan])
     cpu_ms = 1e-6 * np.array([r["ns_cpu"] for r in rows] or [np.nan], dtype=float)
+    body = {}
+    for which in ("labelled", "unlabelled"):
+        e = np.concatenate([r[f"body_{which}_m"] for r in rows] + [np.full(1, np.nan)])
+        e = e[~np.isnan(e)]
+        body[f"body_{which}_median_mm"] = float(1e3 * np.median(e)) if len(e) else float("nan")
+        body[f"body_{which}_p90_mm"] = (float(1e3 * np.percentile(e, 90)) if len(e)
+                                        else float("nan"))
     return {"frames": len(rows),
             "labels_right": total["correct"] / max(total["labelled"], 1),
             "present": total["clear_labelled"] / max(total["clear"], 1),
@@ -252,7 +271,40 @@ def summarise(rows: list[dict]) -> dict:
             "median_mm": float(1e3 * np.median(errors)),
             "lost_runs": total["lost_runs"],
             "cpu_ms_per_pair": float(np.median(cpu_ms)),
-            "cpu_ms_per_pair_p99": float(np.percentile(cpu_ms, 99))}
+            "cpu_ms_per_pair_p99": float(np.percentile(cpu_ms, 99)), **body}
+
+
+class LabellingTake(NamedTuple):
+    """One take of the benchmark (module docstring): the held-out subject, its segment, the
+    marker set's name and the set on the performer's skeleton, the fold's model, the
+    condition and the rendered take (`capture.synthetic_rig.take_from_motion`)."""
+
+    subject: str
+    segment: int
+    set_name: str
+    marker_set: object
+    skeleton: object
+    model: object
+    condition: str
+    take: object
+
+
+def labelling_takes(shared, segments_per_subject: int) -> Iterator[LabellingTake]:
+    """Every take of the benchmark, subject by subject (each fold's model trained once)."""
+    clips = load_clips([shared / "body" / "cmu31"], FPS, quiet=True)
+    walks = [c for c in clips if c.path.parent.name == "walk"]
+    for subject in sorted({c.subject for c in walks}):
+        model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
+        own = [c for c in walks if c.subject == subject]
+        pieces = [s for c in own for s in segments(c.motion, segments_per_subject)]
+        for k, motion in enumerate(pieces[:segments_per_subject]):
+            for set_name, path in MARKER_SETS.items():
+                marker_set = load_marker_set(path, motion.skeleton)
+                for condition, rig in CONDITIONS.items():
+                    yield LabellingTake(subject, k, set_name, marker_set, motion.skeleton,
+                                        model, condition,
+                                        take_from_motion(motion, marker_set,
+                                                         replace(rig, seed=k)))
 
 
 def main() -> None:
@@ -262,46 +314,37 @@ def main() -> None:
         raise SystemExit(f"--modes: of {', '.join(MODES)}")
     started = time.perf_counter()
     load_before = os.getloadavg()[0]
-    clips = load_clips([args.shared / "body" / "cmu31"], FPS, quiet=True)
-    walks = [c for c in clips if c.path.parent.name == "walk"]
-    subjects = sorted({c.subject for c in walks})
-    rows = {}
+    rows, subjects = {}, set()
     with threadpool_limits(limits=1):
-        for subject in subjects:
-            model = train_fold([c for c in clips if c.subject != subject], TrainingSettings())
-            own = [c for c in walks if c.subject == subject]
-            pieces = [s for c in own for s in segments(c.motion, args.segments_per_subject)]
-            for k, motion in enumerate(pieces[:args.segments_per_subject]):
-                skeleton = motion.skeleton
-                for set_name, path in MARKER_SETS.items():
-                    marker_set = load_marker_set(path, skeleton)
-                    for condition, rig in CONDITIONS.items():
-                        take = take_from_motion(motion, marker_set, replace(rig, seed=k))
-                        for mode in modes:
-                            got = run_take(take, marker_set, skeleton, model, mode,
-                                           args.truth_noise_m)
-                            rows.setdefault((set_name, condition, mode), []).extend(got)
-                            s = summarise(got)
-                            print(f"{subject} segment {k} {set_name} {condition} {mode}: "
-                                  f"right {100 * s['labels_right']:.2f} %, present "
-                                  f"{100 * s['present']:.1f} %, merged "
-                                  f"{100 * s['merged_share']:.1f} %, rms {s['rms_mm']:.2f} "
-                                  f"mm, lost runs {s['lost_runs']}", flush=True)
+        for t in labelling_takes(args.shared, args.segments_per_subject):
+            subjects.add(t.subject)
+            for mode in modes:
+                got = run_take(t.take, t.marker_set, t.skeleton, t.model, mode,
+                               args.truth_noise_m)
+                rows.setdefault((t.set_name, t.condition, mode), []).extend(got)
+                s = summarise(got)
+                print(f"{t.subject} segment {t.segment} {t.set_name} {t.condition} {mode}: "
+                      f"right {100 * s['labels_right']:.2f} %, present "
+                      f"{100 * s['present']:.1f} %, merged {100 * s['merged_share']:.1f} %, "
+                      f"rms {s['rms_mm']:.2f} mm, lost runs {s['lost_runs']}", flush=True)
     results = [{"markers": key[0], "condition": key[1], "mode": key[2],
                 "depth_noise_mm": 1e3 * depth_noise_m(CONDITIONS[key[1]]), **summarise(r)}
                for key, r in rows.items()]
     print(f"\n{'markers':8} {'condition':9} {'mode':12} {'right':>8} {'present':>8} "
-          f"{'all':>6} {'merged':>7} {'rms':>6} {'median':>7} {'lost':>5} {'cpu ms':>7}")
+          f"{'all':>6} {'merged':>7} {'rms':>6} {'median':>7} {'lost':>5} {'cpu ms':>7} "
+          f"{'body mm':>15}")
     for r in results:
         print(f"{r['markers']:8} {r['condition']:9} {r['mode']:12} "
               f"{100 * r['labels_right']:7.2f}% {100 * r['present']:7.1f}% "
               f"{100 * r['present_all']:5.1f}% {100 * r['merged_share']:6.1f}% "
               f"{r['rms_mm']:6.2f} {r['median_mm']:7.2f} {r['lost_runs']:5d} "
-              f"{r['cpu_ms_per_pair']:4.2f}/{r['cpu_ms_per_pair_p99']:.1f}")
+              f"{r['cpu_ms_per_pair']:4.2f}/{r['cpu_ms_per_pair_p99']:.1f} "
+              f"{r['body_labelled_median_mm']:5.0f}/{r['body_labelled_p90_mm']:.0f} "
+              f"{r['body_unlabelled_median_mm']:5.0f}/{r['body_unlabelled_p90_mm']:.0f}")
     load = (load_before, os.getloadavg()[0])
     print(f"targets: {TARGETS} ({time.perf_counter() - started:.0f} s, load average "
           f"{load[0]:.1f} -> {load[1]:.1f})")
-    write_report(args.out, {"subjects": subjects, "targets": TARGETS,
+    write_report(args.out, {"subjects": sorted(subjects), "targets": TARGETS,
                             "truth_noise_m": args.truth_noise_m,
                             "rigs": {k: vars(v) for k, v in CONDITIONS.items()},
                             "load_average": load, "seconds": time.perf_counter() - started,
