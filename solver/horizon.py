@@ -12,7 +12,9 @@ marker back after a gap is judged against that. The new frame is warm-started by
 extrapolating the learned dynamics (states) and constant velocity (root position and
 heading); then at most ``iterations`` damped Gauss-Newton (Levenberg-Marquardt) steps run on
 history and window, and a pose is emitted: the newest frame (``lag = 0``) or frame
-``t - lag``, optionally extrapolated ``predict`` frames ahead. All of this up to the markers
+``t - lag``, optionally extrapolated ``predict`` frames ahead. A marker may also arrive as
+an observation other than a point, with its own information (a merged blob's rays:
+`capture.ray_observation`; `step`'s ``information_m2``). All of this up to the markers
 is known before the frame arrives: `RecedingHorizon.prepare` shifts the window (the
 marginalisation), warm-starts and linearises there (markers' Jacobian, priors' majorisers and
 normal equations), and `step` adds the markers' part, so a caller with idle time between
@@ -46,7 +48,7 @@ from solver.horizon_starts import FIRST_FRAME_ITERATIONS, REINIT_FRAMES, StartSe
 from solver.kernels import warm_up
 from solver.kinematics import points_world
 from solver.marginal import GaussianPrior, marginalised
-from solver.marker_noise import DEFAULT_SIGMA_M
+from solver.marker_noise import DEFAULT_SIGMA_M, observation_whitening
 from solver.model import StatisticalModel, stabilised_transition
 from solver.objective import (FRAME_HEADING, FRAME_POS, PriorWeights, frame_states,
                               root_acceleration_sqrt_precision)
@@ -149,6 +151,12 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
         self._dyn_normals: dict[int, tuple] = {}                   # per window length
         self.variables = np.zeros((0, self.frame_size))            # (F, n) window frames
         self.targets = np.zeros((0, len(self.marker_joints), 3))  # (F, M, 3)
+        #: (F, M, 3, 3) the whitening of the markers observed other than as points (`step`'s
+        #: ``information_m2``), NaN for the points, whose scale is their measured noise
+        self.target_whitening = np.zeros((0, len(self.marker_joints), 3, 3))
+        #: the newest frame's observations' whitening and arrival-test covariance (M, 3, 3)
+        #: each, NaN for its points (`_arriving_observations`)
+        self._arriving = self._arriving_observations(None)
         #: (m, n) the committed frames the window's dynamics reach back to, solved with the
         #: window under `history_prior`, what the terms of all frames before the window said
         #: about them (marginalised: `_commit`); None before the first frame
@@ -210,19 +218,35 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
 
     # --- per frame -------------------------------------------------------------------------
 
-    def step(self, markers_world_m: np.ndarray) -> PoseFeatures:
+    def step(self, markers_world_m: np.ndarray, information_m2: np.ndarray | None = None
+             ) -> PoseFeatures:
         """Take one frame of marker positions (M, 3), NaN = not seen; return the emitted pose
-        (root position, heading and features of one frame, arrays of shape (1, ...))."""
+        (root position, heading and features of one frame, arrays of shape (1, ...)).
+
+        ``information_m2`` (M, 3, 3), 1/m², or None: the markers observed other than as
+        points, each row a Gaussian's information about the marker (a merged blob's ray:
+        rank 2, nothing known along it), and its ``markers_world_m`` row a point of that
+        Gaussian's (on the ray; the one nearest the body's prediction keeps the arrival
+        test's error across it); NaN rows are points, weighted by their measured noise
+        (`solver.marker_noise`). An observation weighs its marker by its own information
+        alone, is judged on arrival under its own covariance (vague along what it does not
+        see: `solver.marker_noise.observation_whitening`) and stays out of the noise scales
+        and the start searches. ValueError for a malformed one."""
         markers_world_m = np.asarray(markers_world_m, dtype=float)
+        self._arriving = self._arriving_observations(information_m2, markers_world_m)
+        observed = ~np.isnan(self._arriving[0][:, 0, 0])
+        points = np.where(observed[:, None], np.nan, markers_world_m)   # the points alone
         if self.history is None:
-            self._take_noise(markers_world_m)
+            self._take_noise(points)
             self._only_frame(markers_world_m)
-            self._start_afresh(self._best_start(self._start_candidates(markers_world_m))[1])
+            self._start_afresh(self._best_start(self._start_candidates(points))[1])
             return self._emit()
         self.prepare()                     # before the markers: as the live loop prepares
         prepared, self._prepared = self._prepared, None
-        self._take_noise(markers_world_m)
+        self._take_noise(points)
         self.targets = np.concatenate([self.targets, markers_world_m[None]])
+        self.target_whitening = np.concatenate([self.target_whitening,
+                                                self._arriving[0][None]])
         self.inlier_probability = np.concatenate(
             [self.inlier_probability, self._inlier_probabilities(prepared)[None]])
         iterations = START_ITERATIONS if self._padding else self.settings.iterations
@@ -230,17 +254,39 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
         if solved is None or not np.all(np.isfinite(solved)):   # lost: afresh on this frame
             self.reset()
             self._recent_markers_m.pop()
-            return self.step(markers_world_m)
+            return self.step(markers_world_m, information_m2)
         self.history, self.variables = solved[:len(self.history)], solved[len(self.history):]
-        far = np.flatnonzero(self._rejected_run == REINIT_FRAMES)
+        far = np.flatnonzero((self._rejected_run == REINIT_FRAMES) & ~observed)
         if len(far):
-            self._reinitialise(markers_world_m, far)
+            self._reinitialise(points, far)
         return self._emit()
+
+    def _arriving_observations(self, information_m2, markers_world_m=None
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """`step`'s ``information_m2`` checked -> the whitening and the arrival test's
+        covariance (M, 3, 3) each (`solver.marker_noise.observation_whitening`), NaN rows
+        for the points."""
+        m = len(self.marker_joints)
+        whitening, covariance = np.full((2, m, 3, 3), np.nan)
+        if information_m2 is None:
+            return whitening, covariance
+        info = np.asarray(information_m2, dtype=float)
+        if info.shape != (m, 3, 3):
+            raise ValueError(f"information_m2 must be ({m}, 3, 3), got {info.shape}")
+        given = ~np.isnan(info).all(axis=(1, 2))
+        if np.isnan(info[given]).any():
+            raise ValueError("an observation's information is all numbers or all NaN")
+        if np.isnan(markers_world_m[given]).any():
+            raise ValueError("an observed marker needs a point of its observation")
+        if given.any():
+            whitening[given], covariance[given] = observation_whitening(info[given])
+        return whitening, covariance
 
     def _only_frame(self, markers_world_m: np.ndarray) -> None:
         """The markers (M, 3) as the only frame's, all taken in: a take's first."""
         self.inlier_probability = np.ones((1, len(self.marker_joints)))
         self.targets = markers_world_m[None]
+        self.target_whitening = self._arriving[0][None]
 
     def _start_afresh(self, start: np.ndarray) -> None:
         """The take's first frame (`_only_frame`; or the first after a reset) solved from
@@ -290,6 +336,7 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
         """Forget the window and the history: the next frame starts afresh."""
         self.variables = np.zeros((0, self.frame_size))
         self.targets = np.zeros((0, len(self.marker_joints), 3))
+        self.target_whitening = np.zeros((0, len(self.marker_joints), 3, 3))
         self.history, self.history_prior = None, None
         self._recent = np.zeros((0, self.model.num_states))
         self._prepared = None
@@ -324,6 +371,7 @@ class RecedingHorizon(StartSearch, MarkerJudgement, WindowEquations):
         self._recent = np.concatenate([self._recent, committed[:, self._states]]
                                       )[-self._anchor_frames:]
         self.variables, self.targets = self.variables[1:], self.targets[1:]
+        self.target_whitening = self.target_whitening[1:]
         self.inlier_probability = self.inlier_probability[1:]
         self.committed += 1
 

@@ -150,7 +150,20 @@ class WindowEquations:
         prob[:known] = self.inlier_probability[:known]
         weights = prob / (self.marker_sigma_m ** 2)
         return {"seen": seen, "marker_weights": np.where(seen, weights, 0.0),
-                "targets": np.nan_to_num(targets)}
+                "targets": np.nan_to_num(targets),
+                "shapes": self._marker_shapes(self.target_whitening[:count])}
+
+    def _marker_shapes(self, whitening: np.ndarray) -> np.ndarray | None:
+        """(F, M, 3, 3) each marker residual's shape, by which its weighted residual is
+        multiplied: the identity for a point (its weight holds its noise), and for a marker
+        observed otherwise (`RecedingHorizon.step`'s ``information_m2``) its whitening times
+        the noise scale its weight divides by, so that the two together are its whitening.
+        None when every marker is a point (the shapes are all the identity)."""
+        point = np.isnan(whitening[..., 0, 0])
+        if point.all():
+            return None
+        scaled = self.marker_sigma_m[None, :, None, None] * np.nan_to_num(whitening)
+        return np.where(point[..., None, None], np.eye(3), scaled)
 
     def _prior_terms(self, u: np.ndarray) -> dict:
         """The dynamics' whitening and the pose prior's majoriser of the window frames of u
@@ -246,8 +259,11 @@ class WindowEquations:
     def _marker_residuals(points: np.ndarray, terms: dict) -> np.ndarray:
         """The markers' weighted residuals (F, 3 M) at their solved positions ``points``."""
         root_w = np.sqrt(terms["marker_weights"])[..., None]
-        return np.where(terms["seen"][..., None], root_w * (points - terms["targets"]),
-                        0.0).reshape(len(points), -1)
+        shaped = points - terms["targets"]
+        if terms["shapes"] is not None:
+            shaped = np.einsum("fmij,fmj->fmi", terms["shapes"][:len(points)], shaped)
+        return np.where(terms["seen"][..., None], root_w * shaped, 0.0).reshape(len(points),
+                                                                                 -1)
 
     def _prior_blocks(self, u: np.ndarray, terms: dict) -> dict[str, np.ndarray]:
         """The priors' residuals at u (H + F, n): per window frame (F, r), dynamics, pose
@@ -330,18 +346,22 @@ class WindowEquations:
         """The markers' weighted residuals (F, 3 M), weighted Jacobian (F, 3 M, n) and
         gradient (F n,) in the window frames' variables."""
         r_m = self._marker_residuals(lin.points, terms)
-        jac_w = self._weighted_jacobian(lin, terms["marker_weights"])
+        jac_w = self._weighted_jacobian(lin, terms["marker_weights"], terms["shapes"])
         return r_m, jac_w, np.einsum("kra,kr->ka", jac_w, r_m).ravel()
 
     @staticmethod
-    def _weighted_jacobian(lin: "Linearisation", weights: np.ndarray) -> np.ndarray:
+    def _weighted_jacobian(lin: "Linearisation", weights: np.ndarray,
+                           shapes: np.ndarray | None) -> np.ndarray:
         """The markers' Jacobian (F', 3 M, n) of the window's first F' frames, each marker's
-        rows times the square root of its weight (F', M)."""
+        rows times its shape (F', M, 3, 3; `_marker_shapes`, None: the identity) and the
+        square root of its weight (F', M)."""
         n = lin.v.shape[1]
         if not len(weights):
             return np.zeros((0, 0, n))
-        return (lin.jac_v[:len(weights)] * np.sqrt(weights)[..., None, None]).reshape(
-            len(weights), -1, n)
+        shaped = lin.jac_v[:len(weights)]
+        if shapes is not None:
+            shaped = np.einsum("fmij,fmjn->fmin", shapes[:len(weights)], shaped)
+        return (shaped * np.sqrt(weights)[..., None, None]).reshape(len(weights), -1, n)
 
     def _prior_normal_equations(self, u: np.ndarray, terms: dict, blocks: dict
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -395,7 +415,7 @@ class WindowEquations:
                 points = lin.points
             if check_lost and iteration == 0:
                 err = np.linalg.norm(lin.points[-1] - self.targets[-1], axis=-1)
-                seen = ~np.isnan(err)
+                seen = ~np.isnan(err) & np.isnan(self.target_whitening[-1, :, 0, 0])
                 if seen.any() and median_of_few(err[seen]) > RESET_DISTANCE_M:
                     return None
             terms = {**lin.priors, **self._marker_weights()}

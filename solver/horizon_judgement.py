@@ -38,9 +38,10 @@ class MarkerJudgement:
         priors and the window's older markers: all that is known before the markers arrive
         (`prepare`)."""
         n = lin.v.shape[1]
-        older = self._marker_weights()["marker_weights"]                  # (F - 1, M)
+        older = self._marker_weights()                                     # F - 1 frames
         exact = self._eliminated(lin, 0.0)
-        normal = with_marker_blocks(exact.normal, self._weighted_jacobian(lin, older), 0)
+        normal = with_marker_blocks(exact.normal, self._weighted_jacobian(
+            lin, older["marker_weights"], older["shapes"]), 0)
         cov = dense_frame_covariance(normal, len(lin.v) - lin.num_history - 1, n)
         jac = lin.jac_v[-1]                                                  # (M, 3, n)
         return np.einsum("man,nk,mbk->mab", jac, cov, jac)
@@ -59,7 +60,9 @@ class MarkerJudgement:
         error = self.targets[-1] - lin.points[-1]
         seen = ~np.any(np.isnan(error), axis=1)
         prob = np.zeros(len(error))
-        predictive = lin.predictive_m2 + isotropic(self.marker_sigma_m)
+        observed = self._arriving[1]             # the observations' own covariances
+        predictive = lin.predictive_m2 + np.where(np.isnan(observed), isotropic(
+            self.marker_sigma_m), observed)
         prob[seen] = inlier_probability(error[seen], predictive[seen])
         if seen.any() and median_of_few(prob[seen]) < 0.5:
             prob[seen] = 1.0

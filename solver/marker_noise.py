@@ -47,6 +47,10 @@ CHI2_3_MEDIAN = 2.365973884375338
 OUTLIER_RATE = 0.05
 #: The volume an outlier may lie anywhere in (m^3): a 2 m cube about the performer.
 OUTLIER_VOLUME_M3 = 8.0
+#: A partial observation's scale (m) along what it does not see (a blob's ray: its depth),
+#: for the arrival test alone: half the outlier volume's side, so the test is as vague there
+#: as the volume a marker may lie in.
+VAGUE_OBSERVATION_M = 0.5 * OUTLIER_VOLUME_M3 ** (1.0 / 3.0)
 
 
 def nan_median(a: np.ndarray, axis: int) -> np.ndarray:
@@ -81,6 +85,31 @@ def robust_sigma_m(markers_m: np.ndarray) -> np.ndarray:
         return np.full(markers_m.shape[1], np.nan)
     diff = np.diff(markers_m, n=4, axis=0) / np.sqrt(np.sum(FOURTH_DIFFERENCE ** 2))
     return np.maximum(robust_scale_m(diff), SIGMA_FLOOR_M)
+
+
+def observation_whitening(information_m2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Markers observed other than as points (a merged blob's ray, rank 2; two rays; any
+    Gaussian): their information (N, 3, 3), 1/m², symmetric and positive semi-definite ->
+    the whitening W (N, 3, 3), symmetric with W W = information (the residual ``W (p -
+    point)`` is the observation's negative log-density, halved and rooted), and the
+    covariance (N, 3, 3) of the arrival test, `VAGUE_OBSERVATION_M` along any direction the
+    observation does not see. ValueError for a matrix not symmetric or with a negative
+    eigenvalue."""
+    info = np.asarray(information_m2, dtype=float).reshape(-1, 3, 3)
+    if not np.all(np.isfinite(info)):
+        raise ValueError("an observation's information must be finite")
+    scale = np.abs(info).max(axis=(1, 2), initial=0.0)
+    if not np.allclose(info, np.swapaxes(info, 1, 2), rtol=0.0, atol=1e-9 * scale.max(
+            initial=1.0)):
+        raise ValueError("an observation's information must be symmetric")
+    w, v = np.linalg.eigh(info)
+    if np.any(w < -1e-9 * scale[:, None]):
+        raise ValueError("an observation's information must be positive semi-definite")
+    w = np.maximum(w, 0.0)
+    whitening = np.einsum("nik,nk,njk->nij", v, np.sqrt(w), v)
+    covariance = np.einsum("nik,nk,njk->nij", v,
+                           1.0 / np.maximum(w, VAGUE_OBSERVATION_M ** -2), v)
+    return whitening, covariance
 
 
 def isotropic(sigma_m: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """The receding-horizon solver (`solver.horizon`): its block-built normal equations against
-finite differences of its residuals, robustness to a ghost marker, occlusions and lag."""
+finite differences of its residuals, robustness to a ghost marker, occlusions and lag, and
+markers observed other than as points (a ray)."""
 
 import numpy as np
 import pytest
@@ -53,6 +54,22 @@ def test_lag_operator_and_second_differences_are_the_innovations_and_acceleratio
 def test_normal_equations_match_finite_differences(setting, window):
     _, _, _, _, markers = setting
     horizon, _ = run(setting, markers[:12], window=window)
+    _check_normal_equations(horizon)
+
+
+def test_normal_equations_with_a_ray_observation_match_finite_differences(setting):
+    _, _, _, _, markers = setting
+    ray = np.array([0.0, 0.6, 0.8])
+    info = np.full((12,) + markers.shape[1:] + (3,), np.nan)
+    info[6:, 2] = (np.eye(3) - np.outer(ray, ray)) / 0.01 ** 2
+    horizon, _ = _run_observed(setting, markers[:12], info)
+    assert not np.isnan(horizon.target_whitening[-1, 2]).any()
+    _check_normal_equations(horizon)
+
+
+def _check_normal_equations(horizon):
+    """The block-built normal equations of the horizon's objective against finite
+    differences of its residuals, about its solved frames."""
     rng = np.random.default_rng(0)
     known = horizon._known()                      # the history frames, then the window's
     v = known + 1e-3 * rng.standard_normal(known.shape)
@@ -311,8 +328,8 @@ def test_an_arm_that_moved_faster_than_predicted_is_re_initialised():
     is then far from the body's prediction and is not taken in. After `REINIT_FRAMES` the
     arm is solved afresh from the start poses' arms (`RecedingHorizon._reinitialise`), and
     the hand follows its marker; without that it stays half a metre off until the marker
-    is taken in again (``noise_s``) a second after it went. A ghost the arm cannot reach changes nothing
-    (`test_a_ghost_marker_does_not_drag_the_body`)."""
+    is taken in again (``noise_s``) a second after it went. A ghost the arm cannot reach
+    changes nothing (`test_a_ghost_marker_does_not_drag_the_body`)."""
     from solver.horizon import REINIT_FRAMES
     from solver.kinematics import forward_kinematics
     from solver.rotations import matrix_from_rotvec
@@ -369,3 +386,65 @@ def test_the_factory_makes_the_marker_sets_solver_at_the_models_rate_by_default(
         model, skeleton, SimpleNamespace(joints=six.joints[:2], offsets_m=six.offsets_m[:2]),
         60.0, HorizonSettings(window=3))
     assert other.fps == 60.0 and other.settings.window == 3 and len(other.marker_joints) == 2
+
+
+def _run_observed(setting, markers, information):
+    model, truth, _, joints, _ = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings())
+    poses = [horizon.step(m, i) for m, i in zip(markers, information)]
+    root = np.concatenate([p.root_pos_world_m for p in poses])
+    heading = np.concatenate([p.heading_rad for p in poses])
+    _, pos = pose_forward(horizon.layout, root, heading, np.concatenate([p.y for p in poses]))
+    return horizon, pos
+
+
+def test_no_observations_change_nothing(setting):
+    _, _, _, _, markers = setting
+    _, plain = run(setting, markers)
+    _, with_nan = _run_observed(setting, markers, np.full(markers.shape + (3,), np.nan))
+    np.testing.assert_array_equal(with_nan, plain)
+
+
+def test_a_hand_seen_only_along_a_ray_is_held_across_it_and_free_along_it(setting):
+    """The left hand seen by one camera only for 15 frames (a merged blob's ray, 1 cm across):
+    given at a point of the ray 40 cm off the hand, it holds the hand across the ray as the
+    hand's own point would, and does not pull it along."""
+    _, _, _, joints, markers = setting
+    ray = np.array([1.0, 0.0, 0.0])                        # the camera looks along world x
+    across = np.eye(3) - np.outer(ray, ray)
+    observed = markers.copy()
+    observed[15:30, 2] += 0.4 * ray
+    info = np.full(markers.shape + (3,), np.nan)
+    info[15:30, 2] = across / 0.01 ** 2
+    _, pos = _run_observed(setting, observed, info)
+    hidden = markers.copy()
+    hidden[15:30, 2] = np.nan
+    _, carried = run(setting, hidden)
+    error = pos[15:30, joints[2]] - markers[15:30, 2]
+    carried_error = carried[15:30, joints[2]] - markers[15:30, 2]
+    across_m = np.linalg.norm(error @ across, axis=1)
+    assert across_m.mean() < 0.01
+    assert across_m.mean() < 0.2 * np.linalg.norm(carried_error @ across, axis=1).mean()
+    along_m = np.abs(error @ ray)
+    assert along_m.max() < 0.1                             # the 40 cm along it is not followed
+
+
+def test_malformed_observations_are_refused(setting):
+    model, truth, _, joints, markers = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings())
+    m = len(joints)
+    bad = {"shape": np.full((m, 3), np.nan),
+           "part": np.where(np.arange(3) == 0, np.nan, np.eye(3))[None].repeat(m, 0),
+           "negative": np.broadcast_to(-np.eye(3), (m, 3, 3)).copy(),
+           "asymmetric": np.broadcast_to(np.triu(np.ones((3, 3))), (m, 3, 3)).copy()}
+    for what, info in bad.items():
+        with pytest.raises(ValueError):
+            horizon.step(markers[0], info)
+    no_point = markers[0].copy()
+    no_point[2] = np.nan
+    info = np.full((m, 3, 3), np.nan)
+    info[2] = np.eye(3)
+    with pytest.raises(ValueError, match="point"):
+        horizon.step(no_point, info)

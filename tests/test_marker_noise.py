@@ -3,6 +3,7 @@
 import warnings
 
 import numpy as np
+import pytest
 
 from solver.marker_noise import (DEFAULT_SIGMA_M, SIGMA_FLOOR_M, inlier_probability,
                                  nan_median, robust_sigma_m)
@@ -54,3 +55,21 @@ def test_nan_median_is_numpys():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 np.testing.assert_allclose(nan_median(a, axis), np.nanmedian(a, axis=axis))
+
+
+def test_an_observations_whitening_and_its_vague_covariance():
+    from solver.marker_noise import VAGUE_OBSERVATION_M, observation_whitening
+    ray = np.array([0.6, 0.0, 0.8])
+    info = (np.eye(3) - np.outer(ray, ray)) / 0.01 ** 2    # a ray, 1 cm across
+    full = np.diag([1.0, 4.0, 9.0]) / 0.02 ** 2            # a Gaussian point
+    whitening, covariance = observation_whitening(np.stack([info, full]))
+    np.testing.assert_allclose(whitening @ whitening, [info, full], atol=1e-6)
+    np.testing.assert_allclose(whitening, np.swapaxes(whitening, 1, 2), atol=1e-9)
+    # nothing is seen along the ray: the arrival test is vague there, exact across it
+    assert ray @ covariance[0] @ ray == pytest.approx(VAGUE_OBSERVATION_M ** 2)
+    side = np.array([0.0, 1.0, 0.0])
+    assert side @ covariance[0] @ side == pytest.approx(0.01 ** 2)
+    np.testing.assert_allclose(covariance[1], np.linalg.inv(full))
+    for bad in (-np.eye(3), np.triu(np.ones((3, 3))), np.full((3, 3), np.nan)):
+        with pytest.raises(ValueError):
+            observation_whitening(bad[None])

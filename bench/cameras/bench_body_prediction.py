@@ -19,6 +19,13 @@ Visibility:
     only the markers whose spot touches no other's in either view (no other within
     `bench.cameras.bench_labelling.MERGE_PX`): what a labeller could label at best, since a
     merged blob's point is neither marker's.
+``rays``
+    the unmerged markers as points, and each merged one as its rays
+    (`capture.ray_observation`, given to the solver as an observation, ``information_m2``):
+    in a view where it merged, the ray through the merged spots' centre, `MERGED_SIGMA_PX`
+    across; in a view where its spot stands alone, the ray through its own jittered spot,
+    the jitter across (at least the solver's noise floor). What a labeller that names the
+    merged blobs' markers could give the solver at best.
 
 The solver is the live one (`solver.horizon.RecedingHorizon.for_marker_set`, default
 settings), and the prediction the labeller's (`runtime.live.body_following.MarkerPredictor`,
@@ -42,11 +49,17 @@ from threadpoolctl import threadpool_limits
 from bench.cameras.bench_labelling import (MERGE_PX, REST_S, labelling_takes, nearest_other_px,
                                            projected_px)
 from bench.common import bench_arguments, write_report
+from capture.ray_observation import pixel_rays, rays_information
 from capture.triangulation import StereoGeometry, triangulate
 from runtime.live.body_following import MarkerPredictor
 from solver.horizon import RecedingHorizon
+from solver.marker_noise import SIGMA_FLOOR_M
 
-VISIBILITY = ("all", "unmerged")
+VISIBILITY = ("all", "unmerged", "rays")
+#: How far across its ray a merged marker lies from the merged spots' centre, one standard
+#: deviation in pixels: the spots within `MERGE_PX` of it, so within a disc of that radius,
+#: whose per-axis spread is half the radius.
+MERGED_SIGMA_PX = MERGE_PX / 2.0
 
 
 def _extra(parser):
@@ -64,6 +77,36 @@ def measured_points(take, frame: int, rng: np.random.Generator) -> np.ndarray:
     return triangulate(geometry.projection0, geometry.projection1, *pixels)
 
 
+def merged_observations(take, frame: int, pixels: list[np.ndarray], merged: np.ndarray,
+                        near_m: np.ndarray, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The markers merged in a view (``merged`` (2, M) bool; ``pixels`` each view's true
+    undistorted pixels (M, 2)) as their rays (module docstring, ``rays``): their points
+    (M, 3) and information (M, 3, 3), NaN for the others; ``near_m`` (M, 3) the body's
+    prediction (or the truth's mean before there is one)."""
+    m = merged.shape[1]
+    points, information = np.full((m, 3), np.nan), np.full((m, 3, 3), np.nan)
+    jitter = take.settings.spot_jitter_px
+    for k in np.flatnonzero(merged.any(axis=0)):
+        origins, directions, sigmas = [], [], []
+        for cam, px, alone in zip(take.cameras, pixels, ~merged):
+            if alone[k]:
+                spot, sigma_px = px[k], jitter
+            else:
+                group = np.linalg.norm(px - px[k], axis=1) <= MERGE_PX
+                spot, sigma_px = px[group].mean(axis=0), MERGED_SIGMA_PX
+            if jitter > 0:
+                spot = spot + rng.normal(0.0, jitter, 2)
+            origin, d = pixel_rays(cam, spot[None])
+            depth_m = np.linalg.norm(near_m[k] - origin)
+            origins.append(origin)
+            directions.append(d[0])
+            sigmas.append(max(sigma_px * depth_m / cam.matrix[0, 0], SIGMA_FLOOR_M))
+        information[k], points[k] = rays_information(np.array(origins), np.array(directions),
+                                                     np.array(sigmas), near_m[k])
+    return points, information
+
+
 def run_take(t, visibility: str) -> dict[str, list[np.ndarray]]:
     """One take through the solver (module docstring): the errors (m) of the prediction for
     the seen and the hidden markers, and of the points, frame by frame."""
@@ -76,15 +119,23 @@ def run_take(t, visibility: str) -> dict[str, list[np.ndarray]]:
     for i in range(take.num_frames):
         truth = take.markers_world_m[i]
         points = measured_points(take, i, rng)
-        shown = (np.ones(len(truth), dtype=bool) if visibility == "all" else
-                 (nearest_other_px(projected_px(take, i), every) > MERGE_PX).all(axis=0))
+        merged = (np.zeros((2, len(truth)), dtype=bool) if visibility == "all" else
+                  nearest_other_px(projected_px(take, i), every) <= MERGE_PX)
+        shown = ~merged.any(axis=0)
         predicted = predictor()
         if predicted is not None and take.timestamps_ns[i] - take.timestamps_ns[0] >= REST_S * 1e9:
             error = np.linalg.norm(predicted - truth, axis=1)
             out["seen"].append(error[shown])
             out["hidden"].append(error[~shown])
             out["points"].append(np.linalg.norm(points - truth, axis=1)[shown])
-        horizon.step(np.where(shown[:, None], points, np.nan))
+        markers, information = np.where(shown[:, None], points, np.nan), None
+        if visibility == "rays":
+            near = (predicted if predicted is not None
+                    else np.broadcast_to(truth.mean(axis=0), truth.shape))
+            pixels = [cam.undistort(cam.project(truth)) for cam in take.cameras]
+            ray_points, information = merged_observations(take, i, pixels, merged, near, rng)
+            markers = np.where(shown[:, None], points, ray_points)
+        horizon.step(markers, information)
         predictor.update(horizon.newest_markers_world_m())
     return out
 
