@@ -23,8 +23,8 @@ matched as a group by their shape, and a point two lost markers could both take 
 unless one is much the nearer (the labeller's own prediction of a lost marker follows
 whatever point it was last given, so it carries a wrong label on); then, with distance
 bounds, by elimination (`capture.reacquisition.eliminated_points`): a free point only one
-unlabelled marker can be, by its distances to the labelled ones, is that marker's. Without them, every
-marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
+unlabelled marker can be, by its distances to the labelled ones, is that marker's. Without
+them, every marker is assigned at once as the tracked ones are. Gate: ``gate_m`` + a share of the
 marker's own per-frame motion + a growth per frame lost, capped; then widened for the points'
 own noise, measured on the bootstrap's rest pose, up to half the distance to the marker's
 nearest neighbour (`capture.gating`). Unmatched points are ghosts (counted); unmatched

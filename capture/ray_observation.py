@@ -13,7 +13,7 @@ the pixel scale at the marker's distance, ``sigma_px z / f``. Rays add as inform
 Measured (BENCHMARKS.md, issue 19, session 17; `bench.cameras.bench_body_prediction`, every
 label right): giving the solver the merged markers of the side-on walks as their blobs' rays,
 not dropping them, takes the dense jittered set's one-frame prediction of those markers from
-29 / 92 to 16 / 39 mm (median / 90th percentile).
+29 / 92 to 15 / 32 mm (median / 90th percentile).
 
 Pure functions, world frame, metres.
 """

@@ -36,11 +36,11 @@ __all__ = ["MotionCalibration", "calibrate_offsets_over_motion", "motion_frames"
 #: poses for every segment to turn, few enough for a few seconds' fit.
 MAX_MOTION_FRAMES = 120
 #: Each joint's rotation about its start pose (the live solver's), per axis and frame (rad):
-#: what holds the turns few markers see near the poses the model's prior chose. Measured with
-#: `runtime.cameras.calibrate_markers.fit_offsets_over_motion` (BENCHMARKS.md, issue 18): on the real
-#: CMU takes, leave one marker out, 0.05-0.3 rad gave 0.55-0.85 cm, 1 rad 1.16 / 2.29 cm and
-#: 10 rad (no hold) 2.70 cm; on virtual markers worn 2-4 cm off, joint error 0.84 cm at 0.3
-#: rad (4 rounds) against 1.90 cm at 0.1 rad (2 rounds).
+#: what holds the turns few markers see near the poses the model's prior chose. Measured
+#: with `runtime.cameras.calibrate_markers.fit_offsets_over_motion` (BENCHMARKS.md, issue
+#: 18): on the real CMU takes, leave one marker out, 0.05-0.3 rad gave 0.55-0.85 cm, 1 rad
+#: 1.16 / 2.29 cm and 10 rad (no hold) 2.70 cm; on virtual markers worn 2-4 cm off, joint
+#: error 0.84 cm at 0.3 rad (4 rounds) against 1.90 cm at 0.1 rad (2 rounds).
 ROTATION_SIGMA_RAD = 0.3
 #: A marker's per-frame noise (m) before the fit has measured it (RMS of its residuals over
 #: the residuals' degrees of freedom).

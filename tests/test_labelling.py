@@ -167,7 +167,7 @@ def test_reach_is_the_chain_between_two_markers_stretched_straight():
     bounds = marker_distance_bounds(skeleton, markers)
     assert bounds[0, 1, 0] == 0 and bounds[0, 1, 1] == pytest.approx(1.05)
     assert bounds[2, 3, 0] == bounds[2, 3, 1] == pytest.approx(0.2)
-    assert np.isnan(bounds[np.arange(4), np.arange(4)]).all()
+    assert np.isnan(np.diagonal(bounds, axis1=0, axis2=1)).all()        # no bound to itself
 
 
 def _tetra_bounds():

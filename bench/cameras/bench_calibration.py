@@ -1,7 +1,8 @@
 """Calibration benchmark: accuracy and time of `pantomap calibrate cameras` on the synthetic
 two-camera rig of the tests (known lenses and poses, 640 x 480 MP4 videos).
 
-    .venv/bin/python -m bench.cameras.bench_calibration [--views 24] [--seeds 3] [--out bench/results/calibration.json]
+    .venv/bin/python -m bench.cameras.bench_calibration [--views 24] [--seeds 3]
+        [--out bench/results/calibration.json]
 
 Per seed: a new set of board poses; the errors of focal lengths (relative), principal points
 (px), baseline (relative), relative rotation (deg), the floor-board world frame (up axis and
