@@ -32,6 +32,7 @@ import numpy as np
 
 from capture.point_distances import squared_distances
 from capture.rest_pose_fit import rest_pose, rest_pose_markers
+from solver.kinematics import ancestor_mask
 
 __all__ = ["distance_bounds_from_joints", "marker_distance_bounds", "marker_reach_m",
            "calibrated_bounds", "inconsistent_markers"]
@@ -75,25 +76,6 @@ def marker_distance_bounds(skeleton, marker_set) -> np.ndarray:
     return out
 
 
-def _path_lengths_m(parents: np.ndarray, bone_m: np.ndarray) -> np.ndarray:
-    """(J, J) the length of the tree path between every two joints, metres: ``bone_m`` (J,)
-    the length of each joint's bone to its parent (the root's unused)."""
-    j = len(parents)
-    depth_m = np.zeros(j)
-    ancestors = [[i] for i in range(j)]
-    for i in range(j):                                     # parents come before children
-        if parents[i] >= 0:
-            depth_m[i] = depth_m[parents[i]] + bone_m[i]
-            ancestors[i] = ancestors[parents[i]] + [i]
-    out = np.zeros((j, j))
-    for a in range(j):
-        for b in range(a + 1, j):
-            common = len([x for x, y in zip(ancestors[a], ancestors[b]) if x == y])
-            lca = ancestors[a][common - 1]
-            out[a, b] = out[b, a] = depth_m[a] + depth_m[b] - 2.0 * depth_m[lca]
-    return out
-
-
 def marker_reach_m(skeleton, marker_set) -> np.ndarray:
     """(M, M) the farthest two markers can be apart in any pose, metres: each marker's
     distance to its joint's centre plus the bones' lengths along the tree between the two
@@ -103,7 +85,9 @@ def marker_reach_m(skeleton, marker_set) -> np.ndarray:
     joints = np.asarray(marker_set.joints)
     parents = np.asarray(skeleton.parents)
     bone_m = np.linalg.norm(np.asarray(skeleton.offsets_m, dtype=float), axis=1)
-    path = _path_lengths_m(parents, bone_m)[np.ix_(joints, joints)]
+    # the bones between two joints: those above one of them and not the other
+    above = ancestor_mask(parents)[joints]                                  # (M, J)
+    path = (above[:, None, :] ^ above[None, :, :]) @ bone_m
     arm = np.linalg.norm(rest - joints_world[joints], axis=1)
     reach = arm[:, None] + path + arm[None]
     same = joints[:, None] == joints[None]
