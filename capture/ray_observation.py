@@ -15,6 +15,12 @@ label right): giving the solver the merged markers of the side-on walks as their
 not dropping them, takes the dense jittered set's one-frame prediction of those markers from
 29 / 92 to 15 / 32 mm (median / 90th percentile).
 
+In the two-camera pipeline (`blob_observations`) the marker's blob in each view is found by
+the body's prediction: a marker left unlabelled in a tracking frame takes, in each view, the
+blob whose reach holds its predicted pixel (the blob's radius plus the view's median one, as
+`capture.merges` reaches), and is seen within that reach across the ray (half of it, one
+standard deviation: a marker anywhere within a disc spreads half its radius per axis).
+
 Pure functions, world frame, metres.
 """
 
@@ -22,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pixel_rays", "rays_information"]
+__all__ = ["pixel_rays", "rays_information", "blob_observations"]
 
 
 def pixel_rays(camera, pixels_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,3 +61,49 @@ def rays_information(origins_m: np.ndarray, directions: np.ndarray, across_sigma
     fill = unseen @ unseen.T
     point = np.linalg.solve(information + fill, pull + fill @ near)
     return information, point
+
+
+def blob_observations(cameras, blobs_px, radii_px, expected_world_m: np.ndarray,
+                      expected_px: np.ndarray, markers: np.ndarray, usable_blobs=None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """``markers`` (indices) seen along the rays of the blobs their predictions fall in
+    (module docstring): their points (M, 3) and information (M, 3, 3), NaN rows for the
+    other markers and for those no blob reaches in either view.
+
+    cameras : the two `capture.camera_model.CameraCalibration`
+    blobs_px, radii_px : each view's (N_v, 2) undistorted blob centroids and (N_v,) radii
+    expected_world_m : (M, 3) the body's predicted markers; expected_px : (2, M, 2) their
+        pixels in each view
+    usable_blobs : each view's (N_v,) bool, the blobs that may give a ray (not those a kept
+        label's point was made of, which are that marker's), or None: all
+    """
+    m = len(expected_world_m)
+    points, information = np.full((m, 3), np.nan), np.full((m, 3, 3), np.nan)
+    rays = []
+    usable_blobs = usable_blobs or [None, None]
+    for cam, blobs, radii, expected, usable in zip(cameras, blobs_px, radii_px, expected_px,
+                                                   usable_blobs):
+        radii = np.asarray(radii, dtype=float)
+        if not len(radii):
+            rays.append(None)
+            continue
+        reach = radii + np.median(radii)
+        if usable is not None:
+            reach = np.where(usable, reach, 0.0)
+        d = np.linalg.norm(expected[:, None] - np.asarray(blobs, dtype=float)[None], axis=2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.where(np.isnan(d), np.inf, d) / reach[None]              # (M, N)
+        d = np.where(np.isnan(d), np.inf, d)
+        nearest = np.argmin(d, axis=1)
+        within = d[np.arange(m), nearest] < 1.0
+        origin, directions = pixel_rays(cam, np.asarray(blobs, dtype=float)[nearest])
+        rays.append((within, origin, directions, 0.5 * reach[nearest] / cam.matrix[0, 0]))
+    for k in np.asarray(markers, dtype=np.int64):
+        seen = [(o, d[k], s[k]) for within, o, d, s in filter(None, rays) if within[k]]
+        if not seen or np.isnan(expected_world_m[k]).any():
+            continue
+        origins = np.array([o for o, _, _ in seen])
+        sigmas = np.array([s * np.linalg.norm(expected_world_m[k] - o) for o, _, s in seen])
+        information[k], points[k] = rays_information(origins, np.array([d for _, d, _ in seen]),
+                                                      sigmas, expected_world_m[k])
+    return points, information

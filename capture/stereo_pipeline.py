@@ -27,11 +27,12 @@ from capture.camera_model import CameraCalibration
 from capture.assignment import rigid_groups_from_joints
 from capture.distance_bounds import distance_bounds_from_joints, marker_distance_bounds
 from capture.labelling import Labeller, LabellerSettings
+from capture.ray_observation import blob_observations
 from capture.rest_pose_fit import rest_pose_markers
 from capture.merges import blob_radii_px, merged_pairs
 from capture.triangulation import (StereoGeometry, epipolar_distances, match_and_triangulate,
                                    reproject)
-from runtime.types.frames import MarkerFrame
+from runtime.types.frames import MarkerFrame, MarkerObservations
 
 #: Matched pairs of the bootstrap's frames the blob noise is measured from: a scale's
 #: relative standard error from n normal samples is about 1 / sqrt(2 n), 9 % here; the dense
@@ -194,7 +195,18 @@ class StereoMarkerPipeline:
         self._measure_noise(undistorted, matches, result)
         positions = result.positions_world_m
         positions.setflags(write=False)
-        frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions)
+        observations = None
+        if predicted_world_m is not None and not result.bootstrapping:
+            of = result.point_of_marker
+            claimed = []
+            for view, blob_of_point in enumerate((matches.index0, matches.index1)):
+                c = np.zeros(len(undistorted[view]), dtype=bool)
+                c[np.asarray(blob_of_point)[of[of >= 0]]] = True
+                claimed.append(c)
+            observations = self._observations(positions, predicted_world_m, predicted_px,
+                                              undistorted, radii, claimed)
+        frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions,
+                            observations)
         t3 = time.perf_counter_ns()
         cpu3 = time.thread_time_ns()
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
@@ -202,6 +214,23 @@ class StereoMarkerPipeline:
                                      result.bootstrapping, searching, matches.points_world_m,
                                      result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
+
+    def _observations(self, positions, predicted_world_m, predicted_px, undistorted, radii,
+                      claimed) -> MarkerObservations | None:
+        """The markers left unlabelled, seen along the rays of the blobs their body
+        predictions fall in (`capture.ray_observation.blob_observations`), for the live
+        solver, but not of the blobs a kept label's point was made of (``claimed``, each
+        view's (N_v,) bool); None when there are none."""
+        unseen = np.flatnonzero(np.isnan(positions[:, 0])
+                                & ~np.isnan(predicted_world_m).any(axis=1))
+        if not len(unseen):
+            return None
+        points, information = blob_observations(self.cameras, undistorted, radii,
+                                                predicted_world_m, predicted_px, unseen,
+                                                [~c for c in claimed])
+        if np.isnan(points[:, 0]).all():
+            return None
+        return MarkerObservations(points, information)
 
     def _measure_noise(self, undistorted, matches, result) -> None:
         """Until the blob noise is measured: keep the epipolar distances of the pairs matched

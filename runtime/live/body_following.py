@@ -47,6 +47,6 @@ def body_followed_frames(source, horizon, step: int = 1) -> Iterator:
     predictor = source.predictor = MarkerPredictor()
     for frame in source:
         if frame.index % step == 0:
-            horizon.step(frame.positions_world_m)
+            horizon.step(*frame.solver_inputs())
             predictor.update(horizon.newest_markers_world_m())
         yield frame

@@ -185,7 +185,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                     predictor.update(solved)
                     labelling.add(frames.stats)
 
-            live = LiveLoop(taken, lambda f: horizon.step(f.positions_world_m), poses.poses,
+            live = LiveLoop(taken, lambda f: horizon.step(*f.solver_inputs()), poses.poses,
                             outputs, drop_late=(pace == "realtime"), on_frame=after_frame,
                             prepare=horizon.prepare, finish=poses.finish,
                             lockstep=predictor is not None)

@@ -11,6 +11,31 @@ from solver.frozen import set_frozen
 
 
 @dataclass(frozen=True, eq=False)
+class MarkerObservations:
+    """Markers of a frame seen other than as points, for the live solver
+    (`solver.horizon.RecedingHorizon.step`'s ``information_m2``): a merged or hidden marker
+    seen along its blobs' rays (`capture.ray_observation`).
+
+    points_world_m : (M, 3) a point of each observation (on its rays), NaN for none
+    information_m2 : (M, 3, 3) each observation's information, 1/m², NaN for none
+    Stored read-only; ValueError for other shapes or rows given in one and not the other.
+    """
+
+    points_world_m: np.ndarray
+    information_m2: np.ndarray
+
+    def __post_init__(self):
+        points = np.array(self.points_world_m, dtype=np.float64)
+        info = np.array(self.information_m2, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or info.shape != points.shape + (3,):
+            raise ValueError(f"observations need (M, 3) points and (M, 3, 3) information, got "
+                             f"{points.shape} and {info.shape}")
+        if not np.array_equal(np.isnan(points).any(axis=1), np.isnan(info).any(axis=(1, 2))):
+            raise ValueError("an observation needs both its point and its information")
+        set_frozen(self, points_world_m=points, information_m2=info)
+
+
+@dataclass(frozen=True, eq=False)
 class MarkerFrame:
     """One frame of labelled marker positions, world frame (Y up, metres). NaN = not observed.
 
@@ -26,14 +51,20 @@ class MarkerFrame:
         read-only float64 array is kept without a copy (a view into a source's buffer),
         anything else is copied.
 
+    observations : `MarkerObservations` of the markers not seen as points (a camera
+        source's merged or hidden markers), or None; only the live solver reads them
+        (`solver_inputs`)
+
     ValueError for a non-integer timestamp or index, labels that are not unique non-empty
-    strings, a shape other than (M, 3) or an infinite coordinate.
+    strings, a shape other than (M, 3), an infinite coordinate, or observations of other
+    markers or of a marker seen as a point.
     """
 
     timestamp_ns: int
     index: int
     labels: tuple[str, ...]
     positions_world_m: np.ndarray
+    observations: MarkerObservations | None = None
 
     def __post_init__(self):
         for name in ("timestamp_ns", "index"):
@@ -60,6 +91,11 @@ class MarkerFrame:
         if positions.flags.writeable or partial.any():
             positions = positions.copy()
             positions[partial] = np.nan
+        if self.observations is not None:
+            seen_as_both = ~np.isnan(self.observations.points_world_m[:, 0]) & ~nan.any(axis=1)
+            if len(self.observations.points_world_m) != len(labels) or seen_as_both.any():
+                raise ValueError("MarkerFrame.observations must be of its markers, and only "
+                                 "of those not seen as points")
         set_frozen(self, labels=labels, positions_world_m=positions)
 
     @property
@@ -69,3 +105,14 @@ class MarkerFrame:
     def observed(self) -> np.ndarray:
         """(M,) bool, True where a marker was seen."""
         return ~np.isnan(self.positions_world_m[:, 0])
+
+    def solver_inputs(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """What the live solver takes of the frame (`RecedingHorizon.step`): the markers
+        (M, 3), the observations' points where a marker is not seen as a point, and their
+        information (M, 3, 3), or None without observations."""
+        if self.observations is None:
+            return self.positions_world_m, None
+        o = self.observations
+        given = ~np.isnan(o.points_world_m[:, 0])
+        return (np.where(given[:, None], o.points_world_m, self.positions_world_m),
+                o.information_m2)
