@@ -15,11 +15,17 @@ label right): giving the solver the merged markers of the side-on walks as their
 not dropping them, takes the dense jittered set's one-frame prediction of those markers from
 29 / 92 to 15 / 32 mm (median / 90th percentile).
 
-In the two-camera pipeline (`blob_observations`) the marker's blob in each view is found by
-the body's prediction: a marker left unlabelled in a tracking frame takes, in each view, the
-blob whose reach holds its predicted pixel (the blob's radius plus the view's median one, as
-`capture.merges` reaches), and is seen within that reach across the ray (half of it, one
-standard deviation: a marker anywhere within a disc spreads half its radius per axis).
+In the two-camera pipeline (`blob_observations`) a marker left unlabelled in a tracking frame
+is given a blob's ray only where the blob is certain to be its own. In each view its
+candidates are the blobs within its gate (the labeller's search distance, which grows while
+the marker is lost; in pixels at the prediction's distance) plus the blob's reach (its radius
+plus the view's median one, as `capture.merges` reaches) of its predicted pixel. A blob is
+the marker's when it is its only candidate, no other unlabelled marker's candidate, holds the
+predicted pixel within its reach, and no kept label's point was made of it. The marker is
+then seen within that reach across the ray (half of it, one standard deviation: a marker
+anywhere within a disc spreads half its radius per axis). A wrong ray pulls the body onto a
+neighbour, so a marker whose prediction could be one of two blobs is given none: a marker
+long lost, whose gate has grown, or one among a hand's close markers.
 
 Pure functions, world frame, metres.
 """
@@ -64,43 +70,50 @@ def rays_information(origins_m: np.ndarray, directions: np.ndarray, across_sigma
 
 
 def blob_observations(cameras, blobs_px, radii_px, expected_world_m: np.ndarray,
-                      expected_px: np.ndarray, markers: np.ndarray, usable_blobs=None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """``markers`` (indices) seen along the rays of the blobs their predictions fall in
+                      expected_px: np.ndarray, markers: np.ndarray, gates_m: np.ndarray,
+                      claimed_blobs=None) -> tuple[np.ndarray, np.ndarray]:
+    """``markers`` (indices) seen along the rays of their blobs where the blob is certain
     (module docstring): their points (M, 3) and information (M, 3, 3), NaN rows for the
-    other markers and for those no blob reaches in either view.
+    other markers and for those with no certain blob in either view.
 
     cameras : the two `capture.camera_model.CameraCalibration`
     blobs_px, radii_px : each view's (N_v, 2) undistorted blob centroids and (N_v,) radii
     expected_world_m : (M, 3) the body's predicted markers; expected_px : (2, M, 2) their
         pixels in each view
-    usable_blobs : each view's (N_v,) bool, the blobs that may give a ray (not those a kept
-        label's point was made of, which are that marker's), or None: all
+    gates_m : (M,) how far each marker may lie from its prediction (the labeller's gates)
+    claimed_blobs : each view's (N_v,) bool, the blobs a kept label's point was made of
+        (that marker's, so no other's ray), or None: none
     """
+    expected_world_m = np.asarray(expected_world_m, dtype=float)
     m = len(expected_world_m)
     points, information = np.full((m, 3), np.nan), np.full((m, 3, 3), np.nan)
+    asked = np.zeros(m, dtype=bool)
+    asked[np.asarray(markers, dtype=np.int64)] = True
+    asked &= ~np.isnan(expected_world_m).any(axis=1)
     rays = []
-    usable_blobs = usable_blobs or [None, None]
-    for cam, blobs, radii, expected, usable in zip(cameras, blobs_px, radii_px, expected_px,
-                                                   usable_blobs):
+    for view, (cam, blobs, radii, expected) in enumerate(zip(cameras, blobs_px, radii_px,
+                                                            expected_px)):
         radii = np.asarray(radii, dtype=float)
         if not len(radii):
-            rays.append(None)
             continue
-        reach = radii + np.median(radii)
-        if usable is not None:
-            reach = np.where(usable, reach, 0.0)
-        d = np.linalg.norm(expected[:, None] - np.asarray(blobs, dtype=float)[None], axis=2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d = np.where(np.isnan(d), np.inf, d) / reach[None]              # (M, N)
+        blobs = np.asarray(blobs, dtype=float)
+        reach_px = radii + np.median(radii)                                   # (N,)
+        distance_m = np.linalg.norm(expected_world_m - cam.centre_world_m, axis=1)
+        gate_px = cam.matrix[0, 0] * np.asarray(gates_m, dtype=float) / distance_m
+        d = np.linalg.norm(expected[:, None] - blobs[None], axis=2)             # (M, N)
         d = np.where(np.isnan(d), np.inf, d)
-        nearest = np.argmin(d, axis=1)
-        within = d[np.arange(m), nearest] < 1.0
-        origin, directions = pixel_rays(cam, np.asarray(blobs, dtype=float)[nearest])
-        rays.append((within, origin, directions, 0.5 * reach[nearest] / cam.matrix[0, 0]))
-    for k in np.asarray(markers, dtype=np.int64):
-        seen = [(o, d[k], s[k]) for within, o, d, s in filter(None, rays) if within[k]]
-        if not seen or np.isnan(expected_world_m[k]).any():
+        candidate = (d < gate_px[:, None] + reach_px[None]) & asked[:, None]
+        blob = np.argmax(candidate, axis=1)
+        rows = np.arange(m)
+        certain = ((candidate.sum(axis=1) == 1) & (candidate.sum(axis=0)[blob] == 1)
+                   & (d[rows, blob] < reach_px[blob]))
+        if claimed_blobs is not None and claimed_blobs[view] is not None:
+            certain &= ~np.asarray(claimed_blobs[view], dtype=bool)[blob]
+        origin, directions = pixel_rays(cam, blobs[blob])
+        rays.append((certain, origin, directions, 0.5 * reach_px[blob] / cam.matrix[0, 0]))
+    for k in np.flatnonzero(asked):
+        seen = [(o, d[k], s[k]) for certain, o, d, s in rays if certain[k]]
+        if not seen:
             continue
         origins = np.array([o for o, _, _ in seen])
         sigmas = np.array([s * np.linalg.norm(expected_world_m[k] - o) for o, _, s in seen])

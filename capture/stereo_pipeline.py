@@ -190,6 +190,7 @@ class StereoMarkerPipeline:
                 return merged_pairs(point_of_marker, (matches.index0, matches.index1),
                                     undistorted, radii, predicted_px)
 
+        gates_m = self.labeller.gates()                 # this frame's, before `label` moves on
         result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m,
                                      merges)
         self._measure_noise(undistorted, matches, result)
@@ -204,7 +205,7 @@ class StereoMarkerPipeline:
                 c[np.asarray(blob_of_point)[of[of >= 0]]] = True
                 claimed.append(c)
             observations = self._observations(positions, predicted_world_m, predicted_px,
-                                              undistorted, radii, claimed)
+                                              undistorted, radii, gates_m, claimed)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions,
                             observations)
         t3 = time.perf_counter_ns()
@@ -216,18 +217,18 @@ class StereoMarkerPipeline:
         return frame
 
     def _observations(self, positions, predicted_world_m, predicted_px, undistorted, radii,
-                      claimed) -> MarkerObservations | None:
-        """The markers left unlabelled, seen along the rays of the blobs their body
-        predictions fall in (`capture.ray_observation.blob_observations`), for the live
-        solver, but not of the blobs a kept label's point was made of (``claimed``, each
-        view's (N_v,) bool); None when there are none."""
+                      gates_m, claimed) -> MarkerObservations | None:
+        """The markers left unlabelled, seen along the rays of the blobs certain to be theirs
+        (`capture.ray_observation.blob_observations`, within ``gates_m`` (M,) of their body
+        predictions; not the blobs a kept label's point was made of, ``claimed``, each view's
+        (N_v,) bool), for the live solver; None when there are none."""
         unseen = np.flatnonzero(np.isnan(positions[:, 0])
                                 & ~np.isnan(predicted_world_m).any(axis=1))
         if not len(unseen):
             return None
         points, information = blob_observations(self.cameras, undistorted, radii,
                                                 predicted_world_m, predicted_px, unseen,
-                                                [~c for c in claimed])
+                                                gates_m, claimed)
         if np.isnan(points[:, 0]).all():
             return None
         return MarkerObservations(points, information)

@@ -40,8 +40,8 @@ class Pairs:
 
 @functools.lru_cache(maxsize=None)
 def labelled_take(name: str) -> list:
-    """(labelled positions, true markers, drawn per view, merges) of each frame after the
-    bootstrap."""
+    """(labelled positions, true markers, drawn per view, merges, observations) of each frame
+    after the bootstrap."""
     motion, _, _ = load_bvh_motion(TAKE)
     marker_set = load_marker_set(SETS[name], motion.skeleton)
     take = take_from_motion(motion.frames(0, 60), marker_set, SIDE_ON)
@@ -54,13 +54,13 @@ def labelled_take(name: str) -> list:
     for frame in triangulated_frames(source, body):
         if not source.stats.bootstrapping:
             rows.append((frame.positions_world_m, take.markers_world_m[frame.index],
-                         pairs.drawn[frame.index], source.stats.merged))
+                         pairs.drawn[frame.index], source.stats.merged, frame.observations))
     return rows
 
 
 def test_merged_blobs_are_named_and_their_labels_withheld():
     rows = labelled_take("dense")
-    merges = [(positions, pair) for positions, _, _, merged in rows for pair in merged]
+    merges = [(positions, pair) for positions, _, _, merged, _ in rows for pair in merged]
     assert merges, "the side-on walk merges no blob"
     for positions, (assigned, hidden) in merges:
         assert assigned != hidden
@@ -71,7 +71,7 @@ def test_merged_blobs_are_named_and_their_labels_withheld():
 def test_labels_stay_right_through_the_merges(name):
     rows = labelled_take(name)
     labelled_count = right = 0
-    for positions, truth, drawn, _ in rows:
+    for positions, truth, drawn, _, _ in rows:
         seen = ~np.isnan(positions[:, 0])
         d = np.linalg.norm(positions[:, None] - truth[None], axis=2)
         d = np.where(np.isnan(d), np.inf, d)
@@ -80,3 +80,21 @@ def test_labels_stay_right_through_the_merges(name):
                             & (own < 0.02)))
         labelled_count += int(seen.sum())
     assert right / labelled_count >= 0.99
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+def test_the_rays_given_to_the_solver_pass_by_the_hidden_markers(name):
+    """A marker left unlabelled is seen along its own blobs' rays: the true marker lies within
+    four of the rays' scales of the observation (a neighbour's blob taken for its own lies
+    many more away)."""
+    z = []
+    for positions, truth, _, _, observations in labelled_take(name):
+        if observations is None:
+            continue
+        for k in np.flatnonzero(~np.isnan(observations.points_world_m[:, 0])):
+            assert np.isnan(positions[k]).all()
+            r = truth[k] - observations.points_world_m[k]
+            z.append(float(np.sqrt(r @ observations.information_m2[k] @ r)))
+    z = np.array(z)
+    assert len(z) >= 10, "the side-on walk gives the solver (almost) no rays"
+    assert np.mean(z > 4.0) <= 0.02

@@ -13,7 +13,7 @@ from capture.replay import ReplaySource, open_source
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d, write_c3d
 from runtime.formats.track import write_track
-from runtime.types.frames import MarkerFrame
+from runtime.types.frames import MarkerFrame, MarkerObservations
 from runtime.types.marker_set import load_marker_set
 from runtime.types.markers import MarkerTrack
 from solver.errors import InputError
@@ -100,6 +100,32 @@ def test_marker_frame_validates_and_freezes():
         with pytest.raises(ValueError):
             MarkerFrame(**{**args, **bad})
 
+
+
+def test_marker_observations_validate_and_reach_the_solver_only_for_unseen_markers():
+    pos = np.array([[0.0, 1.0, 2.0], [np.nan] * 3, [np.nan] * 3])
+    points = np.array([[np.nan] * 3, [1.0, 1.0, 1.0], [np.nan] * 3])
+    info = np.full((3, 3, 3), np.nan)
+    info[1] = np.diag([1e4, 1e4, 0.0])
+    frame = MarkerFrame(0, 0, ("A", "B", "C"), pos, MarkerObservations(points, info))
+    markers, information = frame.solver_inputs()
+    np.testing.assert_array_equal(markers, [[0.0, 1.0, 2.0], [1.0, 1.0, 1.0], [np.nan] * 3])
+    np.testing.assert_array_equal(information[1], info[1])
+    np.testing.assert_array_equal(frame.observed(), [True, False, False])   # a ray is no point
+    plain = MarkerFrame(0, 0, ("A", "B", "C"), pos)
+    assert plain.solver_inputs()[1] is None and plain.solver_inputs()[0] is plain.positions_world_m
+    with pytest.raises(ValueError, match="both its point and its information"):
+        MarkerObservations(points, np.full((3, 3, 3), np.nan))
+    with pytest.raises(ValueError, match="need"):
+        MarkerObservations(points[:, :2], info)
+    seen_twice = points.copy()
+    seen_twice[0] = 0.0
+    info_twice = info.copy()
+    info_twice[0] = np.eye(3)
+    for bad in (MarkerObservations(seen_twice, info_twice),            # A is seen as a point
+                MarkerObservations(points[:2], info[:2])):              # not the frame's markers
+        with pytest.raises(ValueError, match="observations"):
+            MarkerFrame(0, 0, ("A", "B", "C"), pos, bad)
 
 # --- replaying a C3D --------------------------------------------------------------------------
 

@@ -92,8 +92,8 @@ class MarkerFrame:
             positions = positions.copy()
             positions[partial] = np.nan
         if self.observations is not None:
-            seen_as_both = ~np.isnan(self.observations.points_world_m[:, 0]) & ~nan.any(axis=1)
-            if len(self.observations.points_world_m) != len(labels) or seen_as_both.any():
+            given = ~np.isnan(self.observations.points_world_m[:, 0])
+            if len(given) != len(labels) or (given & ~nan.any(axis=1)).any():
                 raise ValueError("MarkerFrame.observations must be of its markers, and only "
                                  "of those not seen as points")
         set_frozen(self, labels=labels, positions_world_m=positions)
