@@ -89,34 +89,34 @@ def blob_observations(cameras, blobs_px, radii_px, expected_world_m: np.ndarray,
     points, information = np.full((m, 3), np.nan), np.full((m, 3, 3), np.nan)
     asked = np.zeros(m, dtype=bool)
     asked[np.asarray(markers, dtype=np.int64)] = True
-    asked &= ~np.isnan(expected_world_m).any(axis=1)
+    asked = np.flatnonzero(asked & ~np.isnan(expected_world_m).any(axis=1))        # (A,)
+    world = expected_world_m[asked]
     rays = []
     for view, (cam, blobs, radii, expected) in enumerate(zip(cameras, blobs_px, radii_px,
                                                             expected_px)):
         radii = np.asarray(radii, dtype=float)
-        if not len(radii):
+        if not len(radii) or not len(asked):
             continue
         blobs = np.asarray(blobs, dtype=float)
         reach_px = radii + np.median(radii)                                   # (N,)
-        distance_m = np.linalg.norm(expected_world_m - cam.centre_world_m, axis=1)
-        gate_px = cam.matrix[0, 0] * np.asarray(gates_m, dtype=float) / distance_m
-        d = np.linalg.norm(expected[:, None] - blobs[None], axis=2)             # (M, N)
+        distance_m = np.linalg.norm(world - cam.centre_world_m, axis=1)
+        gate_px = cam.matrix[0, 0] * np.asarray(gates_m, dtype=float)[asked] / distance_m
+        d = np.linalg.norm(np.asarray(expected)[asked][:, None] - blobs[None], axis=2)  # (A, N)
         d = np.where(np.isnan(d), np.inf, d)
-        candidate = (d < gate_px[:, None] + reach_px[None]) & asked[:, None]
+        candidate = d < gate_px[:, None] + reach_px[None]
         blob = np.argmax(candidate, axis=1)
-        rows = np.arange(m)
         certain = ((candidate.sum(axis=1) == 1) & (candidate.sum(axis=0)[blob] == 1)
-                   & (d[rows, blob] < reach_px[blob]))
+                   & (d[np.arange(len(asked)), blob] < reach_px[blob]))
         if claimed_blobs is not None and claimed_blobs[view] is not None:
             certain &= ~np.asarray(claimed_blobs[view], dtype=bool)[blob]
         origin, directions = pixel_rays(cam, blobs[blob])
         rays.append((certain, origin, directions, 0.5 * reach_px[blob] / cam.matrix[0, 0]))
-    for k in np.flatnonzero(asked):
-        seen = [(o, d[k], s[k]) for certain, o, d, s in rays if certain[k]]
+    for j, k in enumerate(asked):
+        seen = [(o, d[j], s[j]) for certain, o, d, s in rays if certain[j]]
         if not seen:
             continue
         origins = np.array([o for o, _, _ in seen])
-        sigmas = np.array([s * np.linalg.norm(expected_world_m[k] - o) for o, _, s in seen])
+        sigmas = np.array([s * np.linalg.norm(world[j] - o) for o, _, s in seen])
         information[k], points[k] = rays_information(origins, np.array([d for _, d, _ in seen]),
-                                                      sigmas, expected_world_m[k])
+                                                      sigmas, world[j])
     return points, information
