@@ -7,13 +7,20 @@ Two views' noises put a matched pair off each other's epipolar line: its epipola
 reprojection) suit clean images. With a pixel of noise per axis in each view they lose half
 the pairs (BENCHMARKS.md, issue 19).
 
-Measured at the bootstrap (`epipolar_sigma_px`, called by `StereoMarkerPipeline`): the rest
-pose's points are matched under the default tolerance, so the epipolar distances seen there
-are the noise's, cut at that tolerance. The scale is the one whose normal, cut so, has their
-median. The tolerances then (`noise_tolerances_px`) are `NOISE_SIGMAS` scales of the epipolar
-distance, and of the reprojection error a view carries when the two share it (``1/sqrt(2)``
-of it), never below the settings'. On the bundled walk seen side-on, 1 px of jitter per axis
-measures 0.98-1.02 px (six and dense markers), clean images 0.02 px.
+Measured on the take (`epipolar_sigma_px`, called by `StereoMarkerPipeline`). The rest pose's
+points are matched under the default tolerance, so the epipolar distances seen there are
+the noise's, cut at that tolerance; the scale is the one whose normal, so cut (each distance
+at the tolerance it was matched under), has their median. A cut at 2 px hides the scale
+of a 1.5 px noise: from the first 60 distances it comes out anywhere from 1.06 to 2.3 px
+(10th to 90th percentile of a simulation; 0.94 to 2.0 px on the side-on takes of
+`bench.cameras.bench_labelling`), and measured at 1 px, a 3 px tolerance refuses 4.8 % of
+the right pairs (4.6 % for a normal). So the measuring goes on, under the widened tolerance, with the pairs
+of the labelled markers after the bootstrap, until `SETTLED_SAMPLES` distances (there
+1.40-1.60 px). The tolerances (`noise_tolerances_px`) are `NOISE_SIGMAS` scales of the
+epipolar distance, and of the reprojection error a view carries when the two share it
+(``1/sqrt(2)`` of it), never below the settings'. A pixel of jitter per axis in each view is
+an epipolar scale of about ``sqrt(2)`` pixels (measured on the side-on takes: 1.50 px RMS of
+the right pairs' distances); clean images 0.02 px.
 
 Measured (`bench.cameras.bench_labelling`, jittered takes, labels right / present; scored as
 the benchmark scored then, the takes whose bootstrap succeeded): six
@@ -30,34 +37,43 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import norm
 
-__all__ = ["NOISE_SIGMAS", "epipolar_sigma_px", "noise_tolerances_px"]
+__all__ = ["NOISE_SIGMAS", "SETTLED_SAMPLES", "epipolar_sigma_px", "noise_tolerances_px"]
 
 #: Tolerances at this many scales of the noise (a normal's 99.7 %).
 NOISE_SIGMAS = 3.0
+#: Distances after which the scale is settled and no longer measured (module docstring).
+SETTLED_SAMPLES = 600
+#: Fewest distances a scale is measured from.
+_MIN_SAMPLES = 10
 
 
-def _cut_median(sigma: float, cut: float) -> float:
-    """The median of |e| for e normal of scale ``sigma`` about zero, kept where |e| < cut."""
-    kept = 2.0 * norm.cdf(cut / sigma) - 1.0
-    return sigma * norm.ppf(0.5 + 0.25 * kept)
-
-
-def epipolar_sigma_px(distances_px: np.ndarray, cut_px: float) -> float:
-    """The scale (px) of the normal whose absolute values, kept below ``cut_px``, have the
-    median of ``distances_px`` (the matched pairs' epipolar distances, all below the cut);
-    NaN with fewer than ten."""
+def epipolar_sigma_px(distances_px: np.ndarray, cut_px) -> float:
+    """The scale (px) of the normal about zero whose absolute values, each kept below its cut
+    (``cut_px``, a scalar or one per distance), have the median of ``distances_px`` (the
+    matched pairs' epipolar distances): a median, so that the few wrong pairs among them do
+    not count for their size. NaN with fewer than ten; infinite where the median says only
+    that the scale is far above the cuts."""
     d = np.abs(np.asarray(distances_px, dtype=float).ravel())
-    d = d[np.isfinite(d) & (d < cut_px)]
-    if len(d) < 10:
+    cuts = np.broadcast_to(np.asarray(cut_px, dtype=float), d.shape)
+    keep = np.isfinite(d) & (d < cuts)
+    d, cuts = d[keep], cuts[keep]
+    if len(d) < _MIN_SAMPLES:
         return float("nan")
     median = float(np.median(d))
     if median <= 0:
         return 0.0
-    # the cut median grows with sigma from 0 towards cut / 2, so a root exists below that
-    if median >= _cut_median(1e3 * cut_px, cut_px):
+
+    def share_below_median(sigma: float) -> float:
+        """How many of the distances a normal of this scale, each cut at its own, puts below
+        the median, less a half: it falls as the scale grows."""
+        kept = 2.0 * norm.cdf(cuts / sigma) - 1.0
+        return float(np.mean((2.0 * norm.cdf(np.minimum(median, cuts) / sigma) - 1.0) / kept)
+                     - 0.5)
+
+    high = 1e3 * float(cuts.max())
+    if share_below_median(high) > 0:
         return float("inf")
-    return float(brentq(lambda s: _cut_median(s, cut_px) - median, median * 1e-3,
-                        1e3 * cut_px))
+    return float(brentq(share_below_median, median * 1e-3, high))
 
 
 def noise_tolerances_px(sigma_px: float, epipolar_tol_px: float,

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from capture.blob_noise import epipolar_sigma_px, noise_tolerances_px
+from capture.blob_noise import SETTLED_SAMPLES, epipolar_sigma_px, noise_tolerances_px
 from capture.gating import prediction_noise_m
 from capture.blobs import detect_blobs
 from capture.camera_model import CameraCalibration
@@ -34,9 +34,9 @@ from capture.triangulation import (StereoGeometry, epipolar_distances, match_and
                                    reproject)
 from runtime.types.frames import MarkerFrame, MarkerObservations
 
-#: Matched pairs of the bootstrap's frames the blob noise is measured from: a scale's
-#: relative standard error from n normal samples is about 1 / sqrt(2 n), 9 % here; the dense
-#: set gives them in two frames, six markers in about ten.
+#: Matched pairs the blob noise is measured from, first in the bootstrap's frames and then as
+#: often again until it is settled (`capture.blob_noise`): the dense set gives them in two
+#: frames, six markers in about ten.
 NOISE_SAMPLES = 60
 
 __all__ = ["StereoSettings", "FrameStats", "StereoMarkerPipeline", "undistorted_blobs",
@@ -113,7 +113,7 @@ class StereoMarkerPipeline:
     distance_bounds_m : (M, M, 2) the distances the markers keep
         (`capture.distance_bounds.marker_distance_bounds`, which knows the skeleton and so bounds
         markers on neighbouring bones too), or None: those of ``marker_joints`` if given
-    The state is the labeller's (one take) and the blob noise measured at its bootstrap
+    The state is the labeller's (one take) and the blob noise measured from its bootstrap on
     (`capture.blob_noise`: ``blob_noise_px``, the epipolar scale, NaN until measured; the
     correspondence tolerances it sets, ``tolerances_px``, never below the settings'); `reset`
     starts a new take. After each `process`, ``last_stats`` holds its `FrameStats`.
@@ -160,7 +160,15 @@ class StereoMarkerPipeline:
         s = self.settings
         self.tolerances_px = (s.epipolar_tol_px, s.reprojection_tol_px)
         self.blob_noise_px = float("nan")
-        self._bootstrap_epipolar_px: list[np.ndarray] = []
+        self._epipolar_px: list[np.ndarray] = []      # `_measure_noise`'s distances
+        self._epipolar_cut_px: list[np.ndarray] = []  # and the tolerance each was matched under
+        self._noise_count = 0                          # the distances measured from so far
+
+    @property
+    def noise_settled(self) -> bool:
+        """The blob noise is measured from `capture.blob_noise.SETTLED_SAMPLES` distances and
+        measured no more."""
+        return self._noise_count >= SETTLED_SAMPLES
 
     def process(self, image0_u8: np.ndarray, image1_u8: np.ndarray, timestamp_ns: int,
                 index: int, predicted_world_m: np.ndarray | None = None) -> MarkerFrame:
@@ -234,25 +242,34 @@ class StereoMarkerPipeline:
         return MarkerObservations(points, information)
 
     def _measure_noise(self, undistorted, matches, result) -> None:
-        """Until the blob noise is measured: keep the epipolar distances of the pairs matched
-        in the bootstrap's frames (the performer stands still in the rest pose, so nearly all
-        are right), and measure it from `NOISE_SAMPLES` of them, or from what there is when
-        the bootstrap ends; then set the tolerances (`capture.blob_noise`). Measured early,
-        so that noisy images still give the bootstrap the points it needs."""
-        if np.isfinite(self.blob_noise_px):
+        """Until the blob noise is settled (`capture.blob_noise.SETTLED_SAMPLES` distances):
+        keep the epipolar distances of the pairs matched in the bootstrap's frames (the
+        performer stands still in the rest pose, so nearly all are right), and after it those
+        of the labelled markers' pairs, each with the tolerance it was matched under; measure
+        the noise from every `NOISE_SAMPLES` more of them, and when the bootstrap ends, and set
+        the tolerances from it. Measured early, so that noisy images still give the bootstrap
+        the points it needs; measured on, because the first distances, cut at the settings'
+        tolerance, say little of a scale near it."""
+        if self.noise_settled:
             return
-        if result.bootstrapping and len(matches.index0):
-            self._bootstrap_epipolar_px.append(np.diag(epipolar_distances(
-                self.geometry.fundamental, undistorted[0][matches.index0],
-                undistorted[1][matches.index1])))
-        count = sum(len(d) for d in self._bootstrap_epipolar_px)
-        if count >= NOISE_SAMPLES or (count and not result.bootstrapping):
+        pairs = np.arange(len(matches.index0))
+        if not result.bootstrapping:
+            of = result.point_of_marker
+            pairs = of[of >= 0]
+        if len(pairs):
+            self._epipolar_px.append(np.diag(epipolar_distances(
+                self.geometry.fundamental, undistorted[0][matches.index0[pairs]],
+                undistorted[1][matches.index1[pairs]])))
+            self._epipolar_cut_px.append(np.full(len(pairs), self.tolerances_px[0]))
+        count = sum(len(d) for d in self._epipolar_px)
+        bootstrap_over = not result.bootstrapping and np.isnan(self.blob_noise_px)
+        if count - self._noise_count >= NOISE_SAMPLES or (count and bootstrap_over):
             s = self.settings
-            self.blob_noise_px = epipolar_sigma_px(np.concatenate(self._bootstrap_epipolar_px),
-                                                   s.epipolar_tol_px)
+            self._noise_count = count
+            self.blob_noise_px = epipolar_sigma_px(np.concatenate(self._epipolar_px),
+                                                   np.concatenate(self._epipolar_cut_px))
             self.tolerances_px = noise_tolerances_px(self.blob_noise_px, s.epipolar_tol_px,
                                                      s.reprojection_tol_px)
-            self._bootstrap_epipolar_px = []
 
 
 def undistorted_blobs(cameras, images_u8, settings: StereoSettings) -> list[np.ndarray]:
