@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import brentq
-from scipy.stats import norm
+from scipy.special import ndtr
 
 __all__ = ["NOISE_SIGMAS", "SETTLED_SAMPLES", "epipolar_sigma_px", "noise_tolerances_px"]
 
@@ -66,9 +66,9 @@ def epipolar_sigma_px(distances_px: np.ndarray, cut_px) -> float:
     def share_below_median(sigma: float) -> float:
         """How many of the distances a normal of this scale, each cut at its own, puts below
         the median, less a half: it falls as the scale grows."""
-        kept = 2.0 * norm.cdf(cuts / sigma) - 1.0
-        return float(np.mean((2.0 * norm.cdf(np.minimum(median, cuts) / sigma) - 1.0) / kept)
-                     - 0.5)
+        kept = 2.0 * ndtr(cuts / sigma) - 1.0         # ndtr: the normal's cdf, without the
+        return float(np.mean((2.0 * ndtr(np.minimum(median, cuts) / sigma) - 1.0) / kept)
+                     - 0.5)                           # overhead of scipy.stats.norm
 
     high = 1e3 * float(cuts.max())
     if share_below_median(high) > 0:
