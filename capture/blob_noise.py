@@ -26,7 +26,9 @@ Measured (`bench.cameras.bench_labelling`, jittered takes, labels right / presen
 the benchmark scored then, the takes whose bootstrap succeeded): six
 98.63 / 39.7 -> 99.08 / 58.4 %, dense 92.99 / 45.9 -> 92.61 / 51.2 %; the clean takes give
 the same labels. Fixed tolerances of 4.2 / 3.0 px reach about the same (63.2 and 53.0 %
-present) but cost the clean six markers 0.5 point of labels right.
+present) but cost the clean six markers 0.5 point of labels right. Measured on until settled
+(session 18, with the rays of `capture.ray_observation`): six 99.70 / 94.2 -> 99.73 / 96.0 %,
+dense 92.19 / 81.9 -> 91.76 / 84.9 %; the clean takes' labels unchanged.
 
 Pure functions.
 """

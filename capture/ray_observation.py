@@ -27,6 +27,13 @@ anywhere within a disc spreads half its radius per axis). A wrong ray pulls the 
 neighbour, so a marker whose prediction could be one of two blobs is given none: a marker
 long lost, whose gate has grown, or one among a hand's close markers.
 
+Measured in the loop (BENCHMARKS.md, issue 19, session 18; `bench.cameras.bench_labelling`,
+labels right / present, against the same code without rays in the same run): six markers
+clean 99.77 / 96.4 -> 99.85 / 98.3 %, jittered 99.72 / 92.1 -> 99.70 / 94.2 %; the dense set
+99.36 / 96.4 -> 99.39 / 96.4 % and 92.23 / 82.2 -> 92.19 / 81.9 %. Nearest-blob rays without
+the certainty (session 17) gave the dense clean takes 93.2 % present: 7.4 % of their rays
+went through a neighbour's spot.
+
 Pure functions, world frame, metres.
 """
 
