@@ -8,19 +8,19 @@ reprojection) suit clean images. With a pixel of noise per axis in each view the
 the pairs (BENCHMARKS.md, issue 19).
 
 Measured on the take (`epipolar_sigma_px`, called by `StereoMarkerPipeline`). The rest pose's
-points are matched under the default tolerance, so the epipolar distances seen there are
-the noise's, cut at that tolerance; the scale is the one whose normal, so cut (each distance
-at the tolerance it was matched under), has their median. A cut at 2 px hides the scale
-of a 1.5 px noise: from the first 60 distances it comes out anywhere from 1.06 to 2.3 px
-(10th to 90th percentile of a simulation; 0.94 to 2.0 px on the side-on takes of
-`bench.cameras.bench_labelling`), and measured at 1 px, a 3 px tolerance refuses 4.8 % of
-the right pairs (4.6 % for a normal). So the measuring goes on, under the widened tolerance, with the pairs
-of the labelled markers after the bootstrap, until `SETTLED_SAMPLES` distances (there
-1.40-1.60 px). The tolerances (`noise_tolerances_px`) are `NOISE_SIGMAS` scales of the
-epipolar distance, and of the reprojection error a view carries when the two share it
-(``1/sqrt(2)`` of it), never below the settings'. A pixel of jitter per axis in each view is
-an epipolar scale of about ``sqrt(2)`` pixels (measured on the side-on takes: 1.50 px RMS of
-the right pairs' distances); clean images 0.02 px.
+points are matched under the default tolerance, so the epipolar distances seen there are the
+noise's, cut at that tolerance; the scale is the one whose normal, so cut (each distance at the
+tolerance it was matched under), has their median. A cut at 2 px hides the scale of a 1.5 px
+noise: from the first 60 distances it comes out anywhere from 1.06 to 2.3 px (10th to 90th
+percentile of a simulation; 0.94 to 2.0 px on the side-on takes of
+`bench.cameras.bench_labelling`), and at 1 px of jitter a 3 px tolerance refuses 4.8 % of the
+right pairs (4.6 % for a normal). So the measuring goes on, under the widened tolerance, with
+the pairs of the labelled markers after the bootstrap, until `SETTLED_SAMPLES` distances
+(simulated: 1.40-1.60 px). The tolerances (`noise_tolerances_px`) are `NOISE_SIGMAS` scales of
+the epipolar distance, and of the reprojection error a view carries when the two share it
+(``1/sqrt(2)`` of it), never below the settings'. A pixel of jitter per axis in each view is an
+epipolar scale of about ``sqrt(2)`` pixels (measured on the side-on takes: 1.50 px RMS of the
+right pairs' distances); clean images 0.02 px.
 
 Measured (`bench.cameras.bench_labelling`, jittered takes, labels right / present; scored as
 the benchmark scored then, the takes whose bootstrap succeeded): six

@@ -18,9 +18,9 @@ from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
 from runtime.live.body_following import MarkerPredictor
-from runtime.cameras.calibrate_markers import (calibration_report, calibration_summary, check_seconds,
-                                       fit_marker_set_over_motion, measure_marker_set,
-                                       split_rest)
+from runtime.cameras.calibrate_markers import (calibration_report, calibration_summary,
+                                               check_seconds, fit_marker_set_over_motion,
+                                               measure_marker_set, split_rest)
 from runtime.live.heap import keep_freed_memory
 from runtime.live.labelling_report import LabellingTally
 from runtime.live.loop import LiveLoop, handle_signals
