@@ -98,11 +98,13 @@ def blob_observations(cameras, blobs_px, radii_px, expected_world_m: np.ndarray,
     asked[np.asarray(markers, dtype=np.int64)] = True
     asked = np.flatnonzero(asked & ~np.isnan(expected_world_m).any(axis=1))        # (A,)
     world = expected_world_m[asked]
+    if not len(asked):
+        return points, information
     rays = []
     for view, (cam, blobs, radii, expected) in enumerate(zip(cameras, blobs_px, radii_px,
                                                             expected_px)):
         radii = np.asarray(radii, dtype=float)
-        if not len(radii) or not len(asked):
+        if not len(radii):
             continue
         blobs = np.asarray(blobs, dtype=float)
         reach_px = radii + np.median(radii)                                   # (N,)

@@ -198,7 +198,8 @@ class StereoMarkerPipeline:
                 return merged_pairs(point_of_marker, (matches.index0, matches.index1),
                                     undistorted, radii, predicted_px)
 
-        gates_m = self.labeller.gates()                 # this frame's, before `label` moves on
+        # this frame's gates, before `label` moves on, for the rays of the markers it leaves
+        gates_m = None if predicted_world_m is None else self.labeller.gates()
         result = self.labeller.label(matches.points_world_m, timestamp_ns, predicted_world_m,
                                      merges)
         self._measure_noise(undistorted, matches, result)
@@ -230,8 +231,7 @@ class StereoMarkerPipeline:
         (`capture.ray_observation.blob_observations`, within ``gates_m`` (M,) of their body
         predictions; not the blobs a kept label's point was made of, ``claimed``, each view's
         (N_v,) bool), for the live solver; None when there are none."""
-        unseen = np.flatnonzero(np.isnan(positions[:, 0])
-                                & ~np.isnan(predicted_world_m).any(axis=1))
+        unseen = np.flatnonzero(np.isnan(positions[:, 0]))
         if not len(unseen):
             return None
         points, information = blob_observations(self.cameras, undistorted, radii,
