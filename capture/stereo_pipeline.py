@@ -207,14 +207,9 @@ class StereoMarkerPipeline:
         positions.setflags(write=False)
         observations = None
         if predicted_world_m is not None and not result.bootstrapping:
-            of = result.point_of_marker
-            claimed = []
-            for view, blob_of_point in enumerate((matches.index0, matches.index1)):
-                c = np.zeros(len(undistorted[view]), dtype=bool)
-                c[np.asarray(blob_of_point)[of[of >= 0]]] = True
-                claimed.append(c)
-            observations = self._observations(positions, predicted_world_m, predicted_px,
-                                              undistorted, radii, gates_m, claimed)
+            observations = self._observations(result.point_of_marker, matches,
+                                              predicted_world_m, predicted_px, undistorted,
+                                              radii, gates_m)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions,
                             observations)
         t3 = time.perf_counter_ns()
@@ -225,15 +220,21 @@ class StereoMarkerPipeline:
                                      result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
 
-    def _observations(self, positions, predicted_world_m, predicted_px, undistorted, radii,
-                      gates_m, claimed) -> MarkerObservations | None:
+    def _observations(self, point_of_marker, matches, predicted_world_m, predicted_px,
+                      undistorted, radii, gates_m) -> MarkerObservations | None:
         """The markers left unlabelled, seen along the rays of the blobs certain to be theirs
         (`capture.ray_observation.blob_observations`, within ``gates_m`` (M,) of their body
-        predictions; not the blobs a kept label's point was made of, ``claimed``, each view's
-        (N_v,) bool), for the live solver; None when there are none."""
-        unseen = np.flatnonzero(np.isnan(positions[:, 0]))
+        predictions; not the blobs a kept label's point was made of), for the live solver;
+        None when there are none."""
+        of = np.asarray(point_of_marker)
+        unseen = np.flatnonzero(of < 0)
         if not len(unseen):
             return None
+        claimed = []                  # each view's blobs that a kept label's point was made of
+        for view, blob_of_point in enumerate((matches.index0, matches.index1)):
+            c = np.zeros(len(undistorted[view]), dtype=bool)
+            c[np.asarray(blob_of_point)[of[of >= 0]]] = True
+            claimed.append(c)
         points, information = blob_observations(self.cameras, undistorted, radii,
                                                 predicted_world_m, predicted_px, unseen,
                                                 gates_m, claimed)
