@@ -79,7 +79,9 @@ class PointKeyFrames:
 @dataclass(frozen=True, eq=False)
 class PartialPose:
     """Local rotations of some joints at some frames: frames (K,), joints (P,) int,
-    rot_local (K, P, 3, 3)."""
+    rot_local (K, P, 3, 3). A joint angle (a joint's rotation relative to its parent,
+    `ConstraintSet.joint_angles`) is a partial pose of one joint with its own default scale,
+    ``DEFAULT_WEIGHTS["joint_angle"]``."""
 
     frames: np.ndarray
     joints: np.ndarray
@@ -111,16 +113,6 @@ class BoneOrientation:
     frames: np.ndarray
     rot_world: np.ndarray
     weight: float = DEFAULT_WEIGHTS["orientation"]
-
-
-@dataclass(frozen=True, eq=False)
-class JointAngle:
-    """A joint's local rotation (relative to its parent) at frames (N,): rot_local (N, 3, 3)."""
-
-    joint: int
-    frames: np.ndarray
-    rot_local: np.ndarray
-    weight: float = DEFAULT_WEIGHTS["joint_angle"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,7 +184,7 @@ class ConstraintSet:
     poses: tuple[PartialPose, ...] = ()
     positions: tuple[PointPosition, ...] = ()
     orientations: tuple[BoneOrientation, ...] = ()
-    joint_angles: tuple[JointAngle, ...] = ()
+    joint_angles: tuple[PartialPose, ...] = ()
     distances: tuple[Distance, ...] = ()
     projections: tuple[Projection, ...] = ()
     contacts: tuple[Contact, ...] = ()

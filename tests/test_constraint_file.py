@@ -16,7 +16,7 @@ from runtime.formats.bvh import BvhFile, load_bvh_motion, read_bvh, write_bvh
 from runtime.formats.c3d import write_c3d
 from runtime.types.markers import MarkerTrack
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
-                                Distance, JointAngle, KeyFrames, PartialPose, PointPosition,
+                                Distance, KeyFrames, PartialPose, PointPosition,
                                 Projection, Retarget)
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
@@ -342,10 +342,12 @@ def test_joint_angle_one_axis_and_default_order(tmp_path, skeleton):
                        '[[joint_angle]]\njoint = "LeftLeg"\nframe = 22\n'
                        'euler_deg = [0, 0, 60]\n', skeleton, tmp_path)
     a, b = cs.joint_angles
-    assert isinstance(a, JointAngle)
+    assert isinstance(a, PartialPose)
+    np.testing.assert_array_equal(a.joints, [skeleton.index("LeftLeg")])
     np.testing.assert_array_equal(a.frames, [20, 21])
-    np.testing.assert_allclose(a.rot_local, [_rx(60), _rx(60)], atol=1e-12)
-    np.testing.assert_allclose(b.rot_local[0], _rx(60), atol=1e-12)      # "ZYX" by default
+    np.testing.assert_allclose(a.rot_local, [[_rx(60)], [_rx(60)]], atol=1e-12)
+    np.testing.assert_allclose(b.rot_local[0, 0], _rx(60), atol=1e-12)     # "ZYX" by default
+    np.testing.assert_equal(a.weight, DEFAULT_WEIGHTS["joint_angle"])
 
 
 def test_distance(tmp_path, skeleton):

@@ -4,8 +4,8 @@ Levenberg-Marquardt solve meeting its constraints."""
 import numpy as np
 import pytest
 
-from solver.constraints import (BoneOrientation, ConstraintSet, Contact, Distance, JointAngle,
-                                KeyFrames, PartialPose, PinholeCamera, PointPosition,
+from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Contact,
+                                Distance, KeyFrames, PartialPose, PinholeCamera, PointPosition,
                                 Projection, Retarget)
 from solver.objective import PriorWeights, majoriser_at
 from solver.rotations import geodesic_angle, matrix_from_rotvec
@@ -54,7 +54,9 @@ def every_constraint(truth, with_keys=True):
                    PointPosition(0, np.zeros(3), np.arange(T), pos_world[:, 0], robust=True)),
         orientations=(BoneOrientation(spine, frames, rot_world[frames, spine]
                                       @ matrix_from_rotvec(np.array([0.1, 0, 0]))),),
-        joint_angles=(JointAngle(arm, frames[1:], truth.rot_local[frames[1:], arm]),),
+        joint_angles=(PartialPose(frames[1:], np.array([arm]),
+                                  truth.rot_local[frames[1:]][:, [arm]],
+                                  weight=DEFAULT_WEIGHTS["joint_angle"]),),
         distances=(Distance(hand, offset, spine, np.zeros(3), frames,
                             np.full(3, 0.3)),),
         projections=(Projection(hand, offset, cam, frames, h[:, :2] / h[:, 2:] + 2.0),),

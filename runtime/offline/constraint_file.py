@@ -124,7 +124,7 @@ from runtime.offline.constraint_parser import (FRAME_SELECT, MAX_FPS, MAX_FRAMES
 from runtime.offline.constraint_sources import names_text
 from runtime.types.toml_table import TomlTable, decode_toml, describe, read_toml_text
 from solver.constraints import (DEFAULT_WEIGHTS, BoneOrientation, ConstraintSet, Distance,
-                                JointAngle, KeyFrames, PartialPose, Retarget)
+                                KeyFrames, PartialPose, Retarget)
 from solver.rotations import matrix_from_euler, matrix_from_quat, matrix_from_rotvec
 from solver.skeleton import Skeleton
 
@@ -198,7 +198,7 @@ class BodyConstraintParser(ConstraintParser):
     def _orientation(self, t: TomlTable) -> BoneOrientation:
         return self._rotation_constraint(t, world=True)
 
-    def _joint_angle(self, t: TomlTable) -> JointAngle:
+    def _joint_angle(self, t: TomlTable) -> PartialPose:
         return self._rotation_constraint(t, world=False)
 
     def _offset(self, t: TomlTable) -> np.ndarray:
@@ -290,8 +290,8 @@ class BodyConstraintParser(ConstraintParser):
         if world:
             return BoneOrientation(joint=joint, frames=frames, rot_world=rot,
                                    weight=self._weight(t, "orientation"))
-        return JointAngle(joint=joint, frames=frames, rot_local=rot,
-                          weight=self._weight(t, "joint_angle"))
+        return PartialPose(frames=frames, joints=np.array([joint], dtype=np.int64),
+                           rot_local=rot[:, None], weight=self._weight(t, "joint_angle"))
 
     def _body_point(self, t: TomlTable, key: str) -> tuple[int, np.ndarray]:
         value = t.require(key, "a body point { joint = \"Name\", offset = [x, y, z] }")

@@ -45,7 +45,7 @@ def constraint_summary(cs: ConstraintSet, names: Sequence[str],
         lines.append(f"orientation: {name(c.joint)} (world) at {frames_text(c.frames)}"
                      f"{weight_text(c.weight, 'orientation')}")
     for c in cs.joint_angles:
-        lines.append(f"joint_angle: {name(c.joint)} (local) at {frames_text(c.frames)}"
+        lines.append(f"joint_angle: {name(c.joints[0])} (local) at {frames_text(c.frames)}"
                      f"{weight_text(c.weight, 'joint_angle')}")
     for c in cs.distances:
         d = c.distances_m
