@@ -5,8 +5,13 @@ skeleton's rest pose (T-pose). The rest pose's markers
 (`capture.rest_pose_fit.rest_pose_markers`) are placed on the observed cloud by a rigid fit
 with a rotation about the world's up axis only (the performer stands upright;
 `align_rest_pose`: a search over headings, each refined by a few trimmed ICP steps), and the
-markers are assigned to the points by optimal assignment with a gating distance. Every
-bootstrap frame refines the previous fit.
+markers are assigned to the points by optimal assignment with a gating distance. The
+bootstrap's frames are one pose seen again and again, so the fit taken is the one that fits
+all of them best: every frame searches afresh, the fits so far are moved on to the new frame
+(the performer may sway) and add its score (`rest_pose_scores`) to theirs, and a new frame's
+fits are scored on every frame so far. So one frame whose points fit the pose turned half
+round (side-on, a body's two sides differ mostly in depth) does not set it for the take. At
+the bootstrap's end every one of its frames is labelled by that fit.
 
 Tracking. Afterwards each marker is predicted at the new frame's time. Predictions come from the
 caller (the live solver's predicted markers) and from the labeller itself; the labeller's own:
@@ -47,10 +52,15 @@ from capture.distance_bounds import calibrated_bounds
 from capture.gating import distance_tolerance_m, noise_gates_m, rest_noise_covariance
 from capture.reacquisition import eliminated_points, reacquire
 from capture.point_distances import squared_distances
-from capture.rest_pose_fit import align_rest_pose, place_rest_markers
+from capture.rest_pose_fit import (place_rest_markers, refined_rest_poses, rest_pose_candidates,
+                                   rest_pose_scores)
 from solver.conventions import NS_PER_S
 
 __all__ = ["LabellerSettings", "LabelResult", "Labeller"]
+
+#: The bootstrap's fits kept to be scored on the frames to come, the best so far: a bound on
+#: the work, not a setting (every frame adds its own search's fits again).
+_BOOTSTRAP_CANDIDATES = 8
 
 
 @dataclass(frozen=True)
@@ -185,7 +195,7 @@ class Labeller:
         m = len(self.names)
         self._start_ns: int | None = None       # first frame with points
         self._last_ns: int | None = None
-        self._fit: tuple[float, np.ndarray] | None = None
+        self._start_bootstrap()
         self._tracking = False
         self._last = np.full((m, 3), np.nan)     # last labelled position per marker
         self._velocity = np.zeros((m, 3))        # m/s, zero unless seen in consecutive frames
@@ -197,20 +207,13 @@ class Labeller:
         self._others_at_last = np.full((m, m, 3), np.nan)  # [i]: all markers when i was seen
         self._frame_s = None                     # typical frame interval, seconds
         self._own_at: tuple[int, np.ndarray] | None = None  # `_own_prediction`'s last
-        self._rest_frames: list[np.ndarray] = []  # labelled markers of the bootstrap frames
-        self._rest_observed_m: np.ndarray | None = None    # the same, stacked, once it is over
+        self._rest_observed_m: np.ndarray | None = None  # the bootstrap's markers (F, M, 3)
         self.bounds_m = self.distance_bounds_m    # the active bounds (`calibrated_bounds`)
         self.noise_covariance_m2 = None           # the points' noise, at the bootstrap's end
 
     @property
     def bootstrapping(self) -> bool:
         return not self._tracking
-
-    @property
-    def searching(self) -> bool:
-        """The next bootstrap frame fits the rest pose from scratch (every heading of
-        `LabellerSettings.heading_steps`), not from the previous frame's fit."""
-        return not self._tracking and self._fit is None
 
     def predict(self, timestamp_ns: int, predicted_world_m: np.ndarray | None = None
                 ) -> np.ndarray:
@@ -294,20 +297,24 @@ class Labeller:
             of = self._bootstrap(points)
         positions = labelled_positions(of, points)
         found = of >= 0
-        if not self._tracking and found.any():
-            self._rest_frames.append(positions)
         self._update(positions, found, stamp)
         ghosts = len(points) - int(found.sum())
         return LabelResult(positions, of, ghosts, not self._tracking, merged)
 
     def _calibrate(self) -> None:
-        """At the end of the bootstrap: the distance bounds measured on its frames."""
-        if self._rest_frames:
-            self._rest_observed_m = np.stack(self._rest_frames)
-        self._rest_frames = []
+        """At the end of the bootstrap: its frames labelled by the rest pose's final fit (moved
+        on to each, as the performer may sway), and the distance bounds and the points' noise
+        measured on them."""
+        frames = []
+        for points in self._boot_points:
+            fit = refined_rest_poses(self.rest_world_m, points, self.settings.bootstrap_gate_m,
+                                     np.array([self._fit[0]]), self._fit[1][None])
+            frames.append(labelled_positions(self._rest_labels((fit[1][0], fit[2][0]), points),
+                                             points))
+        self._boot_points = []
+        self._rest_observed_m = np.stack(frames)
         self.bounds_m = self._measured_bounds()
-        if self._rest_observed_m is not None:
-            self.noise_covariance_m2 = rest_noise_covariance(self._rest_observed_m)
+        self.noise_covariance_m2 = rest_noise_covariance(self._rest_observed_m)
 
     def _measured_bounds(self) -> np.ndarray | None:
         """The marker set's distance bounds measured on the bootstrap's frames once it is over
@@ -343,19 +350,54 @@ class Labeller:
                                  tolerance, s.consistency_passes)
 
     def _bootstrap(self, points: np.ndarray) -> np.ndarray:
+        """Labels (M,) of a bootstrap frame: the rest pose placed as fits all of the bootstrap's
+        frames best (module docstring), or none while it fits too few markers."""
         s = self.settings
-        of = np.full(len(self.names), -1, dtype=np.int64)
+        none = np.full(len(self.names), -1, dtype=np.int64)
         if len(points) < 3:
-            return of
-        heading, translation, _ = align_rest_pose(self.rest_world_m, points, s.bootstrap_gate_m,
-                                                  self._fit, s.heading_steps)
-        expected = place_rest_markers(self.rest_world_m, heading, translation)
-        of = assign(expected, points, np.full(len(self.names), s.bootstrap_gate_m))
+            return none
+        rest, gate = self.rest_world_m, s.bootstrap_gate_m
+        self._boot_points.append(points)
+        # The fits so far follow the performer on to this frame and add its score to theirs;
+        # this frame's own search's fits are scored on every frame so far, where they stand.
+        headings, translations, totals = self._candidates
+        if len(totals):
+            kept, headings, translations = refined_rest_poses(rest, points, gate, headings,
+                                                              translations)
+            totals = totals[kept] + rest_pose_scores(rest, points, headings, translations,
+                                                     gate)
+        new = rest_pose_candidates(rest, points, gate, None, s.heading_steps)
+        # a fit within the search's resolution and the gate of one kept is that one
+        turn = np.abs(np.angle(np.exp(1j * (new[0][:, None] - headings[None]))))
+        shift = np.linalg.norm(new[1][:, None] - translations[None], axis=2)
+        fresh = ~np.any((turn <= np.pi / s.heading_steps) & (shift <= gate), axis=1)
+        new = (new[0][fresh], new[1][fresh])
+        new_totals = sum(rest_pose_scores(rest, frame, *new, gate)
+                         for frame in self._boot_points)
+        headings = np.concatenate([headings, new[0]])
+        translations = np.concatenate([translations, new[1]])
+        totals = np.concatenate([totals, new_totals])
+        keep = np.argsort(totals, kind="stable")[:_BOOTSTRAP_CANDIDATES]
+        self._candidates = (headings[keep], translations[keep], totals[keep])
+        fit = (float(headings[keep[0]]), translations[keep[0]])
+        of = self._rest_labels(fit, points)
         if np.sum(of >= 0) < max(3.0, s.min_bootstrap_fraction * min(len(of), len(points))):
-            self._fit = None                     # not the rest pose (yet): try afresh
-            return np.full(len(self.names), -1, dtype=np.int64)
-        self._fit = (heading, translation)
+            self._start_bootstrap()              # not the rest pose (yet): try afresh
+            return none
+        self._fit = fit
         return of
+
+    def _rest_labels(self, fit: tuple[float, np.ndarray], points: np.ndarray) -> np.ndarray:
+        """Labels (M,) of a frame's points by the rest pose placed at ``fit``."""
+        expected = place_rest_markers(self.rest_world_m, *fit)
+        return assign(expected, points, np.full(len(self.names), self.settings.bootstrap_gate_m))
+
+    def _start_bootstrap(self) -> None:
+        """Forget the rest pose's fit and the frames it was chosen on."""
+        self._fit: tuple[float, np.ndarray] | None = None
+        self._boot_points: list[np.ndarray] = []    # the points of the bootstrap's frames
+        #: the fits scored on them: headings, translations and the sums of their scores
+        self._candidates = (np.zeros(0), np.zeros((0, 3)), np.zeros(0))
 
     def _update(self, positions: np.ndarray, found: np.ndarray, stamp: int) -> None:
         if self._last_ns is not None and stamp > self._last_ns:

@@ -15,7 +15,8 @@ from solver.conventions import UP_AXIS_INDEX
 from solver.kinematics import forward_kinematics, points_world
 from solver.rotations import yaw_matrix
 
-__all__ = ["rest_pose", "rest_pose_markers", "place_rest_markers", "align_rest_pose"]
+__all__ = ["rest_pose", "rest_pose_markers", "place_rest_markers", "rest_pose_candidates",
+           "refined_rest_poses", "rest_pose_scores", "align_rest_pose"]
 
 #: The two horizontal axes (the ground plane), for the heading fit.
 _GROUND = [a for a in range(3) if a != UP_AXIS_INDEX]
@@ -65,35 +66,68 @@ def place_rest_markers(rest: np.ndarray, heading: float, translation: np.ndarray
     return _place_all(rest, np.array([heading]), np.asarray(translation)[None])[0]
 
 
-def align_rest_pose(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m: float,
-                    start: tuple[float, np.ndarray] | None = None, heading_steps: int = 36,
-                    iterations: int = 8) -> tuple[float, np.ndarray, float]:
-    """Place the rest-pose markers on an observed cloud: heading about up and translation.
+def rest_pose_candidates(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m: float,
+                         start: tuple[float, np.ndarray] | None = None,
+                         heading_steps: int = 36, iterations: int = 8
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The rest-pose markers placed on an observed cloud, every way a search finds: headings
+    about up (K,) and translations (K, 3) of the distinct end poses, in the starts' order.
 
     rest_world_m : (M, 3) rest-pose markers (any placement); points_world_m : (P, 3), with
     ghosts and without the markers not seen. Trimmed ICP: every marker's nearest point, pairs
     farther than ``max(gate_m, shrinking search radius)`` dropped, a yaw-and-translation
-    Procrustes step on the rest. From ``start`` (heading, translation) if given, else from each
-    of ``heading_steps`` headings with the centroids matched (the median of the points against
-    the rest markers' centre). Returns (heading, translation, score) with score the mean over
-    markers of the squared nearest distance capped at ``gate_m²`` (lower is better).
+    Procrustes step on the rest. From ``start`` (heading, translation) if given
+    (`refined_rest_poses`), else from each of ``heading_steps`` headings with the centroids
+    matched (the median of the points against the rest markers' centre).
     """
     rest = np.asarray(rest_world_m, dtype=float)
     points = np.asarray(points_world_m, dtype=float)
     if start is not None:
-        headings = np.array([float(start[0])])
-        translations = np.asarray(start[1], dtype=float).reshape(1, 3)
-        radii = [gate_m] * iterations
-    else:
-        headings = np.arange(heading_steps) * (2 * np.pi / heading_steps)
-        translations = np.median(points, axis=0) - yaw_matrix(headings) @ rest.mean(axis=0)
-        radii = list(np.geomspace(max(4 * gate_m, 0.5), gate_m, iterations))
-    nearest = nearest_of(points)
-    poses = _trimmed_icp(rest, points, nearest, headings, translations, radii)
-    _, d2 = nearest(_place_all(rest, poses[1], poses[2]))
-    scores = np.mean(np.minimum(d2, gate_m ** 2), axis=1)
-    best = np.lexsort((poses[0], scores))[0]           # the first start of equal scores
-    return float(poses[1][best]), poses[2][best], float(scores[best])
+        return refined_rest_poses(rest, points, gate_m, np.array([float(start[0])]),
+                                  np.asarray(start[1], dtype=float).reshape(1, 3),
+                                  iterations)[1:]
+    headings = np.arange(heading_steps) * (2 * np.pi / heading_steps)
+    translations = np.median(points, axis=0) - yaw_matrix(headings) @ rest.mean(axis=0)
+    radii = list(np.geomspace(max(4 * gate_m, 0.5), gate_m, iterations))
+    poses = _trimmed_icp(rest, points, nearest_of(points), headings, translations, radii)
+    return poses[1], poses[2]
+
+
+def refined_rest_poses(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m: float,
+                       headings: np.ndarray, translations: np.ndarray, iterations: int = 8
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The placements (headings (S,), translations (S, 3)) of the rest-pose markers moved on
+    to a cloud (P, 3) by `rest_pose_candidates`'s ICP at ``gate_m``: (the index of the start
+    each distinct end pose came from, the first of those that end alike (K,), headings (K,),
+    translations (K, 3))."""
+    rest = np.asarray(rest_world_m, dtype=float)
+    points = np.asarray(points_world_m, dtype=float)
+    return _trimmed_icp(rest, points, nearest_of(points), np.asarray(headings, dtype=float),
+                        np.asarray(translations, dtype=float).reshape(-1, 3),
+                        [gate_m] * iterations)
+
+
+def rest_pose_scores(rest_world_m: np.ndarray, points_world_m: np.ndarray,
+                     headings: np.ndarray, translations: np.ndarray, gate_m: float
+                     ) -> np.ndarray:
+    """How well each placement (headings (K,), translations (K, 3)) of the rest-pose markers
+    fits a cloud (P, 3): the mean over markers of the squared distance to the nearest point,
+    capped at ``gate_m²`` (K,); lower is better."""
+    placed = _place_all(np.asarray(rest_world_m, dtype=float), headings, translations)
+    _, d2 = nearest_of(np.asarray(points_world_m, dtype=float))(placed)
+    return np.mean(np.minimum(d2, gate_m ** 2), axis=1)
+
+
+def align_rest_pose(rest_world_m: np.ndarray, points_world_m: np.ndarray, gate_m: float,
+                    start: tuple[float, np.ndarray] | None = None, heading_steps: int = 36,
+                    iterations: int = 8) -> tuple[float, np.ndarray, float]:
+    """The best of `rest_pose_candidates` (arguments as there) by `rest_pose_scores`, the
+    first start's of equal scores: (heading, translation, score)."""
+    headings, translations = rest_pose_candidates(rest_world_m, points_world_m, gate_m, start,
+                                                  heading_steps, iterations)
+    scores = rest_pose_scores(rest_world_m, points_world_m, headings, translations, gate_m)
+    best = int(np.argmin(scores))                       # the first of equal scores
+    return float(headings[best]), translations[best], float(scores[best])
 
 
 def _first_of_equal_rows(rows: np.ndarray) -> np.ndarray:

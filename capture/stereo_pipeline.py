@@ -74,10 +74,10 @@ class StereoSettings:
 
 class FrameStats(NamedTuple):
     """What one frame pair gave: blobs per view, triangulated points, labelled markers,
-    ghosts (points left unlabelled), whether the labeller was bootstrapping and whether it
-    searched the rest pose's heading from scratch (`Labeller.searching`: the take's first
-    frame, as a rule), the points (P, 3) themselves, the merges (`capture.merges`: (marker
-    whose label was withheld, the marker its blob hid) index pairs), nanoseconds
+    ghosts (points left unlabelled), whether the labeller was bootstrapping (each such frame
+    searches the rest pose's heading from scratch, `capture.labelling`), the points (P, 3)
+    themselves, the merges (`capture.merges`: (marker whose label was withheld, the marker
+    its blob hid) index pairs), nanoseconds
     (``time.perf_counter_ns``) spent detecting, matching, labelling and in all, and the
     thread's processor time in all (``time.thread_time_ns``: the wall time less what it spent
     waiting for a core that other processes held)."""
@@ -88,7 +88,6 @@ class FrameStats(NamedTuple):
     labelled: int
     ghosts: int
     bootstrapping: bool
-    heading_search: bool
     points_world_m: np.ndarray
     merged: tuple[tuple[int, int], ...]
     ns_detect: int
@@ -188,7 +187,6 @@ class StereoMarkerPipeline:
                                         *self.tolerances_px, s.min_depth_m, expected,
                                         float(prior_scale_m))
         t2 = time.perf_counter_ns()
-        searching = self.labeller.searching
         merges = None
         if predicted_world_m is not None:         # where the body says the hidden markers are
             predicted_px = np.stack([reproject(p, predicted_world_m) for p in (
@@ -216,7 +214,7 @@ class StereoMarkerPipeline:
         cpu3 = time.thread_time_ns()
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
                                      int(np.sum(result.point_of_marker >= 0)), result.ghosts,
-                                     result.bootstrapping, searching, matches.points_world_m,
+                                     result.bootstrapping, matches.points_world_m,
                                      result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
 

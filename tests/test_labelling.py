@@ -74,6 +74,31 @@ def test_bootstrap_labels_all_then_tracks_with_ghosts_missing_and_swaps(cmu):
         np.testing.assert_allclose(result.positions_world_m[keep], pts[keep], atol=1e-12)
 
 
+def test_the_bootstrap_takes_the_fit_all_its_frames_agree_on(cmu):
+    """A first frame whose points fit the rest pose turned half round best (most of them are
+    a decoy body facing away, half a metre off) does not set the fit:
+    from the second frame on every marker is labelled as the frames together say, and at the
+    bootstrap's end the first frame is labelled by that fit too (the noise it measures is
+    the points', not the decoy's)."""
+    skeleton, markers = cmu
+    rest = rest_pose_markers(skeleton, markers)
+    m = len(rest)
+    labeller = Labeller(markers.names, rest)
+    truth = _placed(rest, 0.4, [0.3, 0.95, 1.2])
+    centre = truth.mean(axis=0)
+    decoy = (truth - centre) @ yaw_matrix(np.array(np.pi)).T + centre + [0.5, 0.0, 0.0]
+    first = np.concatenate([truth[:4], decoy[10:31]])
+    turned = align_rest_pose(rest, first, 0.1)[0] - (0.4 + np.pi)
+    assert abs(np.angle(np.exp(1j * turned))) < 0.05      # the first frame alone: turned
+    for frame in range(20):
+        result = labeller.label(first if frame == 0 else truth, _ns(frame))
+        if frame == 0:
+            continue
+        np.testing.assert_array_equal(result.point_of_marker, np.arange(m))
+    assert not labeller.bootstrapping
+    assert np.trace(labeller.noise_covariance_m2) < 1e-12     # every frame labelled alike
+
+
 def test_external_predictions_follow_a_jump_own_predictions_do_not(cmu):
     skeleton, markers = cmu
     rest = rest_pose_markers(skeleton, markers)

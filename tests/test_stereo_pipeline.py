@@ -65,7 +65,6 @@ def _run(take, markers, skeleton):
         frame = pipeline.process(images[0], images[1], int(take.timestamps_ns[i]), i)
         assert frame.labels is pipeline.labels
         stats = pipeline.last_stats
-        assert stats.heading_search == (i == 0)       # every heading once, then refined
         assert 0 < stats.ns_detect + stats.ns_match + stats.ns_label <= stats.ns_total
         if stats.bootstrapping:
             continue

@@ -38,8 +38,8 @@ ms_per_pair
     sets it: `capture.pair_source.settle_garbage_collector`, the heap as `pantomap live` keeps
     it: `runtime.live.heap`) over every frame of every
     segment, the rest pose's included: median, p99 and max; rendering and the solver are not
-    timed. ``ms_heading_search`` (median, max): the frames on which the labeller fitted the
-    rest pose from scratch over every heading (`FrameStats.heading_search`, once per take),
+    timed. ``ms_heading_search`` (median, max): the labeller's bootstrap frames, on each of which
+    it fits the rest pose from scratch over every heading (`FrameStats.bootstrapping`),
     reported apart but counted in the p99 and max too. ``ms_<stage>``: median, p99 and max of
     detection (+ undistortion), matching (+ triangulation) and labelling. ``ms_cpu_per_pair``
     (median, p99, max): the thread's processor time of the same calls
@@ -204,7 +204,7 @@ def run_take(take, marker_set, skeleton, model, mode: str, in_take: bool = False
                      "labelled": int(seen.sum()),
                      "correct": int(correct.sum()), "visible_both": int(both.sum()),
                      "errors_m": own[correct], "ghosts": stats.ghosts,
-                     "heading_search": stats.heading_search, "ns": stats.ns_total,
+                     "heading_search": stats.bootstrapping, "ns": stats.ns_total,
                      "ns_cpu": stats.ns_cpu, "ns_detect": stats.ns_detect,
                      "ns_match": stats.ns_match, "ns_label": stats.ns_label})
         unsolved.append((positions, np.where(both[:, None], truth, np.nan)))
