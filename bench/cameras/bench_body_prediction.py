@@ -33,7 +33,9 @@ the newest two solved frames' markers extrapolated), as ``pantomap triangulate``
 
 Metrics, over the frames after the rest pose: the prediction's 3D error against the truth,
 median and 90th percentile (mm), over the markers given to the solver in that frame
-(``seen``) and those not (``hidden``); and the points' own error (``points``). The yardstick
+(``seen``) and those not (``hidden``); and the points' own error (``points``). ``rest``: the
+same as ``seen`` over the rest pose's frames after the first, where the performer stands
+still (a solver that holds still markers badly shows here first). The yardstick
 beside it is `bench_labelling --modes truth --truth-noise-m S`: the labels a body with white
 noise of S per axis gets (3D median about 1.5 S, 90th percentile 2.5 S).
 """
@@ -114,7 +116,7 @@ def run_take(t, visibility: str) -> dict[str, list[np.ndarray]]:
     rng = np.random.default_rng(take.settings.seed + 3)
     horizon = RecedingHorizon.for_marker_set(t.model, t.skeleton, t.marker_set, take.fps)
     predictor = MarkerPredictor()
-    out = {"seen": [], "hidden": [], "points": []}
+    out = {"seen": [], "hidden": [], "points": [], "rest": []}
     every = np.ones((2, len(t.marker_set.names)), dtype=bool)
     for i in range(take.num_frames):
         truth = take.markers_world_m[i]
@@ -123,7 +125,10 @@ def run_take(t, visibility: str) -> dict[str, list[np.ndarray]]:
                   nearest_other_px(projected_px(take, i), every) <= MERGE_PX)
         shown = ~merged.any(axis=0)
         predicted = predictor()
-        if predicted is not None and take.timestamps_ns[i] - take.timestamps_ns[0] >= REST_S * 1e9:
+        resting = take.timestamps_ns[i] - take.timestamps_ns[0] < REST_S * 1e9
+        if predicted is not None and resting:
+            out["rest"].append(np.linalg.norm(predicted - truth, axis=1)[shown])
+        if predicted is not None and not resting:
             error = np.linalg.norm(predicted - truth, axis=1)
             out["seen"].append(error[shown])
             out["hidden"].append(error[~shown])
@@ -165,11 +170,11 @@ def main() -> None:
     results = [{"markers": k[0], "condition": k[1], "visibility": k[2], **summarise(r)}
                for k, r in rows.items()]
     print(f"{'markers':8} {'condition':9} {'visibility':10} {'seen mm':>12} {'hidden mm':>12} "
-          f"{'points mm':>12}   (prediction error, median/p90)")
+          f"{'points mm':>12} {'rest mm':>12}   (prediction error, median/p90)")
     for r in results:
         print(f"{r['markers']:8} {r['condition']:9} {r['visibility']:10} "
               + " ".join(f"{r[f'{w}_median_mm']:6.1f}/{r[f'{w}_p90_mm']:<5.0f}"
-                         for w in ("seen", "hidden", "points")))
+                         for w in ("seen", "hidden", "points", "rest")))
     load = (load_before, os.getloadavg()[0])
     print(f"({time.perf_counter() - started:.0f} s, load average {load[0]:.1f} -> "
           f"{load[1]:.1f})")

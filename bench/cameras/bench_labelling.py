@@ -3,7 +3,7 @@ side-on, so the feet cross and the hands pass the hips in both views.
 
     PANTOMAP_FOLD_CACHE=/tmp/foldcache .venv/bin/python -m bench.cameras.bench_labelling
         [--shared ../shared/mocap] [--segments-per-subject 6] [--modes triangulate,live]
-        [--truth-noise-m 0] [--out bench/results/labelling.json]
+        [--truth-noise-m 0] [--seeds 0] [--out bench/results/labelling.json]
 
 Takes. Leave-subject-out as `bench.live.bench_live`: every subject with walks in
 ``../shared/mocap/body/cmu31/walk`` in turn is held out, its fold's model trained on the
@@ -18,7 +18,10 @@ The rig (`RIG`): two 640x480 cameras 4 m from the volume, 1.5 m apart, looking a
 from the performer's side (90 degrees off the facing), where the legs and the arms pass each
 other in every step. Each view is rendered on its own (`capture.synthetic_rig.render_views`).
 Conditions: ``clean`` and ``jitter`` (every marker's spot drawn 1 px off its projection, per
-image axis, afresh per view and frame: a blob's centroid noise).
+image axis, afresh per view and frame: a blob's centroid noise). ``--seeds 0,100,200``
+renders every take again with the rig's seeds shifted by each offset (its noise drawn
+afresh) and pools the figures, printing each offset's beside: one take that goes wrong moves
+a condition's figures by points (BENCHMARKS.md, issue 19, session 19).
 
 Modes:
 ``triangulate``
@@ -122,6 +125,9 @@ def _extra(parser):
                         help=f"comma-separated, of {', '.join(MODES)}")
     parser.add_argument("--truth-noise-m", type=float, default=0.0,
                         help="mode truth: white noise (m, per axis) on the true markers")
+    parser.add_argument("--seeds", default="0",
+                        help="comma-separated offsets of the rig's seeds: every take again "
+                        "with its noise drawn afresh per offset, the figures pooled")
 
 
 def segments(motion, count: int) -> list:
@@ -289,8 +295,10 @@ class LabellingTake(NamedTuple):
     take: object
 
 
-def labelling_takes(shared, segments_per_subject: int) -> Iterator[LabellingTake]:
-    """Every take of the benchmark, subject by subject (each fold's model trained once)."""
+def labelling_takes(shared, segments_per_subject: int, seed_offset: int = 0
+                    ) -> Iterator[LabellingTake]:
+    """Every take of the benchmark, subject by subject (each fold's model trained once), the
+    rig's seeds (its spot jitter and image noise) shifted by ``seed_offset``."""
     clips = load_clips([shared / "body" / "cmu31"], FPS, quiet=True)
     walks = [c for c in clips if c.path.parent.name == "walk"]
     for subject in sorted({c.subject for c in walks}):
@@ -304,7 +312,7 @@ def labelling_takes(shared, segments_per_subject: int) -> Iterator[LabellingTake
                     yield LabellingTake(subject, k, set_name, marker_set, motion.skeleton,
                                         model, condition,
                                         take_from_motion(motion, marker_set,
-                                                         replace(rig, seed=k)))
+                                                         replace(rig, seed=k + seed_offset)))
 
 
 def main() -> None:
@@ -314,22 +322,31 @@ def main() -> None:
         raise SystemExit(f"--modes: of {', '.join(MODES)}")
     started = time.perf_counter()
     load_before = os.getloadavg()[0]
-    rows, subjects = {}, set()
+    seeds = [int(x) for x in args.seeds.split(",")]
+    rows, by_seed, subjects = {}, {}, set()
     with threadpool_limits(limits=1):
-        for t in labelling_takes(args.shared, args.segments_per_subject):
+        takes = ((seed, t) for seed in seeds
+                 for t in labelling_takes(args.shared, args.segments_per_subject, seed))
+        for seed, t in takes:
             subjects.add(t.subject)
             for mode in modes:
                 got = run_take(t.take, t.marker_set, t.skeleton, t.model, mode,
                                args.truth_noise_m)
                 rows.setdefault((t.set_name, t.condition, mode), []).extend(got)
+                by_seed.setdefault((t.set_name, t.condition, mode, seed), []).extend(got)
                 s = summarise(got)
-                print(f"{t.subject} segment {t.segment} {t.set_name} {t.condition} {mode}: "
+                print(f"{t.subject} segment {t.segment} seeds +{seed} {t.set_name} "
+                      f"{t.condition} {mode}: "
                       f"right {100 * s['labels_right']:.2f} %, present "
                       f"{100 * s['present']:.1f} %, merged {100 * s['merged_share']:.1f} %, "
                       f"rms {s['rms_mm']:.2f} mm, lost runs {s['lost_runs']}", flush=True)
     results = [{"markers": key[0], "condition": key[1], "mode": key[2],
                 "depth_noise_mm": 1e3 * depth_noise_m(CONDITIONS[key[1]]), **summarise(r)}
                for key, r in rows.items()]
+    per_seed = [{"markers": key[0], "condition": key[1], "mode": key[2], "seeds": key[3],
+                 **{k: v for k, v in summarise(r).items() if k in ("labels_right", "present",
+                                                                    "rms_mm", "median_mm")}}
+                for key, r in by_seed.items()]
     print(f"\n{'markers':8} {'condition':9} {'mode':12} {'right':>8} {'present':>8} "
           f"{'all':>6} {'merged':>7} {'rms':>6} {'median':>7} {'lost':>5} {'cpu ms':>7} "
           f"{'body mm':>15}")
@@ -341,14 +358,19 @@ def main() -> None:
               f"{r['cpu_ms_per_pair']:4.2f}/{r['cpu_ms_per_pair_p99']:.1f} "
               f"{r['body_labelled_median_mm']:5.0f}/{r['body_labelled_p90_mm']:.0f} "
               f"{r['body_unlabelled_median_mm']:5.0f}/{r['body_unlabelled_p90_mm']:.0f}")
+    if len(seeds) > 1:
+        print("per seed offset (labels right / present):")
+        for r in per_seed:
+            print(f"  {r['markers']:8} {r['condition']:9} {r['mode']:12} +{r['seeds']:<5} "
+                  f"{100 * r['labels_right']:7.2f}% {100 * r['present']:6.1f}%")
     load = (load_before, os.getloadavg()[0])
     print(f"targets: {TARGETS} ({time.perf_counter() - started:.0f} s, load average "
           f"{load[0]:.1f} -> {load[1]:.1f})")
     write_report(args.out, {"subjects": sorted(subjects), "targets": TARGETS,
-                            "truth_noise_m": args.truth_noise_m,
+                            "truth_noise_m": args.truth_noise_m, "seeds": seeds,
                             "rigs": {k: vars(v) for k, v in CONDITIONS.items()},
                             "load_average": load, "seconds": time.perf_counter() - started,
-                            "results": results})
+                            "results": results, "results_per_seed": per_seed})
 
 
 if __name__ == "__main__":
