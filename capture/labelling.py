@@ -196,6 +196,11 @@ class Labeller:
         self._start_ns: int | None = None       # first frame with points
         self._last_ns: int | None = None
         self._start_bootstrap()
+        #: counts the times the bootstrap's fit turned from the one whose labels were given
+        #: out: a solver following the labels starts afresh when it changes (the labels
+        #: before were of a body turned or moved, `runtime.live.body_following`)
+        self.label_epoch = 0
+        self._given_fit: tuple[float, np.ndarray] | None = None
         self._tracking = False
         self._last = np.full((m, 3), np.nan)     # last labelled position per marker
         self._velocity = np.zeros((m, 3))        # m/s, zero unless seen in consecutive frames
@@ -384,7 +389,12 @@ class Labeller:
         if np.sum(of >= 0) < max(3.0, s.min_bootstrap_fraction * min(len(of), len(points))):
             self._start_bootstrap()              # not the rest pose (yet): try afresh
             return none
-        self._fit = fit
+        given = self._given_fit
+        if given is not None and (
+                abs(np.angle(np.exp(1j * (fit[0] - given[0])))) > np.pi / s.heading_steps
+                or np.linalg.norm(fit[1] - given[1]) > gate):
+            self.label_epoch += 1                # the labels given so far were another fit's
+        self._fit = self._given_fit = fit
         return of
 
     def _rest_labels(self, fit: tuple[float, np.ndarray], points: np.ndarray) -> np.ndarray:

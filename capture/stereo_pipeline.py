@@ -209,7 +209,7 @@ class StereoMarkerPipeline:
                                               predicted_world_m, predicted_px, undistorted,
                                               radii, gates_m)
         frame = MarkerFrame(int(timestamp_ns), int(index), self.labels, positions,
-                            observations)
+                            observations, self.labeller.label_epoch)
         t3 = time.perf_counter_ns()
         cpu3 = time.thread_time_ns()
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),

@@ -175,6 +175,23 @@ def test_lag_emits_an_older_frame(setting):
                                  np.linalg.norm(hips - markers[3:, 0], axis=-1).mean())
 
 
+def test_a_frame_of_another_labelling_starts_the_solver_afresh(setting):
+    """`LabelledFrameSolver`: the frames' label epoch changes where a camera source's labeller
+    found its labels were of a wrong fit; the solver then forgets what it followed."""
+    from runtime.live.body_following import LabelledFrameSolver
+    from runtime.types.frames import MarkerFrame
+
+    model, truth, _, joints, markers = setting
+    horizon = RecedingHorizon(model, truth.skeleton, joints, np.zeros((len(joints), 3)), 30.0,
+                              HorizonSettings())
+    solve = LabelledFrameSolver(horizon)
+    labels = tuple(f"m{i}" for i in range(len(joints)))
+    epochs = [0] * 5 + [1] * 5 + [3] * 5
+    for i, epoch in enumerate(epochs):
+        solve(MarkerFrame(i, i, labels, markers[i], label_epoch=epoch))
+        assert horizon.resets == len(set(epochs[:i + 1])) - 1
+
+
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="lag 3 needs a window of at least 4"):
         HorizonSettings(window=2, lag=3)

@@ -58,6 +58,7 @@ def test_bootstrap_labels_all_then_tracks_with_ghosts_missing_and_swaps(cmu):
     hidden = 7
     stamp = 0
     for frame in range(40):
+        assert labeller.label_epoch == 0                     # one fit from the first frame
         stamp = _ns(frame)
         pts = truth + velocity * frame + RNG.normal(0, 0.002, truth.shape)
         keep = np.ones(m, bool)
@@ -77,8 +78,9 @@ def test_bootstrap_labels_all_then_tracks_with_ghosts_missing_and_swaps(cmu):
 def test_the_bootstrap_takes_the_fit_all_its_frames_agree_on(cmu):
     """A first frame whose points fit the rest pose turned half round best (most of them are
     a decoy body facing away, half a metre off) does not set the fit:
-    from the second frame on every marker is labelled as the frames together say, and at the
-    bootstrap's end the first frame is labelled by that fit too (the noise it measures is
+    from the second frame on every marker is labelled as the frames together say (and the
+    labelling's epoch counts the turn, for a solver that followed the first frame's), and at
+    the bootstrap's end the first frame is labelled by that fit too (the noise it measures is
     the points', not the decoy's)."""
     skeleton, markers = cmu
     rest = rest_pose_markers(skeleton, markers)
@@ -90,11 +92,14 @@ def test_the_bootstrap_takes_the_fit_all_its_frames_agree_on(cmu):
     first = np.concatenate([truth[:4], decoy[10:31]])
     turned = align_rest_pose(rest, first, 0.1)[0] - (0.4 + np.pi)
     assert abs(np.angle(np.exp(1j * turned))) < 0.05      # the first frame alone: turned
+    epochs = []
     for frame in range(20):
         result = labeller.label(first if frame == 0 else truth, _ns(frame))
+        epochs.append(labeller.label_epoch)
         if frame == 0:
             continue
         np.testing.assert_array_equal(result.point_of_marker, np.arange(m))
+    assert epochs == [0] + [1] * 19          # the first frame's labels were another fit's
     assert not labeller.bootstrapping
     assert np.trace(labeller.noise_covariance_m2) < 1e-12     # every frame labelled alike
 

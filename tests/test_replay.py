@@ -95,7 +95,8 @@ def test_marker_frame_validates_and_freezes():
                 dict(index=2.0), dict(labels=("A", "A")), dict(labels=("A", "")),
                 dict(positions_world_m=np.zeros((3, 3))),
                 dict(positions_world_m=np.zeros((2, 2))),
-                dict(positions_world_m=[[np.inf, 0, 0], [0, 0, 0]])):
+                dict(positions_world_m=[[np.inf, 0, 0], [0, 0, 0]]), dict(label_epoch=-1),
+                dict(label_epoch=1.0)):
         args = dict(timestamp_ns=0, index=0, labels=("A", "B"), positions_world_m=np.zeros((2, 3)))
         with pytest.raises(ValueError):
             MarkerFrame(**{**args, **bad})

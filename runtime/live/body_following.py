@@ -14,7 +14,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["MarkerPredictor", "body_followed_frames"]
+__all__ = ["MarkerPredictor", "LabelledFrameSolver", "body_followed_frames"]
 
 
 class MarkerPredictor:
@@ -38,6 +38,23 @@ class MarkerPredictor:
         return 2.0 * self._last - self._before
 
 
+class LabelledFrameSolver:
+    """The live solver's step on a frame (`MarkerFrame.solver_inputs`), started afresh
+    (`RecedingHorizon.reset`) where the frame's ``label_epoch`` changes: the labels it was
+    given before were of a wrong fit of a camera source's labeller, and a solver that went
+    on from them would not turn back (BENCHMARKS.md, issue 19, session 19)."""
+
+    def __init__(self, horizon):
+        self.horizon = horizon
+        self._epoch = 0
+
+    def __call__(self, frame):
+        if frame.label_epoch != self._epoch:
+            self._epoch = frame.label_epoch
+            self.horizon.reset()
+        return self.horizon.step(*frame.solver_inputs())
+
+
 def body_followed_frames(source, horizon, step: int = 1) -> Iterator:
     """Every frame of a camera source, the labeller following the solved markers (module
     docstring): ``horizon`` (`solver.horizon.RecedingHorizon` of the source's marker set)
@@ -45,8 +62,9 @@ def body_followed_frames(source, horizon, step: int = 1) -> Iterator:
     source faster than its model (`runtime.live.session.at_model_rate`), before the next is
     labelled."""
     predictor = source.predictor = MarkerPredictor()
+    solve = LabelledFrameSolver(horizon)
     for frame in source:
         if frame.index % step == 0:
-            horizon.step(*frame.solver_inputs())
+            solve(frame)
             predictor.update(horizon.newest_markers_world_m())
         yield frame

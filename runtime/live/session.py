@@ -17,7 +17,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from capture.replay import open_source
-from runtime.live.body_following import MarkerPredictor
+from runtime.live.body_following import LabelledFrameSolver, MarkerPredictor
 from runtime.cameras.calibrate_markers import (calibration_report, calibration_summary,
                                                check_seconds, fit_marker_set_over_motion,
                                                measure_marker_set, split_rest)
@@ -185,7 +185,7 @@ def run_live(model_path: Path, skeleton_path: Path, markers_path: Path, source: 
                     predictor.update(solved)
                     labelling.add(frames.stats)
 
-            live = LiveLoop(taken, lambda f: horizon.step(*f.solver_inputs()), poses.poses,
+            live = LiveLoop(taken, LabelledFrameSolver(horizon), poses.poses,
                             outputs, drop_late=(pace == "realtime"), on_frame=after_frame,
                             prepare=horizon.prepare, finish=poses.finish,
                             lockstep=predictor is not None)

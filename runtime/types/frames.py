@@ -54,6 +54,11 @@ class MarkerFrame:
     observations : `MarkerObservations` of the markers not seen as points (a camera
         source's merged or hidden markers), or None; only the live solver reads them
         (`solver_inputs`)
+    label_epoch : int >= 0, which labelling the labels belong to: a camera source's
+        labeller counts up when it finds that the labels it gave were of a wrong fit (its
+        rest pose turned half round, `capture.labelling.Labeller.label_epoch`), and a solver
+        following the frames starts afresh where it changes
+        (`runtime.live.body_following.LabelledFrameSolver`); 0 for every other source
 
     ValueError for a non-integer timestamp or index, labels that are not unique non-empty
     strings, a shape other than (M, 3), an infinite coordinate, or observations of other
@@ -65,15 +70,17 @@ class MarkerFrame:
     labels: tuple[str, ...]
     positions_world_m: np.ndarray
     observations: MarkerObservations | None = None
+    label_epoch: int = 0
 
     def __post_init__(self):
-        for name in ("timestamp_ns", "index"):
+        for name in ("timestamp_ns", "index", "label_epoch"):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
                 raise ValueError(f"MarkerFrame.{name} must be an integer, got {value!r}")
             object.__setattr__(self, name, int(value))
-        if self.index < 0:
-            raise ValueError(f"MarkerFrame.index must be >= 0, got {self.index}")
+        if self.index < 0 or self.label_epoch < 0:
+            raise ValueError(f"MarkerFrame.index and label_epoch must be >= 0, got "
+                             f"{self.index} and {self.label_epoch}")
         labels = self.labels if isinstance(self.labels, tuple) else tuple(self.labels)
         if not all(isinstance(label, str) and label for label in labels):
             raise ValueError("MarkerFrame.labels must be non-empty strings")
