@@ -372,10 +372,7 @@ class Labeller:
             totals = totals[kept] + rest_pose_scores(rest, points, headings, translations,
                                                      gate)
         new = rest_pose_candidates(rest, points, gate, None, s.heading_steps)
-        # a fit within the search's resolution and the gate of one kept is that one
-        turn = np.abs(np.angle(np.exp(1j * (new[0][:, None] - headings[None]))))
-        shift = np.linalg.norm(new[1][:, None] - translations[None], axis=2)
-        fresh = ~np.any((turn <= np.pi / s.heading_steps) & (shift <= gate), axis=1)
+        fresh = ~np.any(self._same_fits(*new, headings, translations), axis=1)
         new = (new[0][fresh], new[1][fresh])
         new_totals = sum(rest_pose_scores(rest, frame, *new, gate)
                          for frame in self._boot_points)
@@ -390,12 +387,20 @@ class Labeller:
             self._start_bootstrap()              # not the rest pose (yet): try afresh
             return none
         given = self._given_fit
-        if given is not None and (
-                abs(np.angle(np.exp(1j * (fit[0] - given[0])))) > np.pi / s.heading_steps
-                or np.linalg.norm(fit[1] - given[1]) > gate):
+        if given is not None and not self._same_fits(
+                np.array([fit[0]]), fit[1][None], np.array([given[0]]), given[1][None])[0, 0]:
             self.label_epoch += 1                # the labels given so far were another fit's
         self._fit = self._given_fit = fit
         return of
+
+    def _same_fits(self, headings_a: np.ndarray, translations_a: np.ndarray,
+                   headings_b: np.ndarray, translations_b: np.ndarray) -> np.ndarray:
+        """(A, B) bool: rest-pose placements that are one, within the heading search's
+        resolution and the bootstrap's gate."""
+        s = self.settings
+        turn = np.abs(np.angle(np.exp(1j * (headings_a[:, None] - headings_b[None]))))
+        shift = np.linalg.norm(translations_a[:, None] - translations_b[None], axis=2)
+        return (turn <= np.pi / s.heading_steps) & (shift <= s.bootstrap_gate_m)
 
     def _rest_labels(self, fit: tuple[float, np.ndarray], points: np.ndarray) -> np.ndarray:
         """Labels (M,) of a frame's points by the rest pose placed at ``fit``."""
