@@ -228,12 +228,12 @@ def residual_groups(setup: SynthesisSetup, v: np.ndarray, major: Majoriser,
         out.append(("keyframes", root_pose_residuals(setup, v, k.frames, root_pos, heading,
                                                      k.weight)))
         out.append(("keyframes", state_residuals(setup, v, k.frames, states, k.weight)))
-    for kind, c in [("pose", c) for c in cs.poses] + [("joint_angle", c)
-                                                      for c in cs.joint_angles]:
-        dims = np.concatenate([joint_feature_dims(layout, j) for j in c.joints])
-        targets = relative_rotvec(layout.reference_rot[c.joints][None], c.rot_local)
-        out.append((kind, feature_residuals(setup, v, c.frames, dims,
-                                            targets.reshape(len(c.frames), -1), c.weight)))
+    for kind, group in (("pose", cs.poses), ("joint_angle", cs.joint_angles)):
+        for c in group:
+            dims = np.concatenate([joint_feature_dims(layout, j) for j in c.joints])
+            targets = relative_rotvec(layout.reference_rot[c.joints][None], c.rot_local)
+            out.append((kind, feature_residuals(setup, v, c.frames, dims,
+                                                targets.reshape(len(c.frames), -1), c.weight)))
     for c in cs.orientations:
         out.append(("orientation", orientation_residuals(setup, v, c.joint, c.frames,
                                                          c.rot_world, c.weight, jacobians)))
