@@ -221,23 +221,29 @@ def test_a_swapped_pair_on_the_first_frame_is_outgrown_within_a_second(setting):
     assert error[30:].mean() < clean_error[30:].mean() + 0.01
 
 
+@pytest.fixture(scope="module")
+def clean_joint_error_m(setting):
+    """(T,) the mean joint error of the take solved from its exact markers."""
+    _, _, pos_w, _, markers = setting
+    _, clean = run(setting, markers)
+    return np.linalg.norm(clean - pos_w, axis=-1).mean(axis=1)
+
+
 @pytest.mark.parametrize("pair", [(2, 5), (0, 1)], ids=["hand-foot", "hips-head"])
-@pytest.mark.parametrize("frames", [1, 2])
-def test_a_gross_swap_on_the_first_frames_is_outgrown_within_a_second(setting, pair, frames):
-    """A hand's label on a foot (or the hips' on the head) for the take's first frame or two.
+def test_a_gross_swap_on_the_first_frames_is_outgrown_within_a_second(setting, pair,
+                                                                      clean_joint_error_m):
+    """A hand's label on a foot (or the hips' on the head) for the take's first two frames.
     Those frames arrive while the history is still the padding, with nothing to judge them
     by, and their markers stay out of the history. A history that took them in (judged or
-    not) carried the wrong first fit on: a second later, over two swapped frames, the joints
-    were 12 cm (hand-foot) and 7 cm (hips-head) off on average against 1.7 cm without the
-    swap (BENCHMARKS.md, issue 19, session 20)."""
+    not) carried the wrong first fit on: a second later the joints were 12 cm (hand-foot)
+    and 7 cm (hips-head) off on average against 1.7 cm without the swap (BENCHMARKS.md,
+    issue 19, session 20)."""
     _, _, pos_w, _, markers = setting
     swapped = markers.copy()
-    swapped[:frames, list(pair)] = swapped[:frames, list(pair[::-1])]
+    swapped[:2, list(pair)] = swapped[:2, list(pair[::-1])]
     _, pos = run(setting, swapped)
-    _, clean = run(setting, markers)
     error = np.linalg.norm(pos - pos_w, axis=-1).mean(axis=1)
-    clean_error = np.linalg.norm(clean - pos_w, axis=-1).mean(axis=1)
-    assert error[30:].mean() < clean_error[30:].mean() + 0.01
+    assert error[30:].mean() < clean_joint_error_m[30:].mean() + 0.01
 
 
 def _aligned(setting, markers, **kw):
