@@ -209,18 +209,6 @@ def test_a_teleport_restarts_the_horizon(setting):
     assert np.median(err[22:]) < 0.02
 
 
-def test_a_swapped_pair_on_the_first_frame_is_outgrown_within_a_second(setting):
-    _, _, pos_w, joints, markers = setting
-    swapped = markers.copy()
-    swapped[0, [2, 3]] = swapped[0, [3, 2]]             # the hands' labels swapped at the start
-    _, pos = run(setting, swapped)
-    _, clean = run(setting, markers)
-    error = np.linalg.norm(pos - pos_w, axis=-1).mean(axis=1)
-    clean_error = np.linalg.norm(clean - pos_w, axis=-1).mean(axis=1)
-    # the first fit is ambiguous (arms crossed or body turned); a second later it is forgotten
-    assert error[30:].mean() < clean_error[30:].mean() + 0.01
-
-
 @pytest.fixture(scope="module")
 def clean_joint_error_m(setting):
     """(T,) the mean joint error of the take solved from its exact markers."""
@@ -229,18 +217,20 @@ def clean_joint_error_m(setting):
     return np.linalg.norm(clean - pos_w, axis=-1).mean(axis=1)
 
 
-@pytest.mark.parametrize("pair", [(2, 5), (0, 1)], ids=["hand-foot", "hips-head"])
-def test_a_gross_swap_on_the_first_frames_is_outgrown_within_a_second(setting, pair,
-                                                                      clean_joint_error_m):
-    """A hand's label on a foot (or the hips' on the head) for the take's first two frames.
-    Those frames arrive while the history is still the padding, with nothing to judge them
-    by, and their markers stay out of the history. A history that took them in (judged or
-    not) carried the wrong first fit on: a second later the joints were 12 cm (hand-foot)
-    and 7 cm (hips-head) off on average against 1.7 cm without the swap (BENCHMARKS.md,
-    issue 19, session 20)."""
+@pytest.mark.parametrize("pair, frames", [((2, 3), 1), ((2, 5), 2), ((0, 1), 2)],
+                         ids=["hands", "hand-foot", "hips-head"])
+def test_a_swap_on_the_first_frames_is_outgrown_within_a_second(setting, pair, frames,
+                                                                clean_joint_error_m):
+    """The hands' labels swapped on a take's first frame: the first fit is ambiguous (arms
+    crossed or body turned); a second later it is forgotten. So is a gross swap (a hand's
+    label on a foot, the hips' on the head) for the first two frames. Those frames arrive
+    while the history is still the padding, with nothing to judge them by, and their markers
+    stay out of the history. A history that took them in (judged or not) carried the wrong
+    first fit on: a second later the joints were 12 cm (hand-foot) and 7 cm (hips-head) off
+    on average against 1.7 cm without the swap (BENCHMARKS.md, issue 19, session 20)."""
     _, _, pos_w, _, markers = setting
     swapped = markers.copy()
-    swapped[:2, list(pair)] = swapped[:2, list(pair[::-1])]
+    swapped[:frames, list(pair)] = swapped[:frames, list(pair[::-1])]
     _, pos = run(setting, swapped)
     error = np.linalg.norm(pos - pos_w, axis=-1).mean(axis=1)
     assert error[30:].mean() < clean_joint_error_m[30:].mean() + 0.01

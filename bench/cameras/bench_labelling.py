@@ -193,6 +193,15 @@ def live_frames(source, model, skeleton, marker_set):
         model, skeleton, marker_set, source.fps))
 
 
+def take_source(take, marker_set, skeleton) -> tuple["RigPairs", MarkerFrameSource]:
+    """The take's frame pairs (`RigPairs`) and the camera source labelling them, as
+    ``pantomap triangulate`` and ``live`` read a pair of videos."""
+    pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton,
+                                                   take.fps)
+    pairs = RigPairs(take)
+    return pairs, MarkerFrameSource(pairs, pipeline)
+
+
 def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float = 0.0
              ) -> list[dict]:
     """One take through the pipeline in ``mode`` (``truth_noise_m``: mode ``truth``'s); a row
@@ -201,10 +210,7 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
 
     within_m = CORRECT_WITHIN_M + 3.0 * depth_noise_m(take.settings)
 
-    pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, marker_set, skeleton,
-                                                   take.fps)
-    pairs = RigPairs(take)
-    source = MarkerFrameSource(pairs, pipeline)
+    pairs, source = take_source(take, marker_set, skeleton)
     if mode == "truth":
         source.predictor = TruthPredictor(take, pairs, truth_noise_m)
         frames = iter(source)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bench.cameras.bench_labelling import RigPairs, labelling_takes
+from bench.cameras.bench_labelling import labelling_takes, take_source
 from bench.common import bench_arguments
 
 
@@ -34,8 +34,6 @@ def _extra(parser):
 
 
 def main() -> None:
-    from capture.pair_source import MarkerFrameSource
-    from capture.stereo_pipeline import StereoMarkerPipeline
     from runtime.cameras.triangulate import body_horizon, triangulated_frames
 
     args = bench_arguments(__doc__, "trace_take", _extra)
@@ -47,10 +45,7 @@ def main() -> None:
                     args.subject, args.segment, args.markers, args.condition):
                 continue
             take = t.take
-            pipeline = StereoMarkerPipeline.for_marker_set(*take.cameras, t.marker_set,
-                                                           t.skeleton, take.fps)
-            pairs = RigPairs(take)
-            source = MarkerFrameSource(pairs, pipeline)
+            pairs, source = take_source(take, t.marker_set, t.skeleton)
             body = body_horizon(t.model, t.skeleton, t.marker_set, take.fps, "the rig")
             horizon = body[0]
             print("pair  " + " ".join(f"{n[:6]:>6}" for n in t.marker_set.names))
