@@ -77,7 +77,10 @@ class FrameStats(NamedTuple):
     ghosts (points left unlabelled), whether the labeller was bootstrapping (each such frame
     searches the rest pose's heading from scratch, `capture.labelling`), the points (P, 3)
     themselves, the merges (`capture.merges`: (marker whose label was withheld, the marker
-    its blob hid) index pairs), nanoseconds
+    its blob hid) index pairs), each view's blobs (undistorted centroids (N_i, 2) and radii
+    (N_i,), pixels), the two blobs each point was triangulated from (P, 2), the point each
+    marker was given (M,), -1 for none, the markers (M, 3) predicted for the frame
+    (``process``'s ``predicted_world_m``, or None), nanoseconds
     (``time.perf_counter_ns``) spent detecting, matching, labelling and in all, and the
     thread's processor time in all (``time.thread_time_ns``: the wall time less what it spent
     waiting for a core that other processes held)."""
@@ -90,6 +93,11 @@ class FrameStats(NamedTuple):
     bootstrapping: bool
     points_world_m: np.ndarray
     merged: tuple[tuple[int, int], ...]
+    blobs_px: tuple[np.ndarray, np.ndarray]
+    blob_radii_px: tuple[np.ndarray, np.ndarray]
+    blobs_of_point: np.ndarray
+    point_of_marker: np.ndarray
+    predicted_world_m: np.ndarray | None
     ns_detect: int
     ns_match: int
     ns_label: int
@@ -215,7 +223,10 @@ class StereoMarkerPipeline:
         self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
                                      int(np.sum(result.point_of_marker >= 0)), result.ghosts,
                                      result.bootstrapping, matches.points_world_m,
-                                     result.merged, t1 - t0, t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
+                                     result.merged, tuple(undistorted), tuple(radii),
+                                     np.stack([matches.index0, matches.index1], axis=1),
+                                     result.point_of_marker, predicted_world_m, t1 - t0,
+                                     t2 - t1, t3 - t2, t3 - t0, cpu3 - cpu0)
         return frame
 
     def _observations(self, point_of_marker, matches, predicted_world_m, predicted_px,

@@ -64,7 +64,16 @@ cpu_ms_per_pair
 body_labelled_median_mm, body_labelled_p90_mm, body_unlabelled_median_mm, body_unlabelled_p90_mm
     how far the body's prediction the labeller was given lies from the truth (3D, median and
     90th percentile), over the markers drawn in both views that it labelled, and that it did
-    not (printed as ``body mm``, labelled then unlabelled, median/p90).
+    not (printed as ``body mm``, labelled then unlabelled, median/p90). Before session 21
+    the ``truth`` mode's column was a frame late (the next pair's prediction against this
+    pair's truth); its labels were not.
+wrong_own, wrong_pair, wrong_swap, missed_refused, missed_taken, missed_unpaired
+    why (`label_causes`, by which markers' spots each blob holds): the wrong labels as shares
+    of the labels given, whose point is the marker's own blobs (the triangulation's noise
+    put it nearer another marker), one blob of its own (a wrong correspondence), or another
+    marker's; the clear marker-frames left unlabelled as shares of the clear ones, while a
+    point of the marker's own blobs lay free (the labeller refused it), was another's, or
+    was never made (the correspondence did not pair its blobs).
 
 Targets (issue 19), printed beside the figures: >= 99 % labels right and >= 95 % present on
 both marker sets, RMS <= 3 mm and median <= 2 mm, <= 5 ms of processor time per frame pair
@@ -89,6 +98,7 @@ from capture.pair_source import MarkerFrameSource
 from capture.raw_recording import ImagePair
 from capture.stereo_pipeline import StereoMarkerPipeline
 from capture.synthetic_rig import RigSettings, render_views, take_from_motion
+from capture.triangulation import reproject
 from runtime.types.marker_set import load_marker_set
 from runtime.offline.training import load_clips
 from solver.model import TrainingSettings
@@ -222,12 +232,11 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
     rows = []
     lost_for = np.zeros(len(marker_set.names), dtype=int)
     lost_runs = 0
-    predicted = None                   # the body's prediction the labeller had for this pair
     for frame in frames:
         i = frame.index
-        body, predicted = predicted, (None if source.predictor is None else source.predictor())
         drawn = pairs.drawn.pop(i)
         stats = source.stats
+        body = stats.predicted_world_m     # the body's prediction the labeller had for this pair
         if take.timestamps_ns[i] - take.timestamps_ns[0] < take.settings.rest_s * 1e9:
             continue
         truth = take.markers_world_m[i]
@@ -247,7 +256,9 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
         lost_runs += int(np.sum(lost_for == LOST_RUN_FRAMES))
         body_m = (np.full(len(truth), np.nan) if body is None
                   else np.linalg.norm(body - truth, axis=1))
-        rows.append({"body_labelled_m": body_m[both & seen],
+        causes = label_causes(stats, undistorted_px(take, i), drawn, correct, clear,
+                              take.settings.spot_jitter_px)
+        rows.append({**causes, "body_labelled_m": body_m[both & seen],
                      "body_unlabelled_m": body_m[both & ~seen],
                      "labelled": int(seen.sum()), "correct": int(correct.sum()),
                      "clear": int(clear.sum()), "clear_labelled": int((clear & seen).sum()),
@@ -259,10 +270,61 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
     return rows
 
 
+def undistorted_px(take, frame: int) -> np.ndarray:
+    """(2, M, 2) every marker's undistorted pixel in each view (the blobs' frame)."""
+    return np.stack([reproject(cam.projection, take.markers_world_m[frame])
+                     for cam in take.cameras])
+
+
+def blob_owners(blobs_px: np.ndarray, radii_px: np.ndarray, markers_px: np.ndarray,
+                drawn: np.ndarray, jitter_px: float) -> np.ndarray:
+    """(N, M) bool: the drawn markers each of a view's N blobs (undistorted centroids (N, 2)
+    and radii (N,)) holds, their spots' centres (M, 2) within the blob's radius plus three
+    times the spot jitter and half a pixel of rendering."""
+    d = np.linalg.norm(blobs_px[:, None] - markers_px[None], axis=2)
+    return drawn[None] & (d <= (radii_px + 3.0 * jitter_px + 0.5)[:, None])
+
+
+def label_causes(stats, markers_px: np.ndarray, drawn: np.ndarray, correct: np.ndarray,
+                 clear: np.ndarray, jitter_px: float) -> dict:
+    """Why one frame's labels went wrong or missing, by the markers each blob holds
+    (`blob_owners`; ``markers_px`` (2, M, 2) undistorted, ``drawn`` (2, M)), counts:
+
+    wrong_own : a wrong label whose point is its marker's own blobs in both views (the
+        triangulation's noise put it nearer another marker: no labeller's fault)
+    wrong_pair : one of its blobs the marker's own, the other not (a wrong correspondence)
+    wrong_swap : neither (another marker's point)
+    missed_refused : a clear marker unlabelled while a point of its own blobs lay free
+    missed_taken : ... while another marker had that point
+    missed_unpaired : ... and no point was made of its own blobs"""
+    owners = [blob_owners(stats.blobs_px[v], stats.blob_radii_px[v], markers_px[v],
+                          drawn[v], jitter_px) for v in range(2)]
+    pairs = stats.blobs_of_point
+    of = stats.point_of_marker
+    own = owners[0][pairs[:, 0]] & owners[1][pairs[:, 1]]                   # (P, M)
+    half = owners[0][pairs[:, 0]] ^ owners[1][pairs[:, 1]]
+    out = dict.fromkeys(CAUSES, 0)
+    for m in np.flatnonzero((of >= 0) & ~correct):
+        key = "wrong_own" if own[of[m], m] else "wrong_pair" if half[of[m], m] else "wrong_swap"
+        out[key] += 1
+    taken = np.zeros(len(pairs), dtype=bool)
+    taken[of[of >= 0]] = True
+    for m in np.flatnonzero(clear & (of < 0)):
+        mine = own[:, m]
+        out["missed_unpaired" if not mine.any() else "missed_taken" if taken[mine].any()
+            else "missed_refused"] += 1
+    return out
+
+
+#: `label_causes`' counts: wrong labels, then clear markers left unlabelled
+CAUSES = ("wrong_own", "wrong_pair", "wrong_swap", "missed_refused", "missed_taken",
+          "missed_unpaired")
+
+
 def summarise(rows: list[dict]) -> dict:
     total = {k: sum(r[k] for r in rows) for k in ("labelled", "correct", "clear",
                                                   "clear_labelled", "both", "both_labelled",
-                                                  "merged", "lost_runs")}
+                                                  "merged", "lost_runs", *CAUSES)}
     errors = np.concatenate([r["errors_m"] for r in rows] + [np.full(0, np.nan)])
     if not len(errors):
         errors = np.array([np.nan])
@@ -283,7 +345,9 @@ def summarise(rows: list[dict]) -> dict:
             "median_mm": float(1e3 * np.median(errors)),
             "lost_runs": total["lost_runs"],
             "cpu_ms_per_pair": float(np.median(cpu_ms)),
-            "cpu_ms_per_pair_p99": float(np.percentile(cpu_ms, 99)), **body}
+            "cpu_ms_per_pair_p99": float(np.percentile(cpu_ms, 99)), **body,
+            **{c: total[c] / max(total["labelled" if c.startswith("wrong") else "clear"], 1)
+               for c in CAUSES}}
 
 
 class LabellingTake(NamedTuple):
@@ -364,6 +428,11 @@ def main() -> None:
               f"{r['cpu_ms_per_pair']:4.2f}/{r['cpu_ms_per_pair_p99']:.1f} "
               f"{r['body_labelled_median_mm']:5.0f}/{r['body_labelled_p90_mm']:.0f} "
               f"{r['body_unlabelled_median_mm']:5.0f}/{r['body_unlabelled_p90_mm']:.0f}")
+    print("\nwhy (% of the labels given, then of the clear marker-frames; `label_causes`):")
+    print(f"{'markers':8} {'condition':9} {'mode':12} " + " ".join(f"{c:>15}" for c in CAUSES))
+    for r in results:
+        print(f"{r['markers']:8} {r['condition']:9} {r['mode']:12} "
+              + " ".join(f"{100 * r[c]:14.2f}%" for c in CAUSES))
     if len(seeds) > 1:
         print("per seed offset (labels right / present):")
         for r in per_seed:
