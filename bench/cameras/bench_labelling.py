@@ -270,6 +270,11 @@ def run_take(take, marker_set, skeleton, model, mode: str, truth_noise_m: float 
     return rows
 
 
+#: `label_causes`' counts: wrong labels, then clear markers left unlabelled
+CAUSES = ("wrong_own", "wrong_pair", "wrong_swap", "missed_refused", "missed_taken",
+          "missed_unpaired")
+
+
 def undistorted_px(take, frame: int) -> np.ndarray:
     """(2, M, 2) every marker's undistorted pixel in each view (the blobs' frame)."""
     return np.stack([reproject(cam.projection, take.markers_world_m[frame])
@@ -314,11 +319,6 @@ def label_causes(stats, markers_px: np.ndarray, drawn: np.ndarray, correct: np.n
         out["missed_unpaired" if not mine.any() else "missed_taken" if taken[mine].any()
             else "missed_refused"] += 1
     return out
-
-
-#: `label_causes`' counts: wrong labels, then clear markers left unlabelled
-CAUSES = ("wrong_own", "wrong_pair", "wrong_swap", "missed_refused", "missed_taken",
-          "missed_unpaired")
 
 
 def summarise(rows: list[dict]) -> dict:
