@@ -55,4 +55,5 @@ def smoothness_model(model: StatisticalModel, space: str) -> StatisticalModel:
     flat = GaussianMixture(np.ones(1), np.zeros((1, dx)),
                            FLAT_PRIOR_VARIANCE * np.eye(dx)[None])
     return replace(model, pca=pca, dynamics=dynamics, control_prior=no_controls,
-                   initial_state_prior=flat, calibration=None, training={**model.training, "baseline": space})
+                   initial_state_prior=flat, calibration=None,
+                   training={**model.training, "baseline": space})

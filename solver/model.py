@@ -325,8 +325,8 @@ def fit_linear_system(clip_features: list[np.ndarray], settings: TrainingSetting
     return pca, transition, w, s, du, residuals
 
 
-def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray], settings: TrainingSettings,
-                training_info: dict | None = None, progress=None,
+def train_model(layout: PoseLayout | PointLayout, clip_features: list[np.ndarray],
+                settings: TrainingSettings, training_info: dict | None = None, progress=None,
                 clip_subjects: list[str] | None = None,
                 clip_roots: list[np.ndarray] | None = None) -> StatisticalModel:
     """Learn the whole model from per-clip feature sequences (each (T_c, dy) at settings.fps).

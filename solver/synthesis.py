@@ -87,7 +87,8 @@ def interpolate_keys(layout: PoseLayout, keys: KeyFrames, num_frames: int, fps: 
         weight = np.clip((t - frames[lower]) / span, 0.0, 1.0)
     rot_t = slerp(rot[lower], rot[upper], np.broadcast_to(weight[:, None], rot[lower].shape[:2]))
     root_t = root[lower] + weight[:, None] * (root[upper] - root[lower])
-    pos = np.broadcast_to(layout.skeleton.offsets_m, (num_frames,) + layout.skeleton.offsets_m.shape).copy()
+    offsets_m = layout.skeleton.offsets_m
+    pos = np.broadcast_to(offsets_m, (num_frames,) + offsets_m.shape).copy()
     pos[:, 0] = root_t
     return Motion(layout.skeleton, rot_t, pos, fps)
 

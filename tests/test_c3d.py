@@ -1,4 +1,5 @@
-"""runtime.formats.c3d and runtime.types.markers: real CMU C3Ds, round trips, axes, bad files, fuzz."""
+"""runtime.formats.c3d and runtime.types.markers: real CMU C3Ds, round trips, axes, bad files,
+fuzz."""
 
 from __future__ import annotations
 

@@ -10,7 +10,8 @@ from runtime.offline.constraint_summary import constraint_summary
 from runtime.offline.point_constraint_file import parse_point_constraints
 from runtime.offline.point_training import (POINT_MAX_SPECTRAL_RADIUS, load_point_clips,
                                     train_point_model, with_max_spectral_radius)
-from solver.constraints import DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera, Projection
+from solver.constraints import (DEFAULT_POINT_WEIGHTS, ConstraintSet, Distance, PinholeCamera,
+                                Projection)
 from solver.errors import InputError
 from solver.model import TrainingSettings, spectral_radius
 from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model

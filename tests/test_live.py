@@ -135,5 +135,5 @@ def test_uncertainty_csv_has_a_row_per_output_frame_and_joint(tmp_path, take):
     marked = [names.index(n) for n in SIX_JOINTS]
     others = [j for j in range(len(names)) if j not in marked]
     settled = slice(15, None)                        # the markers' noise measured by then
-    assert np.all(sigma[settled][:, marked].mean(axis=1) < sigma[settled][:, others].mean(axis=1)), \
-        "the joints the markers pin are the surest"
+    pinned, free = (sigma[settled][:, js].mean(axis=1) for js in (marked, others))
+    assert np.all(pinned < free), "the joints the markers pin are the surest"

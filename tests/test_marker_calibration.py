@@ -507,8 +507,8 @@ def test_skeleton_bvh_reads_back_as_the_skeleton():
     from runtime.skeleton_file import skeleton_bvh
 
     _, template, unit = load_skeleton(REPO / "recordings" / "takes" / "cmu_05_01.bvh")
-    scaled = replace(SKELETON, offsets_m=SKELETON.offsets_m * np.linspace(0.9, 1.2,
-                                                                          SKELETON.num_joints)[:, None])
+    stretch = np.linspace(0.9, 1.2, SKELETON.num_joints)[:, None]
+    scaled = replace(SKELETON, offsets_m=SKELETON.offsets_m * stretch)
     bvh = parse_bvh(format_bvh(skeleton_bvh(scaled, template, unit)))
     assert bvh.num_frames == 1
     np.testing.assert_allclose(skeleton_from_bvh(bvh, infer_unit_m(bvh)).offsets_m,

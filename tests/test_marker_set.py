@@ -10,7 +10,8 @@ import pytest
 
 from runtime.formats.bvh import load_bvh_motion
 from runtime.formats.c3d import read_c3d
-from runtime.types.marker_set import MarkerSet, load_marker_set, marker_set_summary, parse_marker_set
+from runtime.types.marker_set import (MarkerSet, load_marker_set, marker_set_summary,
+                                      parse_marker_set)
 from solver.errors import InputError
 from solver.kinematics import forward_kinematics, points_world
 

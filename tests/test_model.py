@@ -9,8 +9,9 @@ from scipy.stats import multivariate_normal
 
 from solver.errors import InputError
 from solver.gmm import GaussianMixture, fit_gaussian_mixture
-from solver.model import (RIDGE_TARGETS, TRAINING_STAGES, TrainingSettings, control_basis_from_residuals,
-                          fit_pca, fit_transition, ridge_target_transition, train_model)
+from solver.model import (RIDGE_TARGETS, TRAINING_STAGES, TrainingSettings,
+                          control_basis_from_residuals, fit_pca, fit_transition,
+                          ridge_target_transition, train_model)
 from solver.model_file import FORMAT_VERSION, load_model, model_arrays, save_model
 from solver.pose import features_from_motion, layout_from_motions
 from solver.reconstruction import control_projectors, reconstruct_states

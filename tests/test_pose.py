@@ -137,6 +137,7 @@ def test_pose_orientation_jacobian_matches_finite_differences():
     rot, jac = pose_orientation_jacobian(layout, q[:3], q[3], q[NUM_GLOBAL:], joints)
     np.testing.assert_allclose(rot, rots(q), atol=1e-12)
     eps = 1e-6
-    numeric = np.stack([rotvec_from_matrix(rots(q + eps * e) @ np.swapaxes(rots(q - eps * e), -1, -2))
+    numeric = np.stack([rotvec_from_matrix(rots(q + eps * e)
+                                           @ np.swapaxes(rots(q - eps * e), -1, -2))
                         / (2 * eps) for e in np.eye(len(q))], axis=-1)
     np.testing.assert_allclose(jac, numeric, atol=1e-7)

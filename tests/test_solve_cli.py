@@ -36,7 +36,8 @@ def test_solve_writes_the_given_skeleton_with_the_requested_frames(tmp_path, met
     truth, _, _ = load_bvh_motion(TAKE)
     keys = [0, 24, 48, 72, 96, 119]
     moving = [j for j in range(truth.skeleton.num_joints)
-              if np.ptp(truth.rot_local[:, j].reshape(len(truth.rot_local), -1), axis=0).max() > 1e-3]
+              if np.ptp(truth.rot_local[:, j].reshape(len(truth.rot_local), -1),
+                        axis=0).max() > 1e-3]
     error = np.degrees(geodesic_angle(motion.rot_local[keys][:, moving],
                                       truth.rot_local[keys][:, moving]))
     assert error.max() < 1.0

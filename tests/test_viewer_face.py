@@ -1,6 +1,7 @@
-"""The face view: a point motion (`runtime.display.face_clip`) drawn as markers over its triangulated
-marker mesh (`runtime.display.face_mesh`), by hand on a five-point face (`synthetic.square_face_track`),
-its pixels against where the camera says things project (`scene_pixels`), and bad input.
+"""The face view: a point motion (`runtime.display.face_clip`) drawn as markers over its
+triangulated marker mesh (`runtime.display.face_mesh`), by hand on a five-point face
+(`synthetic.square_face_track`), its pixels against where the camera says things project
+(`scene_pixels`), and bad input.
 The window test of the same frames is in test_viewer_window.py.
 """
 

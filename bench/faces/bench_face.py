@@ -26,9 +26,10 @@ curve is `solver.crossval.crossvalidate_points` (one-step reconstruction error, 
 same folds, plotted to ``face_fig2.png`` beside the JSON.
 
 Model selection: the learned dynamics are scaled to a spectral radius, and each radius's model
-is trained at it (`runtime.offline.point_training.train_point_model(..., max_spectral_radius=r)`), so
-its calibrated densities describe the dynamics it runs (before session 10 the benchmark scaled
-one model after training, and the densities described other dynamics than the solved ones).
+is trained at it (`runtime.offline.point_training.train_point_model(...,
+max_spectral_radius=r)`), so its calibrated densities describe the dynamics it runs (before
+session 10 the benchmark scaled one model after training, and the densities described other
+dynamics than the solved ones).
 Within each fold the radius is chosen
 from `RADII` by an inner leave-one-take-out over the fold's two training takes only: a model
 trained on one of them reconstructs `INNER_WINDOWS_PER_TAKE` windows (evenly spread) of the

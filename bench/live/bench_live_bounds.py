@@ -24,9 +24,9 @@ mean-pose
 Per clip it also splits the root's tilt error (the pelvis's rotation after the heading, the
 model's ``y[0:2]``) into its mean over the clip (``tilt_bias_deg``, the norm of the mean
 signed error) and what varies about that mean (``tilt_spread_deg``), and records the truth's
-and each solve's mean pitch (the tilt about the heading frame's X axis): a constant offset is a property of the subject (how the
-root's axes sit in its pelvis), which the training subjects do not share and joint centres do
-not show.
+and each solve's mean pitch (the tilt about the heading frame's X axis): a constant offset is
+a property of the subject (how the root's axes sit in its pelvis), which the training subjects
+do not share and joint centres do not show.
 
 Own data: for a held-out subject with at least `MIN_OWN_FRAMES` frames left over once the
 test clips' spans are set aside (CMU 131 here), live and offline again with a model trained on
@@ -254,8 +254,8 @@ def markdown(summary, held_out, spread, command) -> str:
            if any(r["subject"] == s and r["method"] in OWN_DATA_METHODS for r in summary)]
     if own:
         lines += ["", "With the subject's own other takes in the training data (the subjects that "
-                      f"have {MIN_OWN_FRAMES} frames or more of them: {', '.join(own)}), against the "
-                      "same subjects' rows without:", "",
+                      f"have {MIN_OWN_FRAMES} frames or more of them: {', '.join(own)}), against "
+                      "the same subjects' rows without:", "",
                   "| subject | live | live, own data | offline | offline, own data |",
                   "|---|---|---|---|---|"]
         for subject in ["own"] + own:

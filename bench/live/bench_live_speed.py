@@ -10,8 +10,9 @@ long replay.
   six joint-centre markers, for each window size in ``WINDOWS`` (the default first). Median,
   p90, p99 over the frames after the first second, and over those a second or more after any
   (re)start (`step_times`).
-* **Sustained**: `pantomap live --pace none` through the whole loop (`runtime.live.session.run_live`,
-  source, solver and a BVH recorder each on its thread): frames out per wall second.
+* **Sustained**: `pantomap live --pace none` through the whole loop
+  (`runtime.live.session.run_live`, source, solver and a BVH recorder each on its thread):
+  frames out per wall second.
 * **Memory**: the same loop over the take replayed for ``--soak-minutes`` of recording time;
   resident set size (``/proc/self/status`` VmRSS) sampled every minute of recording, and the
   peak (VmHWM).

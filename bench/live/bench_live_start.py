@@ -171,10 +171,11 @@ def main() -> None:
                         "wrong": [f"{r['clip']}@{r['start']}" for r in sel
                                   if r["settled_cm"] > WRONG_CM]})
         s = summary[-1]
-        print(f"{set_name} {mode}: {s['starts']} starts, wrong {100 * s['wrong_share']:.1f} %, settled "
-              f"p50 {s['settled_cm_p50']:.2f} cm p90 {s['settled_cm_p90']:.2f} cm, first frame"
-              f" {s['first_ms_p50']:.0f} ms (max {s['first_ms_max']:.0f}), slowest later frame "
-              f"p50 {s['later_ms_max_p50']:.0f} ms (max {s['later_ms_max']:.0f}), "
+        print(f"{set_name} {mode}: {s['starts']} starts, wrong {100 * s['wrong_share']:.1f} %, "
+              f"settled p50 {s['settled_cm_p50']:.2f} cm p90 {s['settled_cm_p90']:.2f} cm, "
+              f"first frame {s['first_ms_p50']:.0f} ms (max {s['first_ms_max']:.0f}), "
+              f"slowest later frame p50 {s['later_ms_max_p50']:.0f} ms "
+              f"(max {s['later_ms_max']:.0f}), "
               f"{s['spans_reset']} spans reset, {s['spans_reinitialised']} re-initialised")
     write_report(args.out, {"seconds": time.perf_counter() - started, "wrong_cm": WRONG_CM,
                             "every_s": args.every_s, "span_s": args.span_s,

@@ -1,6 +1,7 @@
 """Priors from different databases (paper §6.3), and a retargeting example (paper §5.3, Eq. 16).
 
-    .venv/bin/python -m bench.offline.bench_database [--shared ../shared/mocap] [--out bench/results/database.json]
+    .venv/bin/python -m bench.offline.bench_database [--shared ../shared/mocap]
+        [--out bench/results/database.json]
 
 Database: the same walking constraints (6 keys and the toes' contacts over the held-out walks
 of bench_keyframes) solved with priors learned from walking, running, jumping (jump + hop) and

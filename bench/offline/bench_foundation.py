@@ -1,6 +1,7 @@
 """Foundation benchmarks: training time, FK throughput and point-Jacobian cost.
 
-    .venv/bin/python -m bench.offline.bench_foundation [--shared ../shared/mocap] [--out bench/results/foundation.json]
+    .venv/bin/python -m bench.offline.bench_foundation [--shared ../shared/mocap]
+        [--out bench/results/foundation.json]
 
 BLAS is limited to one thread (threadpoolctl) so the figures are per core. The machine is
 shared and noisy: compare figures from one run as ratios, and rerun before trusting a change.

@@ -1,7 +1,8 @@
 """The paper's "different numbers of constraints" (§6.3): 6, 4 and 2 key frames over 4-second
 clips of held-out walking, MAP against the baselines (interp, ik, pca-ik).
 
-    .venv/bin/python -m bench.offline.bench_keyframes [--shared ../shared/mocap] [--out bench/results/keyframes.json]
+    .venv/bin/python -m bench.offline.bench_keyframes [--shared ../shared/mocap]
+        [--out bench/results/keyframes.json]
         [--protocol leave-subject-out|within-take] [--data all|walk]
         [--control-energy F] [--components K] [--ridge R]
 

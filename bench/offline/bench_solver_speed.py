@@ -2,7 +2,8 @@
 `scipy.optimize.least_squares` on the same residuals and Jacobians, and its convergence from
 three initial guesses (paper Fig. 4).
 
-    .venv/bin/python -m bench.offline.bench_solver_speed [--out bench/results/solver_speed.json] [--plot bench/results/convergence.png]
+    .venv/bin/python -m bench.offline.bench_solver_speed [--out bench/results/solver_speed.json]
+        [--plot bench/results/convergence.png]
 
 The model is trained on the bundled subset with one mixture component, so the objective has
 no responsibilities to update and both solvers minimise exactly the same sum of squares. The

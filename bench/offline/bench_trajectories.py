@@ -1,7 +1,8 @@
 """Key trajectories (paper Fig. 1/8): the root, both hands and both feet of held-out jumps,
 MAP against trajectory IK (ik) and PCA-space IK (pca-ik) on the same constraints.
 
-    .venv/bin/python -m bench.offline.bench_trajectories [--shared ../shared/mocap] [--out bench/results/trajectories.json]
+    .venv/bin/python -m bench.offline.bench_trajectories [--shared ../shared/mocap]
+        [--out bench/results/trajectories.json]
 
 Leave-subject-out over the CMU-skeleton jump and hop takes (HDM05 bd/bk/dg two-legged hops,
 CMU 131): a model is trained on every other subject's data (all behaviours), and each held-out

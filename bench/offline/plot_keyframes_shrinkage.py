@@ -57,7 +57,8 @@ def main() -> None:
     ridges, map_values, interp = series(args.results)
     x = [max(r, 1.0) for r in ridges]                     # 0 (plain LS) drawn at 1
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, metric, unit in zip(axes, ("deg", "cm"), ("angle, °/joint/frame", "joint position, cm")):
+    units = ("angle, °/joint/frame", "joint position, cm")
+    for ax, metric, unit in zip(axes, ("deg", "cm"), units):
         for count, colour in zip(KEY_COUNTS, ("C0", "C1", "C2")):
             ax.plot(x, map_values[(count, metric)], "o-", color=colour, label=f"map, {count} keys")
             ax.axhline(interp[(count, metric)], color=colour, ls="--", lw=1,

@@ -8,11 +8,11 @@ live loop (`runtime.live.loop.LiveLoop`: source, solver and sink threads, the de
 keeps it: `runtime.live.heap`) into a `VmcSink` aimed at a real UDP
 socket on 127.0.0.1 read by another process, as a game engine would. A frame's latency is the
 monotonic time its datagram is received minus the time the source handed the frame to the loop
-(both `time.monotonic_ns`: one clock for every process of the machine); the n-th datagram belongs to the n-th frame (nothing is
-dropped at this rate; the script checks). ``--lag L`` emits frame t - L: the configured lag
-adds L frame periods on top, which is not counted here. Figures over all frames, and in the
-steady state: without each run's first second (the first frame's solve from the mean pose,
-15 iterations, and the warm-up of a fresh process).
+(both `time.monotonic_ns`: one clock for every process of the machine); the n-th datagram
+belongs to the n-th frame (nothing is dropped at this rate; the script checks). ``--lag L``
+emits frame t - L: the configured lag adds L frame periods on top, which is not counted here.
+Figures over all frames, and in the steady state: without each run's first second (the first
+frame's solve from the mean pose, 15 iterations, and the warm-up of a fresh process).
 """
 
 from __future__ import annotations

@@ -67,7 +67,8 @@ from solver.constraints import ConstraintSet, Contact, PinholeCamera, PointPosit
 from solver.errors import InputError
 from solver.rotations import matrix_from_rotvec
 
-__all__ = ["ConstraintParser", "TABLE_FIELDS", "FRAME_SELECT", "MAX_FRAMES", "MAX_FPS", "SCALE_KEYS"]
+__all__ = ["ConstraintParser", "TABLE_FIELDS", "FRAME_SELECT", "MAX_FRAMES", "MAX_FPS",
+           "SCALE_KEYS"]
 
 #: Longest motion a constraint file may ask for (over 9 hours at 30 fps).
 MAX_FRAMES = 1_000_000
