@@ -2,8 +2,10 @@
 
 Every constraint names its frames as indices into the motion being synthesised
 (0 .. num_frames-1), joints by index into the skeleton, lengths in metres, angles in radians
-and rotations as 3x3 matrices. `runtime.offline.constraint_file` builds these from the TOML file;
-the objective (`solver.objective`) turns each into residuals with analytic Jacobians.
+and rotations as 3x3 matrices. Each record checks its arrays' shapes when it is built (a
+ValueError names the field), and `ConstraintSet` checks that its frames lie in the motion.
+`runtime.offline.constraint_file` builds these from the TOML file; the objective
+(`solver.objective`) turns each into residuals with analytic Jacobians.
 
 Each constraint is a Gaussian likelihood of its residual with scale sigma (`DEFAULT_SIGMAS`);
 its weight, the ``beta`` of paper Eq. 9, is ``1 / sigma^2``: each residual is multiplied by
@@ -54,6 +56,22 @@ DEFAULT_WEIGHTS = weights_from_sigmas(DEFAULT_SIGMAS)
 DEFAULT_POINT_WEIGHTS = weights_from_sigmas(DEFAULT_POINT_SIGMAS)
 
 
+def _check_shapes(record, **shapes) -> None:
+    """ValueError unless each named array field of ``record`` has its shape: a tuple of whole
+    numbers and names, a name being a length that every field naming it shares (``K`` key
+    frames, ``J`` joints, ...). Each record calls it on construction with its own shapes."""
+    lengths: dict[str, int] = {}
+    for field, expected in shapes.items():
+        got = np.shape(getattr(record, field))
+        fits = len(got) == len(expected) and all(
+            lengths.setdefault(e, n) == n if isinstance(e, str) else e == n
+            for e, n in zip(expected, got))
+        if not fits:
+            want = ", ".join(str(lengths.get(e, e)) for e in expected)
+            raise ValueError(f"{type(record).__name__}.{field} must be shaped ({want}), got "
+                             f"{got}")
+
+
 @dataclass(frozen=True, eq=False)
 class KeyFrames:
     """Full poses at some frames: frames (K,), rot_local (K, J, 3, 3), root_pos_world_m
@@ -63,6 +81,10 @@ class KeyFrames:
     rot_local: np.ndarray
     root_pos_world_m: np.ndarray
     weight: float = DEFAULT_WEIGHTS["keyframe"]
+
+    def __post_init__(self):
+        _check_shapes(self, frames=("K",), rot_local=("K", "J", 3, 3),
+                     root_pos_world_m=("K", 3))
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +96,9 @@ class PointKeyFrames:
     frames: np.ndarray
     points_head_m: np.ndarray
     weight: float = DEFAULT_WEIGHTS["keyframe"]
+
+    def __post_init__(self):
+        _check_shapes(self, frames=("K",), points_head_m=("K", "P", 3))
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +112,9 @@ class PartialPose:
     joints: np.ndarray
     rot_local: np.ndarray
     weight: float = DEFAULT_WEIGHTS["pose"]
+
+    def __post_init__(self):
+        _check_shapes(self, frames=("K",), joints=("P",), rot_local=("K", "P", 3, 3))
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +132,9 @@ class PointPosition:
     weight: float = DEFAULT_WEIGHTS["position"]
     robust: bool = False
 
+    def __post_init__(self):
+        _check_shapes(self, offset_m=(3,), frames=("N",), targets_world_m=("N", 3))
+
 
 @dataclass(frozen=True, eq=False)
 class BoneOrientation:
@@ -113,6 +144,9 @@ class BoneOrientation:
     frames: np.ndarray
     rot_world: np.ndarray
     weight: float = DEFAULT_WEIGHTS["orientation"]
+
+    def __post_init__(self):
+        _check_shapes(self, frames=("N",), rot_world=("N", 3, 3))
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +161,10 @@ class Distance:
     distances_m: np.ndarray
     weight: float = DEFAULT_WEIGHTS["distance"]
 
+    def __post_init__(self):
+        _check_shapes(self, offset_a_m=(3,), offset_b_m=(3,), frames=("N",),
+                     distances_m=("N",))
+
 
 @dataclass(frozen=True, eq=False)
 class PinholeCamera:
@@ -139,6 +177,9 @@ class PinholeCamera:
     world2cam_rot: np.ndarray
     world2cam_t_m: np.ndarray
 
+    def __post_init__(self):
+        _check_shapes(self, intrinsics=(3, 3), world2cam_rot=(3, 3), world2cam_t_m=(3,))
+
 
 @dataclass(frozen=True, eq=False)
 class Projection:
@@ -150,6 +191,9 @@ class Projection:
     frames: np.ndarray
     pixels: np.ndarray
     weight: float = DEFAULT_WEIGHTS["projection"]
+
+    def __post_init__(self):
+        _check_shapes(self, offset_m=(3,), frames=("N",), pixels=("N", 2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,6 +208,9 @@ class Contact:
     ground_height_m: float | None = None
     weight: float = DEFAULT_WEIGHTS["contact"]
 
+    def __post_init__(self):
+        _check_shapes(self, offset_m=(3,))
+
 
 @dataclass(frozen=True, eq=False)
 class Retarget:
@@ -172,6 +219,9 @@ class Retarget:
 
     rot_local: np.ndarray
     weight: float = DEFAULT_WEIGHTS["retarget"]
+
+    def __post_init__(self):
+        _check_shapes(self, rot_local=("T", "J", 3, 3))
 
 
 @dataclass(frozen=True, eq=False)
