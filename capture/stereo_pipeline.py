@@ -73,23 +73,18 @@ class StereoSettings:
 
 
 class FrameStats(NamedTuple):
-    """What one frame pair gave: blobs per view, triangulated points, labelled markers,
-    ghosts (points left unlabelled), whether the labeller was bootstrapping (each such frame
-    searches the rest pose's heading from scratch, `capture.labelling`), the points (P, 3)
-    themselves, the merges (`capture.merges`: (marker whose label was withheld, the marker
+    """What one frame pair gave: whether the labeller was bootstrapping (each such frame
+    searches the rest pose's heading from scratch, `capture.labelling`), the triangulated
+    points (P, 3), the merges (`capture.merges`: (marker whose label was withheld, the marker
     its blob hid) index pairs), each view's blobs (undistorted centroids (N_i, 2) and radii
     (N_i,), pixels), the two blobs each point was triangulated from (P, 2), the point each
     marker was given (M,), -1 for none, the markers (M, 3) predicted for the frame
     (``process``'s ``predicted_world_m``, or None), nanoseconds
     (``time.perf_counter_ns``) spent detecting, matching, labelling and in all, and the
     thread's processor time in all (``time.thread_time_ns``: the wall time less what it spent
-    waiting for a core that other processes held)."""
+    waiting for a core that other processes held). The counts (blobs per view, points,
+    labelled markers, ghosts: points left unlabelled) are read from them."""
 
-    blobs0: int
-    blobs1: int
-    points: int
-    labelled: int
-    ghosts: int
     bootstrapping: bool
     points_world_m: np.ndarray
     merged: tuple[tuple[int, int], ...]
@@ -103,6 +98,26 @@ class FrameStats(NamedTuple):
     ns_label: int
     ns_total: int
     ns_cpu: int
+
+    @property
+    def blobs0(self) -> int:
+        return len(self.blobs_px[0])
+
+    @property
+    def blobs1(self) -> int:
+        return len(self.blobs_px[1])
+
+    @property
+    def points(self) -> int:
+        return len(self.points_world_m)
+
+    @property
+    def labelled(self) -> int:
+        return int(np.sum(self.point_of_marker >= 0))
+
+    @property
+    def ghosts(self) -> int:
+        return self.points - self.labelled
 
 
 class StereoMarkerPipeline:
@@ -186,7 +201,6 @@ class StereoMarkerPipeline:
         cpu0 = time.thread_time_ns()
         t0 = time.perf_counter_ns()
         undistorted, radii = view_blobs(self.cameras, (image0_u8, image1_u8), s)
-        counts = [len(u) for u in undistorted]
         t1 = time.perf_counter_ns()
         expected = self.labeller.predict(timestamp_ns, predicted_world_m)
         prior_scale_m = np.hypot(s.prior_scale_m,
@@ -220,9 +234,7 @@ class StereoMarkerPipeline:
                             observations, self.labeller.label_epoch)
         t3 = time.perf_counter_ns()
         cpu3 = time.thread_time_ns()
-        self.last_stats = FrameStats(counts[0], counts[1], len(matches.points_world_m),
-                                     int(np.sum(result.point_of_marker >= 0)), result.ghosts,
-                                     result.bootstrapping, matches.points_world_m,
+        self.last_stats = FrameStats(result.bootstrapping, matches.points_world_m,
                                      result.merged, tuple(undistorted), tuple(radii),
                                      np.stack([matches.index0, matches.index1], axis=1),
                                      result.point_of_marker, predicted_world_m, t1 - t0,

@@ -45,11 +45,15 @@ def _causes(tracked_frame, stats):
 
 
 def test_the_stats_carry_what_the_causes_need(tracked_frame):
-    _, _, stats, _ = tracked_frame
+    take, i, stats, drawn = tracked_frame
     assert stats.blobs_of_point.shape == (stats.points, 2)
-    assert [len(b) for b in stats.blobs_px] == [stats.blobs0, stats.blobs1]
     assert [len(r) for r in stats.blob_radii_px] == [stats.blobs0, stats.blobs1]
-    assert np.sum(stats.point_of_marker >= 0) == stats.labelled
+    assert 0 < stats.blobs0 <= drawn[0].sum() and 0 < stats.blobs1 <= drawn[1].sum()  # clean
+    of = stats.point_of_marker
+    assert len(np.unique(of[of >= 0])) == stats.labelled       # one point a marker
+    np.testing.assert_allclose(stats.points_world_m[of[of >= 0]],
+                               take.markers_world_m[i][of >= 0], atol=1e-3)
+    assert stats.ghosts == stats.points - stats.labelled >= 0
     assert stats.predicted_world_m is None             # nothing was given to follow
 
 
@@ -90,5 +94,5 @@ def test_a_swap_a_refusal_a_theft_and_an_unpaired_marker(tracked_frame):
     unpaired = np.where(of >= 0, renumber[np.maximum(of, 0)], -1)
     got = _causes(tracked_frame, stats._replace(
         points_world_m=stats.points_world_m[keep], blobs_of_point=stats.blobs_of_point[keep],
-        point_of_marker=unpaired, points=len(keep)))
+        point_of_marker=unpaired))
     assert got["missed_unpaired"] == base["missed_unpaired"] + 1
